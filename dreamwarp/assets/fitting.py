@@ -1,0 +1,97 @@
+# SPDX-License-Identifier: MIT
+"""Subject fitting: the data's skeleton is subject-specific (REFERENCE.md A.5, J.3).
+
+Bone offsets are recovered from a clip's own body positions and rotations,
+``offset_b = mean_t R(q_parent(t))^T (p_b(t) - p_parent(t))``, so that forward kinematics of the
+fitted humanoid with the converted joint coordinates reproduces the clip's body positions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import torch
+
+from dreamwarp.assets.kinematics import (
+    forward_kinematics,
+    joint_coords_from_body_quat,
+    local_quat_from_hinges,
+    local_quat_from_rotvec,
+)
+from dreamwarp.assets.smplx import KEY_BODY_IDS, NUM_BODIES, PARENTS, generic_offsets
+from dreamwarp.data.clip import HoiClip
+from dreamwarp.rotations import quat_apply_inverse
+
+
+def fit_offsets(clips: Iterable[HoiClip]) -> torch.Tensor:
+    """Bone offsets [52, 3] (row 0 zero) averaged over every frame of the given clips."""
+    acc = None
+    count = 0
+    parents = torch.tensor(PARENTS[1:])
+    for c in clips:
+        d = c.body_pos[:, 1:] - c.body_pos[:, parents]  # [T, 51, 3]
+        local = quat_apply_inverse(c.body_quat[:, parents], d).sum(0)  # [51, 3]
+        acc = local if acc is None else acc + local.to(acc.device)
+        count += c.num_frames
+    if acc is None:
+        raise ValueError("fit_offsets needs at least one clip")
+    out = torch.zeros(NUM_BODIES, 3, dtype=acc.dtype, device=acc.device)
+    out[1:] = acc / count
+    return out
+
+
+@dataclass
+class SubjectSkeletons:
+    """Fitted bone offsets per subject; unknown subjects fall back to the generic skeleton."""
+
+    offsets: dict[str, torch.Tensor]
+
+    @classmethod
+    def fit(cls, clips: Sequence[HoiClip]) -> SubjectSkeletons:
+        by_subject: dict[str, list[HoiClip]] = {}
+        for c in clips:
+            by_subject.setdefault(c.subject, []).append(c)
+        return cls({s: fit_offsets(cs) for s, cs in sorted(by_subject.items())})
+
+    def for_subject(self, subject: str) -> torch.Tensor:
+        if subject in self.offsets:
+            return self.offsets[subject]
+        return generic_offsets()
+
+
+def key_body_error(body_pos: torch.Tensor, ref_pos: torch.Tensor) -> torch.Tensor:
+    """Mean key-body (21 bodies, REFERENCE.md B.4) position error per frame, [T, 52, 3] x2 -> [T] (m)."""
+    ids = torch.tensor(KEY_BODY_IDS, device=body_pos.device)
+    return (body_pos[:, ids] - ref_pos[:, ids]).norm(dim=-1).mean(-1)
+
+
+FK_VARIANTS = ("generic+rotvec", "fitted+rotvec", "fitted+joint_coords")
+
+
+def fk_errors(clip: HoiClip, fitted_offsets: torch.Tensor) -> dict[str, float]:
+    """Mean key-body FK error (cm) of the three variants of the ``fk-error`` command for one clip.
+
+    * generic+rotvec: XML skeleton, the DoF columns fed straight into the x, y, z hinges;
+    * fitted+rotvec: fitted skeleton, same hinge angles;
+    * fitted+joint_coords: fitted skeleton, hinge angles converted from the body rotations.
+    """
+    generic = generic_offsets(device=clip.device)
+    fitted = fitted_offsets.to(clip.device)
+    rotvec_as_hinges = local_quat_from_hinges(clip.dof_rotvec)
+    converted = local_quat_from_hinges(joint_coords_from_body_quat(clip.body_quat))
+    out = {}
+    for name, offsets, local in (
+        ("generic+rotvec", generic, rotvec_as_hinges),
+        ("fitted+rotvec", fitted, rotvec_as_hinges),
+        ("fitted+joint_coords", fitted, converted),
+    ):
+        pos, _ = forward_kinematics(clip.root_pos, clip.root_quat, local, offsets)
+        out[name] = 100.0 * float(key_body_error(pos, clip.body_pos).mean())
+    return out
+
+
+def exact_rotvec_fk_error(clip: HoiClip, fitted_offsets: torch.Tensor) -> float:
+    """Key-body error (cm) of FK with the DoF columns read as exact local rotations (a check)."""
+    pos, _ = forward_kinematics(clip.root_pos, clip.root_quat, local_quat_from_rotvec(clip.dof_rotvec), fitted_offsets.to(clip.device))
+    return 100.0 * float(key_body_error(pos, clip.body_pos).mean())

@@ -1,0 +1,205 @@
+# SPDX-License-Identifier: MIT
+"""HOI clips in the InterAct/InterMimic ``.pt`` format: layout, typed clip object, validation.
+
+A file holds one float32 tensor [T, 591] at 30 fps (REFERENCE.md A.1, A.2). Columns:
+
+====== ===== ==================================================================
+cols   size  content
+====== ===== ==================================================================
+0:3    3     root (Pelvis) world position, m, z up
+3:7    4     root world quaternion, xyzw
+7:9    2     padding (zero)
+9:162  153   per joint (51 x 3): rotation vector of the parent->child local rotation
+162:318 156  52 body world positions
+318:321 3    object world position
+321:325 4    object world quaternion, xyzw
+325:330 5    padding (zero)
+330    1     object contact flag in {0, 1}
+331:383 52   per-body human contact label in {-1, 0, 1}
+383:591 208  52 body world quaternions, xyzw
+====== ===== ==================================================================
+"""
+
+from __future__ import annotations
+
+import re
+import zipfile
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+
+import torch
+
+from dreamwarp.assets.smplx import NUM_BODIES, NUM_DOFS
+
+FPS = 30.0  # REFERENCE.md A.1: fps_data = 30
+NUM_COLUMNS = 591
+ROOT_POS = slice(0, 3)
+ROOT_QUAT = slice(3, 7)
+PAD_A = slice(7, 9)
+DOF = slice(9, 162)
+BODY_POS = slice(162, 318)
+OBJ_POS = slice(318, 321)
+OBJ_QUAT = slice(321, 325)
+PAD_B = slice(325, 330)
+OBJ_CONTACT = 330
+CONTACT = slice(331, 383)
+BODY_QUAT = slice(383, 591)
+
+QUAT_TOLERANCE = 1e-2  # |‖q‖ - 1| above this is "far from unit length"
+CLIP_NAME = re.compile(r"^(?P<subject>[A-Za-z]+\d+)_(?P<object>[A-Za-z0-9]+)_(?P<index>\d+)$")
+
+
+class ClipError(ValueError):
+    """A clip file that cannot be used; the message names the file and the problem."""
+
+
+@dataclass
+class HoiClip:
+    """One validated HOI clip; every tensor is on ``self.device``, float32 unless noted.
+
+    Shapes: T frames, 52 bodies, 153 DoF.
+    """
+
+    name: str  # file stem, e.g. "sub2_largetable_000"
+    subject: str  # "sub2"
+    object_name: str  # "largetable"
+    root_pos: torch.Tensor  # [T, 3]
+    root_quat: torch.Tensor  # [T, 4] xyzw
+    dof_rotvec: torch.Tensor  # [T, 153] rotation vectors of the local joint rotations
+    body_pos: torch.Tensor  # [T, 52, 3]
+    body_quat: torch.Tensor  # [T, 52, 4] xyzw
+    obj_pos: torch.Tensor  # [T, 3]
+    obj_quat: torch.Tensor  # [T, 4] xyzw
+    obj_contact: torch.Tensor  # [T] in {0, 1}
+    contact: torch.Tensor  # [T, 52] in {-1, 0, 1}
+    fps: float = FPS
+    source: str | None = field(default=None, compare=False)  # path it was read from
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.root_pos.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first to the last frame."""
+        return (self.num_frames - 1) / self.fps
+
+    @property
+    def device(self) -> torch.device:
+        return self.root_pos.device
+
+    def to(self, device: str | torch.device) -> HoiClip:
+        """A copy with every tensor on ``device``."""
+        moved = {f.name: getattr(self, f.name).to(device) for f in fields(self) if isinstance(getattr(self, f.name), torch.Tensor)}
+        return replace(self, **moved)
+
+    def to_tensor(self) -> torch.Tensor:
+        """The raw [T, 591] float32 layout (padding zero), for writing ``.pt`` files."""
+        t = self.num_frames
+        raw = torch.zeros(t, NUM_COLUMNS, dtype=torch.float32, device=self.device)
+        raw[:, ROOT_POS] = self.root_pos
+        raw[:, ROOT_QUAT] = self.root_quat
+        raw[:, DOF] = self.dof_rotvec
+        raw[:, BODY_POS] = self.body_pos.reshape(t, -1)
+        raw[:, OBJ_POS] = self.obj_pos
+        raw[:, OBJ_QUAT] = self.obj_quat
+        raw[:, OBJ_CONTACT] = self.obj_contact
+        raw[:, CONTACT] = self.contact
+        raw[:, BODY_QUAT] = self.body_quat.reshape(t, -1)
+        return raw
+
+    def save(self, path: str | Path) -> None:
+        """Write the clip as a bare tensor, the format InterMimic reads."""
+        torch.save(self.to_tensor().cpu(), str(path))
+
+
+def parse_clip_name(stem: str) -> tuple[str, str]:
+    """(subject, object) from ``subX_object_NNN``; raises ClipError otherwise."""
+    m = CLIP_NAME.match(stem)
+    if m is None:
+        raise ClipError(f"{stem}: clip name must look like 'sub2_largetable_000' (subject_object_index)")
+    return m["subject"], m["object"]
+
+
+def validate_raw(raw: object, where: str) -> torch.Tensor:
+    """Check a loaded object against the clip format; return it as a detached float32 [T, 591]."""
+    if not isinstance(raw, torch.Tensor):
+        raise ClipError(f"{where}: expected one torch.Tensor, found {type(raw).__name__}")
+    if raw.dim() != 2:
+        raise ClipError(f"{where}: expected a rank-2 tensor [T, {NUM_COLUMNS}], found shape {tuple(raw.shape)}")
+    if raw.shape[1] != NUM_COLUMNS:
+        raise ClipError(f"{where}: expected {NUM_COLUMNS} columns, found {raw.shape[1]}")
+    if raw.shape[0] < 2:
+        raise ClipError(f"{where}: a clip needs at least 2 frames, found {raw.shape[0]}")
+    if not raw.is_floating_point():
+        raise ClipError(f"{where}: expected floating-point values, found {raw.dtype}")
+    x = raw.detach().to(torch.float32)
+    bad = ~torch.isfinite(x)
+    if bad.any():
+        frame, col = (int(v) for v in bad.nonzero()[0])
+        raise ClipError(f"{where}: {int(bad.sum())} non-finite values (NaN or Inf), first at frame {frame}, column {col}")
+    for label, cols in (("root", x[:, ROOT_QUAT]), ("object", x[:, OBJ_QUAT])):
+        err = (cols.norm(dim=-1) - 1.0).abs()
+        if (err > QUAT_TOLERANCE).any():
+            f = int(err.argmax())
+            raise ClipError(f"{where}: {label} quaternion far from unit length at frame {f} (norm {float(cols[f].norm()):.4f})")
+    bq = x[:, BODY_QUAT].reshape(-1, NUM_BODIES, 4)
+    err = (bq.norm(dim=-1) - 1.0).abs()
+    if (err > QUAT_TOLERANCE).any():
+        f, b = (int(v) for v in (err > QUAT_TOLERANCE).nonzero()[0])
+        raise ClipError(f"{where}: body {b} quaternion far from unit length at frame {f} (norm {float(bq[f, b].norm()):.4f})")
+    labels = x[:, CONTACT].round()
+    if ((labels != -1) & (labels != 0) & (labels != 1)).any() or ((x[:, CONTACT] - labels).abs() > 1e-3).any():
+        f, b = (int(v) for v in ((x[:, CONTACT] - x[:, CONTACT].round().clamp(-1, 1)).abs() > 1e-3).nonzero()[0])
+        raise ClipError(f"{where}: contact label {float(x[f, 331 + b]):g} outside {{-1, 0, 1}} at frame {f}, body {b}")
+    oc = x[:, OBJ_CONTACT]
+    if ((oc - oc.round().clamp(0, 1)).abs() > 1e-3).any():
+        f = int(((oc - oc.round().clamp(0, 1)).abs() > 1e-3).nonzero()[0])
+        raise ClipError(f"{where}: object contact flag {float(oc[f]):g} outside {{0, 1}} at frame {f}")
+    return x
+
+
+def clip_from_raw(raw: torch.Tensor, name: str, *, device: str | torch.device = "cpu", source: str | None = None,
+                  subject: str | None = None, object_name: str | None = None) -> HoiClip:
+    """Build a typed clip from a raw [T, 591] tensor (validated first)."""
+    where = source or name
+    x = validate_raw(raw, where).to(device)
+    if subject is None or object_name is None:
+        subject, object_name = parse_clip_name(name)
+    t = x.shape[0]
+    return HoiClip(
+        name=name,
+        subject=subject,
+        object_name=object_name,
+        root_pos=x[:, ROOT_POS].contiguous(),
+        root_quat=_unit(x[:, ROOT_QUAT]),
+        dof_rotvec=x[:, DOF].contiguous(),
+        body_pos=x[:, BODY_POS].reshape(t, NUM_BODIES, 3).contiguous(),
+        body_quat=_unit(x[:, BODY_QUAT].reshape(t, NUM_BODIES, 4)),
+        obj_pos=x[:, OBJ_POS].contiguous(),
+        obj_quat=_unit(x[:, OBJ_QUAT]),
+        obj_contact=x[:, OBJ_CONTACT].round().contiguous(),
+        contact=x[:, CONTACT].round().contiguous(),
+        source=source,
+    )
+
+
+def load_clip(path: str | Path, device: str | torch.device = "cpu") -> HoiClip:
+    """Read and validate one ``.pt`` clip; raises ClipError naming the file on any problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise ClipError(f"{path}: no such file")
+    try:
+        raw = torch.load(str(path), map_location="cpu", weights_only=True)
+    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, AttributeError) as e:  # torch wraps most as RuntimeError
+        raise ClipError(f"{path}: unreadable or truncated file ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from e
+    except Exception as e:  # unpickling errors of arbitrary kinds
+        raise ClipError(f"{path}: unreadable file ({type(e).__name__}: {str(e).splitlines()[0][:200] if str(e) else ''})") from e
+    return clip_from_raw(raw, path.stem, device=device, source=str(path))
+
+
+def _unit(q: torch.Tensor) -> torch.Tensor:
+    return (q / q.norm(dim=-1, keepdim=True)).contiguous()
+
+
+assert DOF.stop - DOF.start == NUM_DOFS and BODY_QUAT.stop == NUM_COLUMNS  # layout matches the humanoid

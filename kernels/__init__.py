@@ -1,0 +1,2 @@
+# SPDX-License-Identifier: MIT
+"""Custom Warp kernels (imported as ``dreamwarp.kernels``)."""

@@ -1,0 +1,172 @@
+# SPDX-License-Identifier: MIT
+"""All clips on one device, padded and stacked, with batched reference lookup.
+
+``MotionLibrary.reference(clip_ids [N], frames [N], offsets=(1, 16))`` returns a
+:class:`Reference` whose tensors are shaped [N, K, ...] for K offsets, frames clamped to each
+clip's last frame. Velocities are finite differences at the clip rate (REFERENCE.md A.3):
+``v[t] = (x[t] - x[t-1]) * fps`` with ``v[0] = 0`` (or ``v[0] = v[1]``, the reference code's
+``initVel``); angular velocities use the relative rotation ``log(q[t] q[t-1]^-1) * fps`` in the
+world frame (the reference differences per-body exp-maps, which is wrong across large rotations).
+Joint coordinates are the humanoid's own hinge angles converted from the body rotations
+(:func:`dreamwarp.assets.kinematics.joint_coords_from_body_quat`), not the clip's rotation vectors.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import torch
+
+from dreamwarp.assets.fitting import SubjectSkeletons
+from dreamwarp.assets.kinematics import joint_coords_from_body_quat, wrap_angle
+from dreamwarp.assets.objects import get_object
+from dreamwarp.data.clip import ClipError, HoiClip
+from dreamwarp.rotations import quat_conjugate, quat_mul, quat_to_rotvec
+
+
+@dataclass
+class Reference:
+    """Reference states at K frame offsets for N environments; all tensors [N, K, ...]."""
+
+    root_pos: torch.Tensor  # [N, K, 3]
+    root_quat: torch.Tensor  # [N, K, 4] xyzw
+    root_lin_vel: torch.Tensor  # [N, K, 3]
+    root_ang_vel: torch.Tensor  # [N, K, 3]
+    joint_q: torch.Tensor  # [N, K, 153] hinge coordinates
+    joint_qd: torch.Tensor  # [N, K, 153]
+    body_pos: torch.Tensor  # [N, K, 52, 3]
+    body_quat: torch.Tensor  # [N, K, 52, 4]
+    body_lin_vel: torch.Tensor  # [N, K, 52, 3]
+    body_ang_vel: torch.Tensor  # [N, K, 52, 3]
+    obj_pos: torch.Tensor  # [N, K, 3]
+    obj_quat: torch.Tensor  # [N, K, 4]
+    obj_lin_vel: torch.Tensor  # [N, K, 3]
+    obj_ang_vel: torch.Tensor  # [N, K, 3]
+    contact: torch.Tensor  # [N, K, 52] labels in {-1, 0, 1}
+    obj_contact: torch.Tensor  # [N, K]
+    frame: torch.Tensor  # [N, K] long, the clamped frame index used
+
+    def at(self, k: int) -> Reference:
+        """The k-th offset only, keeping a K=1 axis."""
+        return Reference(**{f.name: getattr(self, f.name)[:, k : k + 1] for f in fields(self)})
+
+
+_FRAME_FIELDS = (
+    "root_pos", "root_quat", "root_lin_vel", "root_ang_vel", "joint_q", "joint_qd", "body_pos", "body_quat",
+    "body_lin_vel", "body_ang_vel", "obj_pos", "obj_quat", "obj_lin_vel", "obj_ang_vel", "contact", "obj_contact",
+)
+
+
+def linear_velocity(x: torch.Tensor, fps: float, first: str = "zero") -> torch.Tensor:
+    """Backward finite difference along dim 0, [T, ...] -> [T, ...]."""
+    v = torch.zeros_like(x)
+    v[1:] = (x[1:] - x[:-1]) * fps
+    if first == "next" and x.shape[0] > 1:
+        v[0] = v[1]
+    return v
+
+
+def angular_velocity(q: torch.Tensor, fps: float, first: str = "zero") -> torch.Tensor:
+    """World-frame angular velocity from consecutive rotations, [T, ..., 4] -> [T, ..., 3]."""
+    w = torch.zeros(q.shape[:-1] + (3,), dtype=q.dtype, device=q.device)
+    w[1:] = quat_to_rotvec(quat_mul(q[1:], quat_conjugate(q[:-1]))) * fps
+    if first == "next" and q.shape[0] > 1:
+        w[0] = w[1]
+    return w
+
+
+class MotionLibrary:
+    """Stacked clips [M, T_max, ...] on ``device``; see the module docstring.
+
+    Attributes: ``names`` (M), ``lengths`` [M] long, ``clip_object`` [M] long index into
+    ``object_names``, ``clip_subject`` [M] long index into ``subject_names``, ``object_points``
+    [num_objects, 1024, 3] surface points in each object's frame, ``subject_offsets``
+    [num_subjects, 52, 3] fitted bone offsets.
+    """
+
+    def __init__(
+        self,
+        clips: Sequence[HoiClip],
+        device: str | torch.device = "cpu",
+        *,
+        assets_dir: str | Path | None = None,
+        first_frame_velocity: str = "zero",
+    ) -> None:
+        if not clips:
+            raise ClipError("MotionLibrary needs at least one clip")
+        if first_frame_velocity not in ("zero", "next"):
+            raise ValueError(f"first_frame_velocity must be 'zero' or 'next', got {first_frame_velocity!r}")
+        fps = {c.fps for c in clips}
+        if len(fps) != 1:
+            raise ClipError(f"clips have different frame rates {sorted(fps)}; resample them first")
+        self.fps = float(fps.pop())
+        self.device = torch.device(device)
+        self.names = [c.name for c in clips]
+        self.object_names = sorted({c.object_name for c in clips})
+        self.subject_names = sorted({c.subject for c in clips})
+        self.lengths = torch.tensor([c.num_frames for c in clips], dtype=torch.long, device=self.device)
+        self.clip_object = torch.tensor([self.object_names.index(c.object_name) for c in clips], device=self.device)
+        self.clip_subject = torch.tensor([self.subject_names.index(c.subject) for c in clips], device=self.device)
+        t_max = int(self.lengths.max())
+        per_clip = [self._frames(c.to(self.device), first_frame_velocity) for c in clips]
+        self.data: dict[str, torch.Tensor] = {}
+        for name in _FRAME_FIELDS:
+            rows = []
+            for d in per_clip:
+                x = d[name]
+                pad = x[-1:].expand((t_max - x.shape[0],) + x.shape[1:])  # repeat the last frame
+                rows.append(torch.cat([x, pad], dim=0))
+            self.data[name] = torch.stack(rows).contiguous()
+        skeletons = SubjectSkeletons.fit(clips)
+        self.subject_offsets = torch.stack([skeletons.for_subject(s).to(self.device) for s in self.subject_names])
+        self.object_points = torch.stack(
+            [torch.as_tensor(get_object(n, assets_dir).points, dtype=torch.float32) for n in self.object_names]
+        ).to(self.device)
+
+    @property
+    def num_clips(self) -> int:
+        return len(self.names)
+
+    def _frames(self, c: HoiClip, first: str) -> dict[str, torch.Tensor]:
+        jq = joint_coords_from_body_quat(c.body_quat)
+        jqd = torch.zeros_like(jq)
+        jqd[1:] = wrap_angle(jq[1:] - jq[:-1]) * c.fps
+        if first == "next":
+            jqd[0] = jqd[1]
+        return {
+            "root_pos": c.root_pos,
+            "root_quat": c.root_quat,
+            "root_lin_vel": linear_velocity(c.root_pos, c.fps, first),
+            "root_ang_vel": angular_velocity(c.root_quat, c.fps, first),
+            "joint_q": jq,
+            "joint_qd": jqd,
+            "body_pos": c.body_pos,
+            "body_quat": c.body_quat,
+            "body_lin_vel": linear_velocity(c.body_pos, c.fps, first),
+            "body_ang_vel": angular_velocity(c.body_quat, c.fps, first),
+            "obj_pos": c.obj_pos,
+            "obj_quat": c.obj_quat,
+            "obj_lin_vel": linear_velocity(c.obj_pos, c.fps, first),
+            "obj_ang_vel": angular_velocity(c.obj_quat, c.fps, first),
+            "contact": c.contact,
+            "obj_contact": c.obj_contact,
+        }
+
+    def reference(self, clip_ids: torch.Tensor, frames: torch.Tensor, offsets: Sequence[int] = (0,)) -> Reference:
+        """Reference at ``frames + offset`` for each offset, clamped to [0, L-1]; tensors [N, K, ...]."""
+        off = torch.as_tensor(list(offsets), dtype=torch.long, device=self.device)
+        f = frames.to(self.device, torch.long)[:, None] + off[None, :]
+        last = (self.lengths[clip_ids] - 1)[:, None]
+        f = torch.minimum(f.clamp_min(0), last)
+        c = clip_ids.to(self.device, torch.long)[:, None].expand_as(f)
+        out = {name: self.data[name][c, f] for name in _FRAME_FIELDS}
+        return Reference(**out, frame=f)
+
+    def object_points_world(self, clip_ids: torch.Tensor, obj_pos: torch.Tensor, obj_quat: torch.Tensor) -> torch.Tensor:
+        """Surface points of each env's object placed at a pose, [N, 3], [N, 4] -> [N, 1024, 3]."""
+        from dreamwarp.rotations import quat_apply
+
+        pts = self.object_points[self.clip_object[clip_ids]]  # [N, P, 3]
+        return obj_pos[:, None, :] + quat_apply(obj_quat[:, None, :].expand(pts.shape[:-1] + (4,)), pts)

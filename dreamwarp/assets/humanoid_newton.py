@@ -186,6 +186,8 @@ def _add_geom(builder: newton.ModelBuilder, body: int, g: Geom, cfg: newton.Mode
         a, b = np.asarray(g.a, dtype=np.float64), np.asarray(g.b, dtype=np.float64)
         seg = b - a
         length = float(np.linalg.norm(seg))
+        if seg[2] < 0.0:  # a capsule is symmetric: pick the direction nearer +z (rotation nearer identity)
+            seg = -seg
         q = _quat_z_to(seg / length) if length > 1e-12 else np.array([0.0, 0.0, 0.0, 1.0])
         xf = wp.transform(tuple(0.5 * (a + b)), wp.quat(*q))  # capsule axis = local z
         return builder.add_shape_capsule(body, xform=xf, radius=g.size[0], half_height=0.5 * length, cfg=cfg, label=label)
@@ -236,13 +238,11 @@ def add_humanoid(
         world.append(wp.transform_multiply(world[PARENTS[b]], wp.transform(tuple(off[b]), wp.quat_identity())))
 
     bodies, joints, shapes = [], [], []
-    mass = 0.0
     for b, spec in enumerate(SMPLX_BODIES):
         body = builder.add_link(xform=world[b], label=f"{label}/{spec.name}")
         bodies.append(body)
         cfg = newton.ModelBuilder.ShapeConfig(density=spec.density, mu=friction, margin=0.0, collision_group=collision_group)
         shapes.append(_add_geom(builder, body, gs[b], cfg, f"{label}/{spec.name}/geom"))
-        mass += builder.body_mass[body]
         if b == 0:
             joints.append(builder.add_joint_free(body, label=f"{label}/{spec.name}"))
             continue

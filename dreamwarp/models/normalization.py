@@ -1,0 +1,69 @@
+# SPDX-License-Identifier: MIT
+"""Running per-dimension target normaliser for the world model's regression heads.
+
+The heads predict normalised targets (x - mean) / std, so world-frame quantities of any scale (object positions
+metres away from the origin, velocities) can be fit; ``denormalize`` maps predictions back to target units.
+Statistics live in buffers (saved with the model) and are updated on device without host syncs.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class RunningNormalizer(nn.Module):
+    """Per-dimension running mean / variance (Chan et al. parallel update) over the last dim of the data.
+
+    Args:
+        dim: width of the normalised vectors.
+        min_std: floor of the std, in target units (a constant dimension normalises to 0, never to inf).
+        max_count: the accumulated count saturates here, so later batches keep a weight of at least
+            batch / max_count (a slowly forgetting average for a drifting data distribution).
+    """
+
+    def __init__(self, dim: int, min_std: float = 1e-2, max_count: float = 1e6) -> None:
+        super().__init__()
+        if dim < 1 or min_std <= 0 or max_count < 1:
+            raise ValueError(f"RunningNormalizer: need dim >= 1, min_std > 0, max_count >= 1 (got {dim}, {min_std}, {max_count})")
+        self.dim = dim
+        self.min_std = float(min_std)
+        self.max_count = float(max_count)
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Fold a batch x [..., dim] into the statistics (the first batch replaces the initial mean 0, var 1)."""
+        if x.shape[-1] != self.dim:
+            raise ValueError(f"RunningNormalizer.update: last dim {x.shape[-1]} != {self.dim}")
+        flat = x.reshape(-1, self.dim).to(torch.float64)
+        n = float(flat.shape[0])
+        if n == 0:
+            return
+        b_mean = flat.mean(0)
+        b_var = flat.var(0, unbiased=False)
+        total = self.count + n
+        delta = b_mean - self.mean
+        new_mean = self.mean + delta * (n / total)
+        m2 = self.var * self.count + b_var * n + delta.square() * (self.count * n / total)
+        self.mean.copy_(new_mean)
+        self.var.copy_(m2 / total)
+        self.count.copy_(torch.clamp(total, max=self.max_count))
+
+    @property
+    def std(self) -> torch.Tensor:
+        """[dim] float32 std, floored at min_std."""
+        return self.var.sqrt().clamp_min(self.min_std).float()
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """(x - mean) / std over the last dim, in x's dtype."""
+        return ((x - self.mean.to(x.dtype)) / self.std.to(x.dtype))
+
+    def denormalize(self, y: torch.Tensor) -> torch.Tensor:
+        """Inverse of normalize: y std + mean."""
+        return y * self.std.to(y.dtype) + self.mean.to(y.dtype)
+
+    def extra_repr(self) -> str:
+        return f"dim={self.dim}, min_std={self.min_std}, max_count={self.max_count:g}"

@@ -1,0 +1,95 @@
+# SPDX-License-Identifier: MIT
+"""``dreamwarp replay [PATH]``: kinematic replay of clips in Rerun (a .rrd file or a live viewer)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+from dreamwarp.assets.objects import AssetError, ObjectAsset, get_object, resolve_assets_dir
+from dreamwarp.data.clip import ClipError
+from dreamwarp.data.dataset import load_clips
+from dreamwarp.viz.replay import LAYOUTS, ReplayConfig, replay_blueprint, replay_clips, select_clips
+from dreamwarp.viz.rerun_log import DEFAULT_GRPC_URL, ViewerUnavailable, close_recording, open_recording
+
+log = logging.getLogger(__name__)
+DEFAULT_OUT = "replay.rrd"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="kinematic replay of clips in Rerun (.rrd file or live viewer)",
+                       description="Kinematic replay of HOI clips in Rerun: the humanoid's bodies as their shapes, "
+                       "the object mesh (or proxy), contact labels as colours (1 green, 0 grey, -1 red), "
+                       "on a 30 fps frame/time timeline. Open the file with `rerun FILE.rrd`.")
+    p.add_argument("path", nargs="?", default=None, help="a .pt clip or a folder of them (default: the embedded clips)")
+    p.add_argument("--out", default=None, help=f"write a .rrd file (default {DEFAULT_OUT} when no viewer option is given)")
+    live = p.add_mutually_exclusive_group()
+    live.add_argument("--spawn", action="store_true", help="start a native Rerun viewer and stream to it")
+    live.add_argument("--connect", nargs="?", const=DEFAULT_GRPC_URL, default=None, metavar="URL",
+                      help=f"stream to a running viewer (default {DEFAULT_GRPC_URL})")
+    live.add_argument("--serve", action="store_true", help="serve a web viewer (gRPC :9876, web :9090) until Ctrl-C")
+    p.add_argument("--clip", action="append", default=None, metavar="NAME", help="replay only this clip (repeatable)")
+    p.add_argument("--max-clips", type=int, default=None, metavar="K", help="at most K clips")
+    p.add_argument("--assets", default=None, metavar="DIR", help="object assets folder (holding objects/<name>/)")
+    p.add_argument("--layout", choices=LAYOUTS, default="sequence",
+                   help="sequence: clips one after another on the timeline; grid: all at once, side by side")
+    p.add_argument("--fk", action="store_true", help="overlay FK of the fitted humanoid from converted joint coordinates")
+    p.add_argument("--skip-invalid", action="store_true", help="leave out unreadable clip files instead of failing")
+    p.set_defaults(func=run)
+
+
+def load_objects(names: list[str], assets: str | None, near: str | None) -> dict[str, ObjectAsset | None]:
+    """Assets of the named objects; one that cannot be built is logged and drawn as axes."""
+    root = resolve_assets_dir(assets, near=near)
+    out: dict[str, ObjectAsset | None] = {}
+    for n in names:
+        try:
+            out[n] = get_object(n, root)
+        except AssetError as e:
+            log.warning("object %s drawn as axes only: %s", n, e)
+            out[n] = None
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        clipset = load_clips(args.path, skip_invalid=args.skip_invalid)
+        clips = select_clips(clipset.clips, args.clip, args.max_clips)
+    except (ClipError, ValueError) as e:
+        print(f"dreamwarp replay: {e}", file=sys.stderr)
+        return 2
+    objects = load_objects(sorted({c.object_name for c in clips}), args.assets, args.path)
+    out = args.out
+    if out is None and not (args.spawn or args.connect or args.serve):
+        out = DEFAULT_OUT
+    try:
+        rec = open_recording("dreamwarp_replay", out=out, spawn=args.spawn, connect=args.connect, serve=args.serve,
+                             blueprint=replay_blueprint(clips[0].fps))
+    except ViewerUnavailable as e:
+        print(f"dreamwarp replay: {e}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    summary = replay_clips(rec, clips, objects, ReplayConfig(layout=args.layout, fk=args.fk))
+    rec.flush()
+    dt = time.perf_counter() - t0
+    if args.serve:
+        from rerun import serve_web_viewer
+
+        serve_web_viewer(open_browser=False, connect_to=DEFAULT_GRPC_URL)
+        print(f"serving: open http://localhost:9090/?url={DEFAULT_GRPC_URL} (or `rerun --connect {DEFAULT_GRPC_URL}`); Ctrl-C stops")
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    close_recording(rec)
+    msg = f"replayed {len(summary.clips)} clip(s), {summary.clip_frames} frames ({summary.total_frames} on the timeline) in {dt:.2f} s"
+    if out is not None:
+        size = os.path.getsize(out)
+        msg += f"; wrote {Path(out)} ({size / 1e6:.2f} MB, {size / max(summary.clip_frames, 1) / 1e3:.1f} kB/frame)"
+    print(msg)
+    return 0

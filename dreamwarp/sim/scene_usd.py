@@ -1,0 +1,627 @@
+# SPDX-License-Identifier: MIT
+"""Scenes in USD (issue 3 §1): author a world (humanoid + one object + ground) as a UsdPhysics
+stage, and load any such stage, checked first, into a Newton builder for one world.
+
+Authored layout (``/World`` is the default prim)::
+
+    /World/PhysicsScene        gravity -z 9.81 (REFERENCE.md D.1)
+    /World/PhysicsMaterials/{humanoid,object,ground}
+    /World/ground              Plane collider, static (no rigid body)
+    /World/humanoid            the articulation of :mod:`dreamwarp.assets.humanoid_usd`
+    /World/object              rigid body, MassAPI density, ``dreamwarp:objectName``
+    /World/object/collision/*  procedural: Cube per box; points proxy: its hull; mesh: CoACD hulls
+                               (or its single hull) as Mesh with MeshCollisionAPI "convexHull"
+    /World/object/visual       the scan (mesh objects; no collision)
+
+Materials (the same numbers as :class:`dreamwarp.sim.config.SimConfig`, i.e. the direct builder
+path): humanoid friction 1.0 (omomo.xml gives none: MuJoCo's default), object friction 0.6 and
+restitution 0.05 (REFERENCE.md C, ``_build_target``), ground friction 0.9 static and dynamic and
+restitution 0.7 (REFERENCE.md D.1 omomo_train). Newton reads the dynamic friction; MuJoCo ignores
+restitution. Every collider has Newton contact margin 0 and gap ``SimConfig.contact_gap`` (0.02 m,
+REFERENCE.md D.1 contact_offset), as the direct path. Object mass is density (200, REFERENCE.md C) x the volume of its collision pieces,
+as Isaac Gym applied the density to the V-HACD pieces.
+
+:func:`load_scene` brings the ground back as :class:`GroundInfo` (not a builder shape), because
+the simulator adds one ground plane shared by all worlds after ``replicate`` (NEWTON.md §1c);
+static obstacles stay in the builder and are copied into every world.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import trimesh
+
+from dreamwarp.assets.convex_decomposition import CoacdParams, convex_decomposition
+from dreamwarp.assets.humanoid_usd import author_humanoid, contact_offsets, new_stage, schema_attr, set_pose
+from dreamwarp.assets.objects import ObjectAsset, get_object
+from dreamwarp.sim.config import SimConfig
+
+if TYPE_CHECKING:
+    from dreamwarp.assets.humanoid_newton import HumanoidInfo
+    from dreamwarp.sim.world import WorldLayout
+
+WORLD = "/World"
+PHYSICS_SCENE = f"{WORLD}/PhysicsScene"
+MATERIALS = f"{WORLD}/PhysicsMaterials"
+GROUND = f"{WORLD}/ground"
+HUMANOID = f"{WORLD}/humanoid"
+OBJECT = f"{WORLD}/object"
+OBJECT_NAME_ATTR = "dreamwarp:objectName"
+COLLISION_MODES = ("auto", "primitives", "hull", "coacd")
+log = logging.getLogger(__name__)
+
+
+class SceneError(ValueError):
+    """A stage that cannot be a dreamwarp world; the message names the prim and the problem."""
+
+
+@dataclass(frozen=True)
+class GroundInfo:
+    """The stage's ground plane (removed from the builder; the simulator adds a shared one)."""
+
+    path: str
+    height: float
+    friction: float
+    restitution: float
+    gap: float | None = None  # newton:contactGap (m), None = unset
+
+
+@dataclass
+class SceneInfo:
+    """What :func:`load_scene` found: names and builder indices of one world.
+
+    body_paths/body_names: per builder body (names are the prims' names, the humanoid's are
+    :data:`dreamwarp.assets.smplx.BODY_NAMES`). layout: the same WorldLayout the direct builder
+    path returns (None when the stage holds no object).
+    """
+
+    source: str
+    humanoid_path: str
+    humanoid_body_ids: tuple[int, ...]
+    object_path: str | None
+    object_name: str | None
+    object_body: int | None
+    body_paths: tuple[str, ...]
+    body_names: tuple[str, ...]
+    obstacle_shapes: tuple[int, ...]
+    ground: GroundInfo | None
+    humanoid: HumanoidInfo
+    layout: WorldLayout | None = None
+    shape_paths: dict[str, int] = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------- authoring
+
+
+def _material(stage, name: str, friction: float, restitution: float):
+    from pxr import UsdPhysics, UsdShade
+
+    mat = UsdShade.Material.Define(stage, f"{MATERIALS}/{name}")
+    api = UsdPhysics.MaterialAPI.Apply(mat.GetPrim())
+    api.CreateStaticFrictionAttr(float(friction))
+    api.CreateDynamicFrictionAttr(float(friction))
+    api.CreateRestitutionAttr(float(restitution))
+    return mat
+
+
+def _bind(prim, material) -> None:
+    """Bind ``material`` (physics purpose) on every collider at or below ``prim``.
+
+    Newton's importer reads only a collider's own binding, not one inherited from an ancestor.
+    """
+    from pxr import Usd, UsdPhysics, UsdShade
+
+    for p in Usd.PrimRange(prim):
+        if p.HasAPI(UsdPhysics.CollisionAPI):
+            UsdShade.MaterialBindingAPI.Apply(p).Bind(material, UsdShade.Tokens.weakerThanDescendants, "physics")
+
+
+def _author_mesh(stage, path: str, mesh: trimesh.Trimesh, *, collider: bool, max_hull_vertices: int,
+                 gap: float | None = None):
+    from pxr import Gf, Sdf, UsdGeom, UsdPhysics, Vt
+
+    m = UsdGeom.Mesh.Define(stage, path)
+    v = np.asarray(mesh.vertices, dtype=np.float32)
+    m.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(v))
+    m.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(mesh.faces), 3, dtype=np.int32)))
+    m.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(np.asarray(mesh.faces, dtype=np.int32).ravel()))
+    m.CreateExtentAttr([Gf.Vec3f(*map(float, v.min(0))), Gf.Vec3f(*map(float, v.max(0)))])
+    m.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    prim = m.GetPrim()
+    if collider:
+        m.CreatePurposeAttr(UsdGeom.Tokens.guide)  # physics only; the visual mesh is drawn
+        UsdPhysics.CollisionAPI.Apply(prim)
+        UsdPhysics.MeshCollisionAPI.Apply(prim).CreateApproximationAttr(UsdPhysics.Tokens.convexHull)
+        contact_offsets(prim, gap)
+        prim.AddAppliedSchema("NewtonMeshCollisionAPI")
+        schema_attr(prim, "newton:maxHullVertices", Sdf.ValueTypeNames.Int, int(max_hull_vertices), uniform=True)
+    return prim
+
+
+def _object_pieces(obj: ObjectAsset, collision: str, coacd_params, cache_dir) -> tuple[str, list]:
+    if collision not in COLLISION_MODES:
+        raise ValueError(f"collision must be one of {COLLISION_MODES}, got {collision!r}")
+    if collision == "auto":
+        collision = {"procedural": "primitives", "points_proxy": "hull"}.get(obj.kind, "coacd")
+    if collision == "primitives":
+        if obj.primitives is None:
+            raise ValueError(f"object {obj.name!r} ({obj.kind}) has no primitives; use 'hull' or 'coacd'")
+        return collision, list(obj.primitives)
+    if collision == "hull" or obj.primitives is not None:
+        return "hull", obj.collision_hulls() if obj.primitives is None else [obj.mesh.convex_hull]
+    return collision, convex_decomposition(obj.mesh, coacd_params, cache_dir)
+
+
+def author_object(stage, obj: ObjectAsset, pose, cfg: SimConfig, *, path: str = OBJECT, collision: str = "auto",
+                  coacd_params: CoacdParams | None = None, cache_dir=None, visual: bool = True):
+    """The object as a rigid body at ``pose`` = ((x, y, z), (qx, qy, qz, qw)); returns its prim."""
+    from pxr import Sdf, UsdGeom, UsdPhysics
+
+    (px, py, pz), (qx, qy, qz, qw) = pose
+    x = UsdGeom.Xform.Define(stage, path)
+    set_pose(x, translate=(px, py, pz), orient_wxyz=(qw, qx, qy, qz))
+    prim = x.GetPrim()
+    UsdPhysics.RigidBodyAPI.Apply(prim)
+    density = cfg.object_density if cfg.object_density is not None else obj.density
+    UsdPhysics.MassAPI.Apply(prim).CreateDensityAttr(float(density))
+    prim.CreateAttribute(OBJECT_NAME_ATTR, Sdf.ValueTypeNames.String).Set(obj.name)
+    UsdGeom.Scope.Define(stage, f"{path}/collision")
+    mode, pieces = _object_pieces(obj, collision, coacd_params, cache_dir)
+    if mode == "primitives":
+        for i, p in enumerate(pieces):
+            c = UsdGeom.Cube.Define(stage, f"{path}/collision/box_{i:02d}")
+            c.CreateSizeAttr(1.0)
+            c.CreateExtentAttr([(-0.5, -0.5, -0.5), (0.5, 0.5, 0.5)])
+            bx, by, bz, bw = p.quat_xyzw
+            set_pose(c, translate=p.center, orient_wxyz=(bw, bx, by, bz), scale=[2.0 * h for h in p.half_extents])
+            UsdPhysics.CollisionAPI.Apply(c.GetPrim())
+            contact_offsets(c.GetPrim(), cfg.contact_gap)
+    else:
+        for i, hull in enumerate(pieces):
+            _author_mesh(stage, f"{path}/collision/hull_{i:03d}", hull, collider=True,
+                         max_hull_vertices=cfg.object_max_hull_vertices, gap=cfg.contact_gap)
+        if visual:
+            _author_mesh(stage, f"{path}/visual", obj.mesh, collider=False, max_hull_vertices=0)
+    return prim
+
+
+def author_scene(obj: ObjectAsset | str, *, cfg: SimConfig | None = None, assets_dir=None, offsets=None,
+                 object_pose=None, collision: str = "auto", coacd_params: CoacdParams | None = None,
+                 cache_dir=None, visual: bool = True):
+    """A stage (in memory) holding the default world for ``obj``: humanoid standing at the origin,
+    the object upright on the floor ``cfg.object_start_x`` in front (as the direct builder path).
+
+    collision: "auto" (procedural: boxes, points proxy: its hull, mesh: CoACD), "hull", "coacd".
+    """
+    from pxr import Gf, Sdf, UsdGeom, UsdPhysics
+
+    from dreamwarp.sim.world import object_rest_pose
+
+    cfg = cfg or SimConfig()
+    if isinstance(obj, str):
+        obj = get_object(obj, assets_dir)
+    stage = new_stage()
+    world = UsdGeom.Xform.Define(stage, WORLD)
+    stage.SetDefaultPrim(world.GetPrim())
+    scene = UsdPhysics.Scene.Define(stage, PHYSICS_SCENE)
+    scene.CreateGravityDirectionAttr(Gf.Vec3f(0.0, 0.0, -1.0 if cfg.gravity <= 0 else 1.0))
+    scene.CreateGravityMagnitudeAttr(abs(float(cfg.gravity)))
+    scene.GetPrim().AddAppliedSchema("NewtonSceneAPI")
+    schema_attr(scene.GetPrim(), "newton:timeStepsPerSecond", Sdf.ValueTypeNames.Int, round(1.0 / cfg.physics_dt),
+                uniform=True)
+    UsdGeom.Scope.Define(stage, MATERIALS)
+    m_h = _material(stage, "humanoid", cfg.humanoid_friction, 0.0)
+    m_o = _material(stage, "object", cfg.object_friction, cfg.object_restitution)
+    m_g = _material(stage, "ground", cfg.ground_friction, cfg.ground_restitution)
+
+    ground = UsdGeom.Plane.Define(stage, GROUND)
+    ground.CreateAxisAttr(UsdGeom.Tokens.z)
+    ground.CreateWidthAttr(20.0)
+    ground.CreateLengthAttr(20.0)
+    UsdPhysics.CollisionAPI.Apply(ground.GetPrim())
+    contact_offsets(ground.GetPrim(), cfg.contact_gap)
+    _bind(ground.GetPrim(), m_g)
+
+    _bind(author_humanoid(stage, HUMANOID, offsets=offsets, gap=cfg.contact_gap), m_h)
+    pose = object_pose or object_rest_pose(obj, cfg.object_start_x)
+    _bind(author_object(stage, obj, pose, cfg, collision=collision, coacd_params=coacd_params,
+                        cache_dir=cache_dir, visual=visual), m_o)
+    return stage
+
+
+def write_stage(stage, path: str | Path) -> Path:
+    """Write ``stage`` as text (.usda); the output is deterministic for the same authoring calls."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not stage.GetRootLayer().Export(str(path)):
+        raise OSError(f"{path}: USD could not write the stage")
+    return path
+
+
+# ---------------------------------------------------------------- checking
+
+SUPPORTED_JOINTS = ("PhysicsJoint", "PhysicsFixedJoint", "PhysicsRevoluteJoint", "PhysicsPrismaticJoint", "PhysicsSphericalJoint")
+HUMANOID_JOINTS = ("PhysicsJoint", "PhysicsRevoluteJoint")  # a D6, or three stacked hinges Newton merges into one
+
+
+@dataclass
+class _Found:
+    """What the checks found on the stage (prim paths)."""
+
+    humanoid_root: str
+    humanoid_bodies: dict[str, str]  # SMPL-X name -> body prim path
+    object_body: str | None
+    grounds: list[str]
+    obstacles: list[str]
+
+
+def open_stage(source):
+    """(stage, name) from a path or an open Usd.Stage; SceneError if it cannot be read or composed."""
+    from pxr import Tf, Usd
+
+    if isinstance(source, (str, Path)):
+        p = Path(source)
+        if not p.is_file():
+            raise SceneError(f"{p}: no such USD file")
+        try:
+            stage = Usd.Stage.Open(str(p))
+        except Tf.ErrorException as e:
+            raise SceneError(f"{p}: USD cannot read it: {str(e).strip()}") from None
+        if stage is None:
+            raise SceneError(f"{p}: USD cannot read it")
+        name = str(p)
+    elif isinstance(source, Usd.Stage):
+        stage, name = source, source.GetRootLayer().identifier
+    else:
+        raise TypeError(f"expected a path or a Usd.Stage, got {type(source).__name__}")
+    errors = stage.GetCompositionErrors()
+    if errors:
+        raise SceneError(f"{name}: composition errors: " + "; ".join(e.GetMessage() for e in errors))
+    return stage, name
+
+
+def _prims(stage):
+    from pxr import Usd
+
+    return list(Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies()))
+
+
+def _owner_body(prim):
+    from pxr import UsdPhysics
+
+    while prim and prim.IsValid() and not prim.IsPseudoRoot():
+        if prim.HasAPI(UsdPhysics.RigidBodyAPI):
+            return prim
+        prim = prim.GetParent()
+    return None
+
+
+def _has_mass(prim) -> bool:
+    from pxr import UsdPhysics
+
+    if not prim.HasAPI(UsdPhysics.MassAPI):
+        return False
+    api = UsdPhysics.MassAPI(prim)
+    return any((a.Get() or 0.0) > 0.0 and math.isfinite(a.Get()) for a in (api.GetMassAttr(), api.GetDensityAttr()))
+
+
+def _physics_material(prim, inherited: bool):
+    """The physics material bound to ``prim`` (its own binding, or also an ancestor's), or None."""
+    from pxr import UsdPhysics, UsdShade
+
+    api = UsdShade.MaterialBindingAPI(prim)
+    if inherited:
+        mat, _ = api.ComputeBoundMaterial("physics")
+    else:
+        mat = api.GetDirectBinding("physics").GetMaterial()
+    if not mat or not mat.GetPrim().HasAPI(UsdPhysics.MaterialAPI):
+        return None
+    return UsdPhysics.MaterialAPI(mat.GetPrim())
+
+
+def _material_density(prim) -> float:
+    """Density of the collider's own physics material (Newton ignores inherited bindings for mass)."""
+    mat = _physics_material(prim, inherited=False)
+    return float(mat.GetDensityAttr().Get() or 0.0) if mat else 0.0
+
+
+def _inherited_materials(stage, b, shape_paths: dict[str, int]) -> None:
+    """Friction and restitution of a material bound on an ancestor (Newton reads only a collider's
+    own binding): applied to the shapes that have no binding of their own."""
+    for path, s in shape_paths.items():
+        prim = stage.GetPrimAtPath(path)
+        if not prim or _physics_material(prim, inherited=False) is not None:
+            continue
+        mat = _physics_material(prim, inherited=True)
+        if mat is not None:
+            b.shape_material_mu[s] = float(mat.GetDynamicFrictionAttr().Get())
+            b.shape_material_restitution[s] = float(mat.GetRestitutionAttr().Get())
+
+
+def _free_axes(joint) -> dict[str, bool]:
+    """Per D6 axis: free (a limit with low < high) or not (locked limit, or none: Newton locks it)."""
+    from pxr import UsdPhysics
+
+    out = {}
+    for dof in ("transX", "transY", "transZ", "rotX", "rotY", "rotZ"):
+        lim = UsdPhysics.LimitAPI.Get(joint, dof)
+        if lim and joint.HasAPI(UsdPhysics.LimitAPI, dof):
+            lo, hi = lim.GetLowAttr().Get(), lim.GetHighAttr().Get()
+            out[dof] = lo is None or hi is None or lo < hi
+        else:
+            out[dof] = False
+    return out
+
+
+def _find_humanoid(stage, name: str, bodies: list) -> tuple[str, dict[str, str]]:
+    from pxr import UsdPhysics
+
+    from dreamwarp.assets.smplx import BODY_NAMES
+
+    roots = [p for p in _prims(stage) if p.HasAPI(UsdPhysics.ArticulationRootAPI)]
+    best: tuple[int, str, dict] | None = None
+    for root in roots:
+        scope = str((root.GetParent() if root.HasAPI(UsdPhysics.RigidBodyAPI) else root).GetPath())
+        found = {b.GetName(): str(b.GetPath()) for b in bodies
+                 if b.GetName() in BODY_NAMES and (str(b.GetPath()) + "/").startswith(scope.rstrip("/") + "/")}
+        if best is None or len(found) > best[0]:
+            best = (len(found), str(root.GetPath()), found)
+    if best is None or best[0] == 0:
+        named = [str(b.GetPath()) for b in bodies if b.GetName() == "Pelvis"]
+        hint = f" (bodies such as {named[0]} exist, but no prim above them has it)" if named else ""
+        raise SceneError(f"{name}: no humanoid articulation: no prim with PhysicsArticulationRootAPI holds the "
+                         f"SMPL-X rigid bodies (Pelvis, L_Hip, ...){hint}")
+    n, root, found = best
+    missing = [b for b in BODY_NAMES if b not in found]
+    if missing:
+        raise SceneError(f"{root}: not a complete humanoid articulation: {len(missing)} of its {len(BODY_NAMES)} "
+                         f"SMPL-X rigid bodies are missing ({', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''})")
+    return root, found
+
+
+def check_stage(stage, name: str = "stage") -> _Found:
+    """Check a stage before Newton loads it; raises SceneError naming the first offending prim."""
+    from pxr import UsdGeom, UsdPhysics
+
+    from dreamwarp.assets.smplx import SMPLX_BODIES
+
+    prims = _prims(stage)
+    if not any(p.IsA(UsdPhysics.Scene) for p in prims):
+        log.warning("%s: no PhysicsScene prim: gravity will be Newton's default (-9.81 m/s^2 along -z)", name)
+    bodies = [p for p in prims if p.HasAPI(UsdPhysics.RigidBodyAPI)]
+    colliders: dict[str, list] = {}
+    grounds, obstacles = [], []
+    for p in prims:
+        if not p.HasAPI(UsdPhysics.CollisionAPI) or not UsdPhysics.CollisionAPI(p).GetCollisionEnabledAttr().Get():
+            continue
+        owner = _owner_body(p)
+        if owner is None:
+            (grounds if p.IsA(UsdGeom.Plane) else obstacles).append(str(p.GetPath()))
+        else:
+            colliders.setdefault(str(owner.GetPath()), []).append(p)
+    root, hum = _find_humanoid(stage, name, bodies)
+    hum_paths = set(hum.values())
+    dynamic_others = []
+    for b in bodies:
+        api = UsdPhysics.RigidBodyAPI(b)
+        path = str(b.GetPath())
+        if not api.GetRigidBodyEnabledAttr().Get() or api.GetKinematicEnabledAttr().Get():
+            continue
+        if path not in colliders:
+            raise SceneError(f"{path}: dynamic rigid body without a collision shape (give it a collider with "
+                             "PhysicsCollisionAPI, or make it kinematic or static)")
+        if not _has_mass(b):
+            for c in colliders[path]:
+                if not _has_mass(c) and _material_density(c) <= 0.0:
+                    raise SceneError(f"{c.GetPath()}: missing mass: neither this collider nor its body {path} has "
+                                     "PhysicsMassAPI mass or density, nor a bound physics material with a density")
+        if path not in hum_paths:
+            dynamic_others.append(path)
+    if len(dynamic_others) > 1:
+        raise SceneError(f"{dynamic_others[1]}: a second dynamic body besides the object {dynamic_others[0]}; a "
+                         "world holds the humanoid and one object (make the others static: no PhysicsRigidBodyAPI)")
+    parent_of = {s.name: s.parent for s in SMPLX_BODIES}
+    name_of = {v: k for k, v in hum.items()}
+    jointed = set()
+    for j in (p for p in prims if p.IsA(UsdPhysics.Joint)):
+        jp, typ = str(j.GetPath()), j.GetTypeName()
+        joint = UsdPhysics.Joint(j)
+        if not joint.GetJointEnabledAttr().Get():
+            continue
+        if typ not in SUPPORTED_JOINTS:
+            raise SceneError(f"{jp}: unsupported joint type {typ} (supported: {', '.join(SUPPORTED_JOINTS)})")
+        b0 = [str(t) for t in joint.GetBody0Rel().GetTargets()]
+        b1 = [str(t) for t in joint.GetBody1Rel().GetTargets()]
+        child = name_of.get(b1[0]) if b1 else None
+        parent = name_of.get(b0[0]) if b0 else None
+        if child is None or parent is None:
+            raise SceneError(f"{jp}: unsupported joint: only the humanoid's own joints are allowed (it connects "
+                             f"{b0 or 'the world'} to {b1 or 'the world'}; the object must be a free body)")
+        if parent_of[child] != parent:
+            raise SceneError(f"{jp}: unsupported joint: it hangs {child} from {parent}; the SMPL-X tree hangs it "
+                             f"from {parent_of[child]} (body0 = parent, body1 = child)")
+        if typ not in HUMANOID_JOINTS:
+            raise SceneError(f"{jp}: unsupported joint type {typ} for the humanoid: it needs a D6 PhysicsJoint "
+                             "(rotX, rotY, rotZ free, translations locked) or three PhysicsRevoluteJoints")
+        if typ == "PhysicsJoint":
+            free = _free_axes(j)
+            bad = [a for a in ("transX", "transY", "transZ") if free[a]] + [a for a in ("rotX", "rotY", "rotZ") if not free[a]]
+            if bad:
+                raise SceneError(f"{jp}: unsupported joint for the humanoid: axes {', '.join(bad)} are wrong (needs "
+                                 "rotX, rotY, rotZ limited with low < high and transX/Y/Z locked with low > high)")
+        jointed.add(child)
+    unjointed = [n for n in hum if parent_of[n] is not None and n not in jointed]
+    if unjointed:
+        raise SceneError(f"{hum[unjointed[0]]}: no joint to its parent {parent_of[unjointed[0]]} "
+                         f"({len(unjointed)} humanoid bodies have none)")
+    return _Found(root, hum, dynamic_others[0] if dynamic_others else None, grounds, obstacles)
+
+
+# ---------------------------------------------------------------- loading
+
+
+def _ensure_newton_usd():
+    try:
+        import newton_usd_schemas  # noqa: F401  (registers Newton's schemas with USD; add_usd needs it)
+    except ImportError as e:
+        raise SceneError("loading USD into Newton needs the package newton-usd-schemas "
+                         "(pip install newton-usd-schemas==0.6.0, part of newton[importers])") from e
+
+
+def _post_check(b, found: _Found) -> None:
+    """Newton's result must be the direct path's layout: bodies/joints in table order, FREE + D6 x,y,z."""
+    import newton
+
+    from dreamwarp.assets.smplx import BODY_NAMES, PARENTS
+
+    got = [b.body_label[i] for i in range(min(len(BODY_NAMES), b.body_count))]
+    want = [found.humanoid_bodies[n] for n in BODY_NAMES]
+    if got != want:
+        k = next(i for i, (g, w) in enumerate(zip(got + [""] * len(want), want)) if g != w)
+        raise SceneError(f"{found.humanoid_root}: Newton ordered body {k} as {got[k] if k < len(got) else 'nothing'}, "
+                         f"the table needs {want[k]}: name the joint prims so that they sort in table order "
+                         "(J01_L_Hip, J02_L_Knee, ...; Newton walks the tree depth-first in path order)")
+    if b.joint_type[0] != newton.JointType.FREE or b.joint_child[0] != 0:
+        raise SceneError(f"{want[0]}: the humanoid root must float (a FREE joint); found joint type {b.joint_type[0]}")
+    axes = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    for j in range(1, len(BODY_NAMES)):  # joint j moves body j
+        i, label = j, b.joint_label[j]
+        ok = (b.joint_type[j] == newton.JointType.D6 and b.joint_child[j] == i and b.joint_parent[j] == PARENTS[i]
+              and b.joint_dof_dim[j] == (0, 3))
+        d0 = b.joint_qd_start[j]
+        if ok:
+            ok = all(np.allclose(b.joint_axis[d0 + k], axes[k], atol=1e-6) for k in range(3))
+        if not ok:
+            raise SceneError(f"{label}: unsupported joint for {BODY_NAMES[i]}: Newton made it type "
+                             f"{b.joint_type[j]} with DoFs {b.joint_dof_dim[j]}; the humanoid needs a D6 with "
+                             "angular axes x, y, z in this order and no linear axis")
+        for k in range(3):
+            if not b.joint_target_ke[d0 + k] > 0.0:
+                raise SceneError(f"{label}: no angular drive stiffness on {('rotX', 'rotY', 'rotZ')[k]} "
+                                 "(PhysicsDriveAPI with stiffness > 0): the humanoid is PD-driven")
+
+
+def _fix_collisions(b, nh: int, object_body: int | None) -> None:
+    """Self-collision as the direct path does it: humanoid shapes in the negative group, no pair list.
+
+    Newton's USD importer realises ``newton:selfCollisionEnabled = false`` as explicit filter pairs
+    between all humanoid shapes; the direct path uses group -1 instead. Parent-child pairs (joint
+    collision filtering, as add_joint does) are kept.
+    """
+    from dreamwarp.assets.humanoid_newton import HUMANOID_COLLISION_GROUP
+    from dreamwarp.sim.world import OBJECT_GROUP
+
+    shape_body = list(b.shape_body)
+    hum = {s for s, body in enumerate(shape_body) if 0 <= body < nh}
+    for s in hum:
+        b.shape_collision_group[s] = HUMANOID_COLLISION_GROUP
+    if object_body is not None:
+        for s, body in enumerate(shape_body):
+            if body == object_body:
+                b.shape_collision_group[s] = OBJECT_GROUP
+    linked = {(b.joint_parent[j], b.joint_child[j]) for j in range(b.joint_count) if b.joint_parent[j] >= 0}
+    linked |= {(c, p) for p, c in linked}
+    keep, seen = [], set()
+    for s0, s1 in b.shape_collision_filter_pairs:
+        key = (min(s0, s1), max(s0, s1))
+        if key in seen or (s0 in hum and s1 in hum and (shape_body[s0], shape_body[s1]) not in linked):
+            continue
+        seen.add(key)
+        keep.append((s0, s1))
+    b.shape_collision_filter_pairs[:] = keep
+
+
+def _layout(b, found: _Found, obj_body: int | None, obj_name: str | None):
+    import newton
+    import torch
+
+    from dreamwarp.assets.humanoid_newton import HumanoidInfo
+    from dreamwarp.assets.smplx import NUM_BODIES
+    from dreamwarp.sim.world import WorldLayout
+
+    offsets = torch.tensor([list(b.joint_X_p[j])[:3] for j in range(NUM_BODIES)], dtype=torch.float32)
+    offsets[0] = 0.0
+    shape_ids = []
+    for body in range(NUM_BODIES):
+        ids = [s for s in range(b.shape_count) if b.shape_body[s] == body]
+        shape_ids.append(ids[0] if len(ids) == 1 else -1)
+    hum = HumanoidInfo(label=found.humanoid_root, body_start=0, joint_start=0, coord_start=0, dof_start=0,
+                       shape_ids=tuple(shape_ids), articulation=b.joint_articulation[0], offsets=offsets,
+                       root_height=float(b.joint_q[2]), mass=float(sum(b.body_mass[:NUM_BODIES])))
+    if obj_body is None:
+        return hum, None
+    q = list(b.body_q[obj_body])
+    layout = WorldLayout(
+        humanoid=hum, object_name=obj_name, object_body=obj_body,
+        object_shapes=tuple(s for s in range(b.shape_count)
+                            if b.shape_body[s] == obj_body and b.shape_flags[s] & int(newton.ShapeFlags.COLLIDE_SHAPES)),
+        bodies=b.body_count, joints=b.joint_count, coords=b.joint_coord_count, dofs=b.joint_dof_count,
+        shapes=b.shape_count, articulations=b.articulation_count,
+        object_start_pos=tuple(float(v) for v in q[:3]), object_start_quat=tuple(float(v) for v in q[3:7]))
+    if (layout.bodies, layout.coords, layout.dofs, layout.articulations) != (53, 167, 165, 2):
+        raise SceneError(f"{found.object_body}: the object did not load as one free body: world layout has "
+                         f"{layout.bodies} bodies, {layout.dofs} DoFs, {layout.articulations} articulations")
+    return hum, layout
+
+
+def load_scene(source, *, include_ground: bool = False, verbose: bool = False):
+    """Validate a stage (path or Usd.Stage) and load it into a new Newton builder for one world.
+
+    Returns (builder, SceneInfo). Raises SceneError naming the prim for: no humanoid articulation,
+    a dynamic body without collision, missing mass, an unsupported joint; also for a humanoid
+    whose bodies or joints Newton would not lay out in the table's order and types.
+    include_ground: keep the ground plane in the builder (default: only report it in info.ground,
+    for the simulator's shared plane).
+    """
+    import re
+
+    import newton
+    from pxr import UsdGeom
+
+    from dreamwarp.assets.smplx import BODY_NAMES
+
+    stage, name = open_stage(source)
+    found = check_stage(stage, name)
+    _ensure_newton_usd()
+    ground = None
+    if found.grounds:
+        gp = stage.GetPrimAtPath(found.grounds[0])
+        api = _physics_material(gp, inherited=True)
+        mu = float(api.GetDynamicFrictionAttr().Get()) if api else float(newton.ModelBuilder.ShapeConfig().mu)
+        rest = float(api.GetRestitutionAttr().Get()) if api else 0.0
+        z = float(UsdGeom.XformCache().GetLocalToWorldTransform(gp).ExtractTranslation()[2])
+        gap_attr = gp.GetAttribute("newton:contactGap")
+        gap = float(gap_attr.Get()) if gap_attr and gap_attr.HasAuthoredValue() else None
+        ground = GroundInfo(found.grounds[0], z, mu, rest, gap if gap is None or math.isfinite(gap) else None)
+    ignore = [] if include_ground else [f"^{re.escape(g)}(/.*)?$" for g in found.grounds]
+    b = newton.ModelBuilder()
+    try:
+        res = b.add_usd(stage, enable_self_collisions=False, ignore_paths=ignore, verbose=verbose)
+    except (ValueError, NotImplementedError) as e:
+        raise SceneError(f"{name}: Newton cannot load it: {e}") from e
+    paths = res["path_body_map"]
+    _post_check(b, found)
+    _inherited_materials(stage, b, res["path_shape_map"])
+    obj_body = paths.get(found.object_body) if found.object_body else None
+    obj_name = None
+    if found.object_body:
+        op = stage.GetPrimAtPath(found.object_body)
+        attr = op.GetAttribute(OBJECT_NAME_ATTR)
+        obj_name = str(attr.Get()) if attr and attr.HasValue() else op.GetName()
+    _fix_collisions(b, len(BODY_NAMES), obj_body)
+    hum, layout = _layout(b, found, obj_body, obj_name)
+    labels = tuple(b.body_label)
+    names = tuple(BODY_NAMES) + tuple(obj_name if i == obj_body else labels[i].rsplit("/", 1)[-1]
+                                      for i in range(len(BODY_NAMES), b.body_count))
+    info = SceneInfo(
+        source=name, humanoid_path=found.humanoid_root, humanoid_body_ids=tuple(range(len(BODY_NAMES))),
+        object_path=found.object_body, object_name=obj_name, object_body=obj_body, body_paths=labels,
+        body_names=names, obstacle_shapes=tuple(res["path_shape_map"][p] for p in found.obstacles if p in res["path_shape_map"]),
+        ground=ground, humanoid=hum, layout=layout, shape_paths=dict(res["path_shape_map"]))
+    return b, info

@@ -173,7 +173,7 @@ def tpose_root_height(offsets: torch.Tensor, geoms: list[Geom]) -> float:
     pos = np.zeros((NUM_BODIES, 3))
     for b in range(1, NUM_BODIES):
         pos[b] = pos[PARENTS[b]] + off[b]
-    return -min(pos[b, 2] + _geom_lowest_z(geoms[b]) for b in range(NUM_BODIES))
+    return float(-min(pos[b, 2] + _geom_lowest_z(geoms[b]) for b in range(NUM_BODIES)))
 
 
 def _add_geom(builder: newton.ModelBuilder, body: int, g: Geom, cfg: newton.ModelBuilder.ShapeConfig, label: str) -> int:
@@ -204,12 +204,14 @@ def add_humanoid(
     friction: float = DEFAULT_FRICTION,
     armature: float = JOINT_ARMATURE,
     collision_group: int = HUMANOID_COLLISION_GROUP,
+    gap: float | None = None,
 ) -> HumanoidInfo:
     """Add the SMPL-X humanoid to ``builder`` and return where it went.
 
     offsets: joint offsets [52, 3] (row 0 ignored); None = the generic (XML) skeleton.
     xform: pelvis pose in the builder frame; None = T-pose standing on z = 0 at the origin.
     geoms: "follow" (capsules follow fitted bones) or "table" (geoms as in the table).
+    gap: contact detection distance beyond the surface (m); None = the builder's ``rigid_gap``.
     """
     if offsets is None:
         offsets = generic_offsets(dtype=torch.float64)
@@ -241,7 +243,9 @@ def add_humanoid(
     for b, spec in enumerate(SMPLX_BODIES):
         body = builder.add_link(xform=world[b], label=f"{label}/{spec.name}")
         bodies.append(body)
-        cfg = newton.ModelBuilder.ShapeConfig(density=spec.density, mu=friction, margin=0.0, collision_group=collision_group)
+        cfg = newton.ModelBuilder.ShapeConfig(
+            density=spec.density, mu=friction, margin=0.0, gap=gap, collision_group=collision_group
+        )
         shapes.append(_add_geom(builder, body, gs[b], cfg, f"{label}/{spec.name}/geom"))
         if b == 0:
             joints.append(builder.add_joint_free(body, label=f"{label}/{spec.name}"))

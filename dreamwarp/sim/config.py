@@ -1,0 +1,103 @@
+# SPDX-License-Identifier: MIT
+"""Simulator settings: one dataclass, every constant with its source.
+
+Sources: REFERENCE.md B (humanoid), C (objects), D.1 (simulation and control) and NEWTON.md
+(measured Newton 1.8 facts). Isaac Gym/PhysX numbers that have no MuJoCo counterpart are kept
+for the other solvers and marked as such.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+SOLVERS = ("mujoco_warp", "mujoco_cpu", "steel", "xpbd")
+
+
+@dataclass
+class ActionConfig:
+    """PD action mapping (REFERENCE.md B.5, ``_build_pd_action_offset_scale``): target = offset + scale * a.
+
+    The two quirks of the reference are on by default so that a policy's action distribution
+    means what it meant in InterMimic.
+    """
+
+    clip: float = 1.0  # B.5: actions clamped to [-1, 1] (VecTask wrapper and rl_games)
+    offset_quirk: bool = True  # B.5: |offset| > 0.1 -> offset 0, scale = scale[0] (= pi)
+    offset_quirk_threshold: float = 0.1  # B.5
+    knee_quirk: bool = True  # B.5: DoF 5 (L_Knee_z) and 17 (R_Knee_z) get scale 5 (ASE leftover)
+    knee_scale: float = 5.0  # B.5
+    knee_dofs: tuple[int, ...] = (5, 17)  # B.5: L_Knee_z, R_Knee_z in DOF_NAMES order
+
+
+@dataclass
+class SimConfig:
+    """Everything the simulator needs to know; saved as JSON next to checkpoints (``to_dict``)."""
+
+    device: str = "cpu"  # "cpu", "cuda:0", ...: reaches Newton, Warp and torch alike (DESIGN.md)
+    num_worlds: int = 1
+    solver: str = "mujoco_warp"  # DESIGN.md / NEWTON.md §0: MuJoCo-Warp default; alternatives in SOLVERS
+
+    # timing (REFERENCE.md D.1)
+    control_dt: float = 1.0 / 30.0  # D.1: sim dt 1/60 x controlFrequencyInv 2 -> policy at 30 Hz = data fps
+    substeps: int = 4  # physics dt 1/120 = PhysX's 1/60 with 2 substeps (D.1 omomo_train); 4 per control step
+    gravity: float = -9.81  # D.1
+
+    # MuJoCo-Warp (NEWTON.md §3, §11: capacities are per world and not read from MJCF <size>)
+    njmax: int = 400  # NEWTON.md §3: ~400 constraint rows per world keeps the box out of the floor
+    nconmax: int = 96  # NEWTON.md §3: ~96 contacts per world
+    iterations: int = 10  # Newton (solver) iterations; MuJoCo default 100 is for accuracy, RL uses ~10
+    ls_iterations: int = 20  # line-search iterations (MuJoCo default 50)
+    integrator: str = "implicitfast"  # Newton's SolverMuJoCo default; implicit in joint damping (PD kd)
+    cone: str = "pyramidal"  # Newton's default friction cone
+    impratio: float = 1.0  # MuJoCo default
+    steel_constraint_max: int = 256  # Steel rows per world: 96 (NEWTON.md §3) overflowed here with joint limits on (164 requested)
+    steel_limit_gap: float = 0.1  # rad: only limits this close create Steel rows (306 rows if all were active)
+
+    # contacts
+    contact_gap: float = 0.02  # m, detection distance beyond the surfaces: D.1 contact_offset 0.02 (Newton's default
+    #                            rigid_gap 0.1 floods the per-world contact buffer with distant candidate pairs)
+
+    # materials
+    humanoid_friction: float = 1.0  # B.1: omomo.xml gives none -> MuJoCo's default geom friction 1
+    ground_friction: float = 0.9  # D.1: ground static/dynamic friction 0.9
+    ground_restitution: float = 0.7  # D.1, J.5 (omomo_train). MuJoCo has no restitution: used by steel/xpbd only
+    object_friction: float = 0.6  # C: _build_target friction 0.6
+    object_restitution: float = 0.05  # C: restitution 0.05 (MuJoCo ignores it)
+    object_density: float | None = None  # None: the ObjectAsset's (C: objectDensity 200 in omomo_train)
+    object_mass_scale: float = 1.0  # stress tests (x2, x5): multiplies the object's mass and inertia per world
+    object_max_hull_vertices: int = 64  # C: V-HACD 64 vertices per hull
+
+    # initial object placement when no reset state is given (object frame -> world)
+    object_start_x: float = 1.0  # m in front of the pelvis
+
+    # robustness and speed
+    capture_graph: bool = True  # CUDA graph of one control step on GPU (ignored on CPU: NEWTON.md §8)
+    nan_guard: bool = True  # reset and count non-finite worlds after every control step
+    nan_history: int = 4  # control steps of pre-step state kept per world for debugging
+    overflow_check: bool = True  # MuJoCo-Warp per-world capacity overflow bitmask (NEWTON.md §11)
+
+    actions: ActionConfig = field(default_factory=ActionConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.actions, dict):
+            self.actions = ActionConfig(**self.actions)
+        if self.solver not in SOLVERS:
+            raise ValueError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
+        if self.num_worlds < 1:
+            raise ValueError(f"num_worlds must be >= 1, got {self.num_worlds}")
+        if self.substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {self.substeps}")
+        if not (self.control_dt > 0 and math.isfinite(self.control_dt)):
+            raise ValueError(f"control_dt must be a positive finite number, got {self.control_dt}")
+        if self.solver == "mujoco_cpu" and self.num_worlds != 1:
+            raise ValueError("solver 'mujoco_cpu' (MuJoCo C) simulates one world only (NEWTON.md §3); use mujoco_warp")
+        if not self.object_mass_scale > 0:
+            raise ValueError(f"object_mass_scale must be > 0, got {self.object_mass_scale}")
+
+    @property
+    def physics_dt(self) -> float:
+        return self.control_dt / self.substeps
+
+    def to_dict(self) -> dict:
+        return asdict(self)

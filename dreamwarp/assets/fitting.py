@@ -4,10 +4,16 @@
 Bone offsets are recovered from a clip's own body positions and rotations,
 ``offset_b = mean_t R(q_parent(t))^T (p_b(t) - p_parent(t))``, so that forward kinematics of the
 fitted humanoid with the converted joint coordinates reproduces the clip's body positions.
+
+A rigid bone has the same local offset in every frame (measured spread ~1e-7 m on OMOMO). Bones
+whose local offset spreads by more than ``MAX_BONE_SPREAD`` are unreliable data (the index-finger
+bodies of the original OMOMO release, REFERENCE.md A.4: spreads of 1-34 cm) and keep the generic
+skeleton's offset; this is logged.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -19,25 +25,45 @@ from dreamwarp.assets.kinematics import (
     local_quat_from_hinges,
     local_quat_from_rotvec,
 )
-from dreamwarp.assets.smplx import KEY_BODY_IDS, NUM_BODIES, PARENTS, generic_offsets
+from dreamwarp.assets.smplx import BODY_NAMES, KEY_BODY_IDS, NUM_BODIES, PARENTS, generic_offsets
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.rotations import quat_apply_inverse
 
+log = logging.getLogger(__name__)
 
-def fit_offsets(clips: Iterable[HoiClip]) -> torch.Tensor:
-    """Bone offsets [52, 3] (row 0 zero) averaged over every frame of the given clips."""
-    acc = None
+MAX_BONE_SPREAD = 0.005  # m: std of a bone's local offset over frames above which the bone is unreliable
+
+
+def fit_offsets(clips: Iterable[HoiClip], max_spread: float = MAX_BONE_SPREAD) -> torch.Tensor:
+    """Bone offsets [52, 3] (row 0 zero) averaged over every frame of the given clips.
+
+    Bones whose per-frame local offsets spread (std norm) by more than ``max_spread`` m keep the
+    generic offset (see the module docstring).
+    """
+    s1 = s2 = None
     count = 0
     parents = torch.tensor(PARENTS[1:])
+    names = []
     for c in clips:
-        d = c.body_pos[:, 1:] - c.body_pos[:, parents]  # [T, 51, 3]
-        local = quat_apply_inverse(c.body_quat[:, parents], d).sum(0)  # [51, 3]
-        acc = local if acc is None else acc + local.to(acc.device)
+        d = c.body_pos[:, 1:] - c.body_pos[:, parents.to(c.device)]  # [T, 51, 3]
+        local = quat_apply_inverse(c.body_quat[:, parents.to(c.device)], d).double()
+        a, b = local.sum(0), (local * local).sum(0)
+        s1, s2 = (a, b) if s1 is None else (s1 + a.to(s1.device), s2 + b.to(s2.device))
         count += c.num_frames
-    if acc is None:
+        names.append(c.name)
+    if s1 is None:
         raise ValueError("fit_offsets needs at least one clip")
-    out = torch.zeros(NUM_BODIES, 3, dtype=acc.dtype, device=acc.device)
-    out[1:] = acc / count
+    mean = s1 / count
+    spread = (s2 / count - mean * mean).clamp_min(0).sum(-1).sqrt()  # [51]
+    bad = spread > max_spread
+    generic = generic_offsets(torch.float64, mean.device)[1:]
+    if bool(bad.any()):
+        log.warning(
+            "fit_offsets: %d bones vary across frames (unreliable body positions in the data) and keep the generic offset: %s",
+            int(bad.sum()), ", ".join(f"{BODY_NAMES[i + 1]} ({100 * float(spread[i]):.1f} cm)" for i in bad.nonzero().flatten().tolist()),
+        )
+    out = torch.zeros(NUM_BODIES, 3, dtype=torch.float32, device=mean.device)
+    out[1:] = torch.where(bad[:, None], generic, mean).float()
     return out
 
 

@@ -77,3 +77,22 @@ def test_fitted_offsets_differ_from_xml_and_are_subject_specific(omomo_dir):
 def test_fit_offsets_requires_clips():
     with pytest.raises(ValueError):
         fit_offsets([])
+
+
+def test_unreliable_finger_bones_keep_generic_offsets(omomo_dir):
+    """sub8's index-finger bodies are unreliable (REFERENCE.md A.4): their fitted offsets stay generic."""
+    clips = [c for c in load_clips(omomo_dir).clips if c.subject == "sub8"]
+    sub8 = fit_offsets(clips)
+    from dreamwarp.assets.smplx import body_index
+
+    gen = generic_offsets()
+    for name in ("L_Index1", "R_Index1"):
+        assert torch.allclose(sub8[body_index(name)], gen[body_index(name)])
+    # a reliable bone is fitted (differs from the generic skeleton)
+    assert (sub8[body_index("L_Hip")] - gen[body_index("L_Hip")]).norm() > 0.005
+    # and every fitted key-body bone is within a plausible length of the generic one
+    from dreamwarp.assets.smplx import KEY_BODY_IDS
+
+    keys = list(KEY_BODY_IDS)
+    ratio = sub8[keys].norm(dim=-1) / gen[keys].norm(dim=-1)
+    assert float(ratio.max()) < 1.6 and float(ratio.min()) > 0.5

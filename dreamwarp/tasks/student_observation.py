@@ -1,0 +1,80 @@
+# SPDX-License-Identifier: MIT
+"""Non-privileged observation groups (REFERENCE.md E.2) and the privileged targets (G.2).
+
+* ``proprio`` [N, 1041]: what DreamMimic's student keeps of the raw sim state once the privileged
+  parts are removed (``removePrivilegedObs``): root pos 3 and quat 4 (world), DoF pos 153 and vel
+  153, body pos 156, quat 208, lin vel 156, ang vel 156 (world), sim contact flags 52.
+* ``goal`` [N, 77 * K]: per reference horizon (``studentRefGoal``, horizons 1 and 16): reference
+  root displacement in the current heading frame 3, reference root rotation in that frame 4, the 21
+  reference key-body positions relative to the current root in that frame 63, the reference object
+  position relative to the root in that frame 3, the reference object rotation in that frame 4;
+  each clamped to +-10 (E.2). The reference truncation of 1195 -> 1189 values is a quirk we do not
+  reproduce: all 154 goal values are kept.
+* ``privileged`` [N, 170]: the world-model head target: object state 13 (world position, quat,
+  linear and angular velocity), the 52 IG vectors in the heading frame 156, the object contact flag
+  1 (G.2; the reference truncates to 164 values, a quirk not reproduced).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from dreamwarp.assets.smplx import KEY_BODY_IDS
+from dreamwarp.rotations import heading_quat_inverse, quat_apply, quat_mul
+from dreamwarp.tasks.state_types import BodyState
+
+PROPRIO_DIM = 3 + 4 + 153 + 153 + 156 + 208 + 156 + 156 + 52  # 1041, REFERENCE.md E.2
+GOAL_DIM_PER_HORIZON = 3 + 4 + 63 + 3 + 4  # 77, REFERENCE.md E.2
+PRIVILEGED_DIM = 13 + 156 + 1  # 170, REFERENCE.md G.2 (before the 164 truncation)
+
+
+@dataclass(frozen=True)
+class StudentObsConfig:
+    """Student observation settings (REFERENCE.md E.2)."""
+
+    goal_offsets: tuple[int, ...] = (1, 16)  # studentRefGoal horizons
+    goal_clamp: float = 10.0  # all goal values clamped to +-10
+    key_body_ids: tuple[int, ...] = KEY_BODY_IDS
+
+
+def proprio_observation(sim: BodyState) -> torch.Tensor:
+    """sim [N] -> [N, 1041] (world frame, no object or interaction information)."""
+    n = sim.batch_shape[0]
+    return torch.cat(
+        [
+            sim.root_pos, sim.root_quat, sim.joint_q, sim.joint_qd,
+            sim.body_pos.reshape(n, -1), sim.body_quat.reshape(n, -1),
+            sim.body_lin_vel.reshape(n, -1), sim.body_ang_vel.reshape(n, -1), sim.contact,
+        ],
+        dim=-1,
+    )
+
+
+def goal_observation(sim: BodyState, ref: BodyState, cfg: StudentObsConfig = StudentObsConfig()) -> torch.Tensor:
+    """sim [N], ref [N, K] at ``cfg.goal_offsets`` -> [N, 77 K]."""
+    n = sim.batch_shape[0]
+    h = heading_quat_inverse(sim.root_quat)  # [N, 4]
+    keys = torch.tensor(cfg.key_body_ids, device=sim.device)
+    parts = []
+    for k in range(ref.batch_shape[1]):
+        r = ref.at(k)
+        d_root = quat_apply(h, r.root_pos - sim.root_pos)
+        q_root = quat_mul(h, r.root_quat)
+        rel_keys = r.body_pos[:, keys] - sim.root_pos[:, None]
+        keys_h = quat_apply(h[:, None].expand(n, len(cfg.key_body_ids), 4), rel_keys).reshape(n, -1)
+        obj = quat_apply(h, r.obj_pos - sim.root_pos)
+        q_obj = quat_mul(h, r.obj_quat)
+        parts += [d_root, q_root, keys_h, obj, q_obj]
+    return torch.cat(parts, dim=-1).clamp(-cfg.goal_clamp, cfg.goal_clamp)
+
+
+def privileged_observation(sim: BodyState) -> torch.Tensor:
+    """sim [N] -> [N, 170]: object state 13 (world), IG 156 (heading frame), object contact 1."""
+    n = sim.batch_shape[0]
+    h = heading_quat_inverse(sim.root_quat)
+    ig_h = quat_apply(h[:, None].expand(n, sim.ig.shape[1], 4), sim.ig).reshape(n, -1)
+    return torch.cat(
+        [sim.obj_pos, sim.obj_quat, sim.obj_lin_vel, sim.obj_ang_vel, ig_h, sim.obj_contact[:, None]], dim=-1
+    )

@@ -76,6 +76,7 @@ class SimConfig:
     nan_guard: bool = True  # reset and count non-finite worlds after every control step
     nan_history: int = 4  # control steps of pre-step state kept per world for debugging
     overflow_check: bool = True  # MuJoCo-Warp per-world capacity overflow bitmask (NEWTON.md §11)
+    contact_forces: bool = True  # export contacts + the contact_f observable (contact features, NEWTON.md §4)
 
     actions: ActionConfig = field(default_factory=ActionConfig)
 

@@ -47,6 +47,11 @@ class NanGuard:
         """Worlds ``env_ids`` [K] fall back to these rows [K, C], [K, D] from now on."""
         self.fallback.index_copy_(0, env_ids, torch.cat([joint_q, joint_qd], dim=1).to(self.fallback.dtype))
 
+    def set_fallback_where(self, mask: torch.Tensor, joint_q: torch.Tensor, joint_qd: torch.Tensor) -> None:
+        """Worlds where ``mask`` [N] is set fall back to these rows [N, C], [N, D] (no host sync)."""
+        rows = torch.cat([joint_q, joint_qd], dim=1).to(self.fallback.dtype)
+        self.fallback.copy_(torch.where(mask[:, None], rows, self.fallback))
+
     def record(self, joint_q: torch.Tensor, joint_qd: torch.Tensor) -> None:
         """Keep the pre-step state [N, C], [N, D] in the ring."""
         slot = self.history[self._ptr % self.history_len]

@@ -101,17 +101,29 @@ class Simulator:
         self._maximal = cfg.solver == "xpbd"  # integrates body_q/body_qd: joint coordinates come from IK
         self._newton_contacts = cfg.solver in ("steel", "xpbd")
         self.pipeline = newton.CollisionPipeline(m) if self._newton_contacts else None
-        self.contacts = self.pipeline.contacts() if self.pipeline is not None else None
-        self.observables = None
+        if self.pipeline is None and cfg.contact_forces:
+            # MuJoCo detects contacts itself and exports them into this buffer with their forces (NEWTON.md §4)
+            self._export_pipeline = newton.CollisionPipeline(m, rigid_contact_max=self.solver.get_max_contact_count())
+            self.contacts = self._export_pipeline.contacts()
+        else:
+            self.contacts = self.pipeline.contacts() if self.pipeline is not None else None
+        kinds = set()
         if cfg.overflow_check and cfg.solver == "mujoco_warp":
-            self.observables = self.solver.observables(kinds={self.solver.ObservableKind.OVERFLOW})
+            kinds.add(self.solver.ObservableKind.OVERFLOW)
+        if cfg.contact_forces:
+            kinds.add(self.solver.ObservableKind.CONTACT_F)
+        # allocated before any graph capture; filled on the last substep of each control step
+        self.observables = self.solver.observables(kinds=kinds, contacts=self.contacts) if kinds else None
+        self.contact_f = self.observables.contact_f if cfg.contact_forces else None  # [rigid_contact_max] spatial forces
         self._origin_vel = wp.zeros(m.body_count, dtype=wp.vec3, device=self.wp_device)
 
         self.state = SimState.from_newton(self.state_0, self._origin_vel, L, n)
         self._target_q = wp.to_torch(self.control.joint_target_q).view(n, L.coords)
         self.targets = self._target_q[:, L.hinge_coords]  # [N, 153], zero copy
         self.action_map = PdActionMap(cfg.actions, self.torch_device)
-        self.overflow = wp.to_torch(self.observables.overflow) if self.observables is not None else None  # [N] bitmask
+        self.overflow = (
+            wp.to_torch(self.observables.overflow) if cfg.overflow_check and cfg.solver == "mujoco_warp" else None
+        )  # [N] bitmask
 
         # reset bookkeeping: per-articulation FK mask and per-world solver mask, preallocated
         self._art_mask_t = torch.zeros(n * L.articulations, dtype=torch.bool, device=self.torch_device)
@@ -281,6 +293,40 @@ class Simulator:
             self._art_mask_t.view(self.num_worlds, -1).index_fill_(0, env_ids, True)
             self._world_mask_t.zero_()
             self._world_mask_t.index_fill_(0, env_ids, True)
+            self._fk_and_solver_reset()
+
+    def reset_where(self, mask: torch.Tensor, state: ResetState) -> None:
+        """Reset the worlds where ``mask`` [N] (bool) is set to the rows of ``state`` ([N, ...]).
+
+        The mask form needs no host sync at all (``reset(env_ids)`` needs the ids on the host side
+        of the caller): states are blended with ``torch.where`` and FK / solver resets are masked.
+        """
+        if mask.dtype != torch.bool or tuple(mask.shape) != (self.num_worlds,):
+            raise ValueError(f"mask must be a bool tensor [{self.num_worlds}], got {mask.dtype} {list(mask.shape)}")
+        if state.num != self.num_worlds:
+            raise ValueError(f"reset_where needs a state for all {self.num_worlds} worlds, got {state.num}")
+        L = self.layout
+        with self._on_sim_stream():
+            dev = self.torch_device
+            obj_ang = state.velocity("obj_ang_vel").to(dev)
+            obj_quat = state.obj_quat.to(dev)
+            obj_lin = state.velocity("obj_lin_vel").to(dev) + torch.cross(obj_ang, quat_apply(obj_quat, self._obj_com), dim=-1)
+            q = torch.cat([state.root_pos.to(dev), state.root_quat.to(dev), state.joint_q.to(dev), state.obj_pos.to(dev), obj_quat], dim=1)
+            qd = torch.cat(
+                [state.velocity("root_lin_vel").to(dev), state.velocity("root_ang_vel").to(dev), state.velocity("joint_qd").to(dev), obj_lin, obj_ang],
+                dim=1,
+            )
+            m = mask[:, None]
+            q = torch.where(m, q.to(self.state.raw_joint_q.dtype), self.state.raw_joint_q)
+            qd = torch.where(m, qd.to(self.state.raw_joint_qd.dtype), self.state.raw_joint_qd)
+            self.state.raw_joint_q.copy_(q)
+            self.state.raw_joint_qd.copy_(qd)
+            self._target_q.copy_(torch.where(m, q, self._target_q))  # reset worlds hold their new pose
+            if self.nan_guard is not None:
+                self.nan_guard.set_fallback_where(mask, q, qd)
+            self._art_mask_t.view(self.num_worlds, -1).copy_(m.expand(-1, L.articulations))
+            self._world_mask_t[: self.num_worlds].copy_(mask)
+            self._world_mask_t[self.num_worlds] = False
             self._fk_and_solver_reset()
 
     # ------------------------------------------------------------------ model edits

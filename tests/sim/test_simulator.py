@@ -101,3 +101,39 @@ def test_second_solver_steel_constructs_and_steps():
     assert torch.isfinite(sim.state.raw_joint_q).all() and torch.isfinite(sim.state.body_pos).all()
     assert sim.state.root_pos[0, 2] > 0.85
     assert int(sim.nan_guard.count) == 0
+
+
+def test_reset_where_matches_reset_by_ids_without_host_sync(chair_sim, no_host_sync):
+    sim = chair_sim
+    sim.reset(ALL, sim.default_state_for(3))
+    for _ in range(3):
+        sim.step(torch.full((3, 153), 0.05))
+    before = sim.state.raw_joint_q.clone()
+    target = sim.default_state_for(3)
+    shifted = type(target)(target.root_pos + torch.tensor([0.3, 0.0, 0.0]), target.root_quat, target.joint_q + 0.02,
+                           target.obj_pos, target.obj_quat)
+    mask = torch.tensor([True, False, True])
+    with no_host_sync():
+        sim.reset_where(mask, shifted)
+    assert torch.equal(sim.state.raw_joint_q[1], before[1])  # untouched world
+    assert torch.allclose(sim.state.root_pos[[0, 2]], shifted.root_pos[[0, 2]])
+    assert torch.allclose(sim.state.joint_q[[0, 2]], shifted.joint_q[[0, 2]])
+    # FK ran for the reset worlds: body 0 is at the new root position
+    assert torch.allclose(sim.state.body_pos[[0, 2], 0], shifted.root_pos[[0, 2]], atol=1e-6)
+    assert torch.allclose(sim.targets[[0, 2]], shifted.joint_q[[0, 2]])
+    with pytest.raises(ValueError, match="bool"):
+        sim.reset_where(torch.tensor([1, 0, 1]), shifted)
+    sim.reset(ALL, sim.default_state_for(3))
+
+
+def test_contact_forces_are_exported(chair_sim):
+    """The contact_f observable holds the ground reaction of a standing humanoid (about m g)."""
+    sim = chair_sim
+    sim.reset(ALL, sim.default_state_for(3))
+    for _ in range(10):
+        sim.step(torch.zeros(3, 153))
+    n = int(sim.contacts.rigid_contact_count.numpy()[0])
+    f = torch.as_tensor(sim.contact_f.numpy()[:n, :3])
+    total_mass = float(sim._body_mass[:, : sim.layout.object_body].sum() + sim._body_mass[:, sim.layout.object_body].sum())
+    assert n > 0 and f.norm(dim=-1).sum() > 0.5 * total_mass * 9.81  # humanoids + chairs rest on contacts
+    sim.reset(ALL, sim.default_state_for(3))

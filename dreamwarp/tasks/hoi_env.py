@@ -1,0 +1,297 @@
+# SPDX-License-Identifier: MIT
+"""HoiEnv: the InterMimic tracking task, vectorised over N Newton worlds, entirely on one device.
+
+One env = one humanoid + one object tracking one clip of that object. Per control step:
+
+1. the simulator applies the actions (B.5 PD targets) and integrates one control step;
+2. Warp kernels compute contact features (forces, flags) and the interaction graph (IG) of the
+   simulated state and of the reference frame, and the IG reward energy / termination ratios;
+3. pure torch terms (``dreamwarp.tasks``) give the reward (D.3) with its breakdown, failures and
+   timeouts (D.4), kept apart;
+4. ended envs keep their final observation (``info["final_obs"]``) and are reset in place by a
+   mask (RSI from the PSI buffer, D.5/D.6) with no host synchronisation;
+5. the observation groups are built: ``teacher`` [N, 3198] (D.2), ``proprio`` [N, 1041], ``goal``
+   [N, 154], ``privileged`` [N, 170] (E.2, G.2) and ``image`` [N, 2, 32, 32] when the camera is on.
+
+One object type per env instance (all worlds of a MuJoCo-Warp model share their shapes); train one
+specialist per object, or per subject with one env per object, and consolidate (REFERENCE.md E.1).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from dreamwarp.assets.objects import get_object
+from dreamwarp.data.clip import ClipError, HoiClip
+from dreamwarp.data.motion_library import MotionLibrary
+from dreamwarp.kernels.contact_features import ContactFeatures
+from dreamwarp.kernels.depth_camera import DepthCamera, DepthCameraConfig
+from dreamwarp.kernels.interaction_graph import InteractionGraph, ObjectPoints
+from dreamwarp.sim.config import SimConfig
+from dreamwarp.sim.simulator import Simulator
+from dreamwarp.sim.state import ResetState
+from dreamwarp.tasks.reference_init import PhysicalStateBuffer, ReferenceInitConfig, pack_init_state, unpack_init_state
+from dreamwarp.tasks.rewards import RewardConfig, compute_reward
+from dreamwarp.tasks.state_types import BodyState
+from dreamwarp.tasks.student_observation import StudentObsConfig, goal_observation, privileged_observation, proprio_observation
+from dreamwarp.tasks.teacher_observation import TeacherObsConfig, teacher_observation
+from dreamwarp.tasks.terminations import HandContactCounter, TerminationConfig, compute_terminations, hand_contact_lost
+from dreamwarp.tasks.tracking_error import key_body_error, object_point_error, object_points_world
+
+log = logging.getLogger(__name__)
+
+SKELETONS = ("fitted", "generic")
+
+
+@dataclass
+class HoiEnvConfig:
+    """Everything the task needs; saved as JSON beside checkpoints."""
+
+    num_envs: int = 16
+    device: str = "cpu"
+    object_name: str | None = None  # None: the clips' only object
+    skeleton: str = "fitted"  # "fitted": the clips' subject skeleton (one subject), else the generic one
+    sim: SimConfig = field(default_factory=SimConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    terminations: TerminationConfig = field(default_factory=TerminationConfig)
+    teacher_obs: TeacherObsConfig = field(default_factory=TeacherObsConfig)
+    student_obs: StudentObsConfig = field(default_factory=StudentObsConfig)
+    init: ReferenceInitConfig = field(default_factory=ReferenceInitConfig)
+    camera: bool = False  # render depth + segmentation every step (the student's image group)
+    camera_cfg: DepthCameraConfig = field(default_factory=DepthCameraConfig)
+    groups: tuple[str, ...] = ("teacher", "proprio", "goal", "privileged")  # observation groups to build
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.skeleton not in SKELETONS:
+            raise ValueError(f"skeleton must be one of {SKELETONS}, got {self.skeleton!r}")
+        if self.num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
+
+
+class HoiEnv:
+    """Vectorised HOI tracking environment (see the module docstring).
+
+    ``reset() -> obs``; ``step(actions [N, 153]) -> (obs, reward [N], terminated [N], truncated [N],
+    info)`` with ``info["final_obs"]`` (groups of the pre-reset observation; rows of ended envs are
+    their terminal observations), ``info["reward_terms"]`` (name -> [N]) and
+    ``info["termination_reasons"]`` (name -> [N] bool).
+    """
+
+    num_actions = 153
+
+    def __init__(self, cfg: HoiEnvConfig, clips: Sequence[HoiClip], *, assets_dir: str | Path | None = None) -> None:
+        self.cfg = cfg
+        objects = sorted({c.object_name for c in clips})
+        name = cfg.object_name or (objects[0] if len(objects) == 1 else None)
+        if name is None:
+            raise ClipError(f"HoiEnv simulates one object type; the clips hold {objects}: pass object_name")
+        clips = [c for c in clips if c.object_name == name]
+        if not clips:
+            raise ClipError(f"no clip of object {name!r} (clips hold {objects})")
+        self.object_name = name
+        self.device = torch.device(cfg.device)
+        n = self.num_envs = cfg.num_envs
+        self.motion = MotionLibrary(clips, self.device, assets_dir=assets_dir)
+        self.asset = get_object(name, assets_dir)
+        offsets = None
+        if cfg.skeleton == "fitted":
+            if len(self.motion.subject_names) == 1:
+                offsets = self.motion.subject_offsets[0].cpu()
+            else:
+                log.warning("clips of several subjects %s share one simulator: using the generic skeleton", self.motion.subject_names)
+        sim_cfg = SimConfig(**{**cfg.sim.to_dict(), "device": cfg.device, "num_worlds": n, "contact_forces": True})
+        self.sim = Simulator(sim_cfg, self.asset, offsets)
+        L = self.sim.layout
+        world = torch.arange(n)[:, None] * L.bodies
+        hum_bodies = world + L.humanoid.body_start + torch.arange(52)[None, :]
+        obj_body = world[:, 0] + L.object_body
+        self.contacts = ContactFeatures(self.sim.model, hum_bodies, obj_body)
+        points = ObjectPoints.from_list([self.motion.object_points[0].cpu()], self.device)
+        self.ig_sim = InteractionGraph(n, points, device=str(self.device))
+        self.ig_ref = InteractionGraph(n, points, device=str(self.device))
+        self.camera = DepthCamera(self.sim.model, hum_bodies, obj_body, cfg.camera_cfg, seed=cfg.seed) if cfg.camera else None
+        self.object_points = self.motion.object_points[0]  # [P, 3]
+
+        mocap = self._mocap_init_states()
+        self.psi = PhysicalStateBuffer(self.motion.lengths, mocap, n, cfg.init)
+        self.hand_counter = HandContactCounter(n, self.device)
+        self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
+        z = lambda dt=torch.long: torch.zeros(n, dtype=dt, device=self.device)  # noqa: E731
+        self.clip, self.progress, self.start = z(), z(), z()
+        self.episode_return, self.episode_length = z(torch.float32), z()
+        self.prev: BodyState | None = None
+        self._obs: dict[str, torch.Tensor] | None = None
+
+    # ------------------------------------------------------------------ state bundles
+    def _mocap_init_states(self) -> torch.Tensor:
+        """[M, T, 332] init states from the clips (RSI slot 0)."""
+        d = self.motion.data
+        m, t = d["root_pos"].shape[:2]
+        parts = [d["root_pos"], d["root_quat"], d["root_lin_vel"], d["root_ang_vel"], d["joint_q"], d["joint_qd"],
+                 d["obj_pos"], d["obj_quat"], d["obj_lin_vel"], d["obj_ang_vel"]]
+        return torch.cat([p.reshape(m, t, -1) for p in parts], dim=-1).contiguous()
+
+    def sim_state(self) -> BodyState:
+        """The simulated state [N] with contact flags, object contact and IG (views + kernel outputs)."""
+        s = self.sim.state
+        ig_world, _ = self.ig_sim.nearest(s.body_pos, s.root_quat, s.obj_pos, s.obj_quat)
+        return BodyState(
+            root_pos=s.root_pos, root_quat=s.root_quat, body_pos=s.body_pos, body_quat=s.body_quat,
+            body_lin_vel=s.body_lin_vel, body_ang_vel=s.body_ang_vel, joint_q=s.joint_q, joint_qd=s.joint_qd,
+            obj_pos=s.obj_pos, obj_quat=s.obj_quat, obj_lin_vel=s.obj_lin_vel, obj_ang_vel=s.obj_ang_vel,
+            contact=self.contacts.body_contact_any, obj_contact=self.contacts.object_contact[:, 0], ig=ig_world,
+        )
+
+    def reference(self, offsets: Sequence[int]) -> BodyState:
+        """Reference frames progress + offset for every env, batch [N, K], with their IG."""
+        r = self.motion.reference(self.clip, self.progress, offsets)
+        igs = []
+        for k in range(len(offsets)):
+            ig, _ = self.ig_ref.nearest(r.body_pos[:, k], r.root_quat[:, k], r.obj_pos[:, k], r.obj_quat[:, k])
+            igs.append(ig.clone())
+        return BodyState.from_object(r, ig=torch.stack(igs, dim=1))
+
+    # ------------------------------------------------------------------ observations
+    def _observe(self, sim: BodyState) -> dict[str, torch.Tensor]:
+        groups = self.cfg.groups
+        obs: dict[str, torch.Tensor] = {}
+        if "teacher" in groups:
+            obs["teacher"] = teacher_observation(sim, self.reference(self.cfg.teacher_obs.offsets), self.cfg.teacher_obs)
+        if "proprio" in groups:
+            obs["proprio"] = proprio_observation(sim)
+        if "goal" in groups:
+            r = self.motion.reference(self.clip, self.progress, self.cfg.student_obs.goal_offsets)
+            ref = BodyState.from_object(r, ig=torch.zeros(r.body_pos.shape, device=self.device))
+            obs["goal"] = goal_observation(sim, ref, self.cfg.student_obs)
+        if "privileged" in groups:
+            obs["privileged"] = privileged_observation(sim)
+        if self.camera is not None:
+            obs["image"] = self.camera.render(self.sim.state_0.body_q)
+        return obs
+
+    # ------------------------------------------------------------------ resets
+    def _sample_resets(self, mask: torch.Tensor) -> None:
+        """RSI for the envs in ``mask`` [N] bool: new clip, start frame, PSI state; sim reset by mask."""
+        n = self.num_envs
+        m = self.motion.num_clips
+        clip = torch.randint(0, m, (n,), device=self.device, generator=self.generator)
+        frames, _, init = self.psi.sample(clip, self.generator)
+        u = unpack_init_state(init)
+        self.sim.reset_where(mask, ResetState(**u))
+        self.clip = torch.where(mask, clip, self.clip)
+        self.progress = torch.where(mask, frames, self.progress)
+        self.start = torch.where(mask, frames, self.start)
+        self.hand_counter.reset(mask)
+        self.episode_return = torch.where(mask, torch.zeros_like(self.episode_return), self.episode_return)
+        self.episode_length = torch.where(mask, torch.zeros_like(self.episode_length), self.episode_length)
+        if self.camera is not None:
+            self.camera.resample_jitter()  # redrawn for every world at each reset event (per-world draws)
+
+    def _refresh_features(self) -> None:
+        """Contact features of the last step (IG is computed inside :meth:`sim_state`)."""
+        self.contacts.update(self.sim.contacts, self.sim.contact_f)
+
+    def reset(self) -> dict[str, torch.Tensor]:
+        """Reset every env (RSI) and return the observation groups."""
+        self._sample_resets(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+        self.sim.step()  # one control step holding the reset pose, so contacts and forces are current
+        self._refresh_features()
+        sim = self.sim_state()
+        self.prev = sim.clone()
+        self._obs = self._observe(sim)
+        return self._obs
+
+    def set_clips(self, clip_ids: torch.Tensor, start_frames: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """Put every env on a chosen clip (evaluation, stateInit Start): clip_ids [N], frames [N] (default 0)."""
+        frames = torch.zeros_like(clip_ids) if start_frames is None else start_frames
+        init = self.psi.states[clip_ids, 0, frames]  # slot 0 = the MoCap state
+        mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+        self.sim.reset_where(mask, ResetState(**unpack_init_state(init)))
+        self.clip, self.progress, self.start = clip_ids.clone(), frames.clone(), frames.clone()
+        self.hand_counter.reset(mask)
+        self.episode_return.zero_()
+        self.episode_length.zero_()
+        self.sim.step()
+        self._refresh_features()
+        sim = self.sim_state()
+        self.prev = sim.clone()
+        self._obs = self._observe(sim)
+        return self._obs
+
+    # ------------------------------------------------------------------ step
+    def step(self, actions: torch.Tensor, *, auto_reset: bool = True) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
+        if self._obs is None:
+            raise RuntimeError("call reset() before step()")
+        self.sim.step(actions.clamp(-1.0, 1.0))
+        self.progress = self.progress + 1
+        self._refresh_features()
+        sim = self.sim_state()
+        ref = self.reference((0,))
+        ref0 = ref.at(0)
+        s = self.sim.state
+        energy, ratio_ref, ratio_sim = self.ig_sim.reward_terms(s.body_pos, s.obj_pos, s.obj_quat, ref0.body_pos, ref0.obj_pos, ref0.obj_quat)
+        reward, terms = compute_reward(sim, ref0, self.prev, energy, self.contacts.body_force_any, self.progress - self.start, self.cfg.reward)
+        lost = hand_contact_lost(sim.contact, ref0.contact, self.cfg.terminations.left_hand_ids, self.cfg.terminations.right_hand_ids,
+                                 self.cfg.terminations.contact_threshold)
+        self.hand_counter.update(lost)
+        kb_err = key_body_error(sim.body_pos, ref0.body_pos)
+        obj_err = object_point_error(object_points_world(sim.obj_pos, sim.obj_quat, self.object_points),
+                                     object_points_world(ref0.obj_pos, ref0.obj_quat, self.object_points))
+        obs = self._observe(sim)
+        first = next(iter(obs.values()))
+        term = compute_terminations(
+            root_height=sim.root_pos[:, 2], progress=self.progress, start=self.start, clip_length=self.motion.lengths[self.clip],
+            key_body_error=kb_err, object_error=obj_err, ig_ratio_ref=ratio_ref, ig_ratio_sim=ratio_sim,
+            hand_contact_exceeded=self.hand_counter.exceeded(self.cfg.terminations.hand_contact_max_steps),
+            obs=first if first.dim() == 2 else None, cfg=self.cfg.terminations,
+        )
+        reward = torch.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0)
+        self.psi.record(pack_init_state(sim), self.progress, self.start)
+        self.episode_return = self.episode_return + reward
+        self.episode_length = self.episode_length + 1
+        done = term.done
+        info: dict[str, Any] = {
+            "reward_terms": terms,
+            "termination_reasons": term.reasons,
+            "key_body_error": kb_err,
+            "object_error": obj_err,
+            "progress": self.progress.clone(),
+            "clip": self.clip.clone(),
+            "episode_return": self.episode_return.clone(),
+            "episode_length": self.episode_length.clone(),
+            "final_obs": obs,
+        }
+        self.prev = sim.clone()
+        if auto_reset:
+            self.psi.update(done, self.clip, self.start, self.progress)
+            self._sample_resets(done)
+            # contact flags of reset worlds come from the last physics step until the next one
+            # (as in InterMimic, whose contact buffer is refreshed by the simulation step)
+            sim = self.sim_state()
+            fresh = self._observe(sim)
+            obs = {k: torch.where(done.view((-1,) + (1,) * (v.dim() - 1)), fresh[k], v) for k, v in obs.items()}
+            self.prev = BodyState(**{k: torch.where(done.view((-1,) + (1,) * (getattr(sim, k).dim() - 1)), getattr(sim, k), getattr(self.prev, k))
+                                     for k in self.prev.__dataclass_fields__})
+        self._obs = obs
+        return obs, reward, term.terminated, term.truncated, info
+
+    # ------------------------------------------------------------------ bookkeeping
+    def state_dict(self) -> dict[str, Any]:
+        return {"psi": self.psi.state_dict(), "generator": self.generator.get_state()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.psi.load_state_dict(state["psi"])
+        self.generator.set_state(state["generator"])
+
+    def observation_dims(self) -> dict[str, tuple[int, ...]]:
+        """Shapes (without N) of each observation group."""
+        if self._obs is None:
+            raise RuntimeError("call reset() first")
+        return {k: tuple(v.shape[1:]) for k, v in self._obs.items()}

@@ -4,6 +4,7 @@ no host synchronisation)."""
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import torch
@@ -22,8 +23,9 @@ def warp_device_of(device: str | torch.device) -> wp.context.Device:
 def as_wp(x: Any, dtype: Any, shape: tuple[int, ...], name: str, device: str) -> wp.array:
     """View ``x`` as a Warp array of ``dtype`` with outer ``shape`` (e.g. vec3 [N, B] from [N, B, 3]).
 
-    ``x`` is a torch tensor (float32/int32, contiguous, on ``device``) or a Warp array of that dtype
-    and shape. Raises ValueError/TypeError naming the argument otherwise.
+    ``x`` is a torch tensor (float32/int32 on ``device``; strided views such as
+    ``body_q[:, :52, :3]`` are fine as long as each vector's components are adjacent) or a Warp
+    array of that dtype and shape. Raises ValueError/TypeError naming the argument otherwise.
     """
     if isinstance(x, wp.array):
         if x.dtype != dtype or tuple(x.shape) != tuple(shape):
@@ -42,6 +44,23 @@ def as_wp(x: Any, dtype: Any, shape: tuple[int, ...], name: str, device: str) ->
     if x.device != torch.device(device) and not (x.device.type == "cuda" and torch.device(device).type == "cuda"
                                                     and torch.device(device).index in (None, x.device.index)):
         raise ValueError(f"{name}: on {x.device}, expected {device}")
-    if not x.is_contiguous():
-        raise ValueError(f"{name}: must be contiguous (got strides {x.stride()})")
+    if width > 1 and x.stride(-1) != 1:
+        raise ValueError(f"{name}: the {width} components of each element must be adjacent (strides {x.stride()})")
     return wp.from_torch(x, dtype=dtype)
+
+
+_STREAMS: dict[int, wp.Stream] = {}
+
+
+def torch_stream(device: str | wp.context.Device):
+    """Context in which Warp launches go to torch's current CUDA stream of ``device`` (on the CPU:
+    nothing), so kernels are ordered after the torch work that wrote their inputs and before the
+    torch work that reads their outputs, without host synchronisation."""
+    wdev = wp.get_device(str(device))
+    if not wdev.is_cuda:
+        return contextlib.nullcontext()
+    ts = torch.cuda.current_stream(torch.device(f"cuda:{wdev.ordinal}"))
+    s = _STREAMS.get(ts.cuda_stream)
+    if s is None:
+        s = _STREAMS[ts.cuda_stream] = wp.stream_from_torch(ts)
+    return wp.ScopedStream(s)

@@ -23,7 +23,8 @@ follows exactly from the definition, so one pass suffices. ``pair_vectors`` give
 for debugging at small N only (it refuses above ``max_debug_bytes``).
 
 All outputs are preallocated Warp arrays exposed as torch views (zero copy); inputs are torch
-tensors (float32, contiguous, on the graph's device) or Warp arrays. No host synchronisation.
+tensors (float32 on the graph's device; strided views such as the simulator's ``body_pos`` are
+fine) or Warp arrays. Launches go to torch's current CUDA stream; no host synchronisation.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import warp as wp
 
 from dreamwarp.assets.smplx import KEY_BODY_IDS
 
-from ._warp_io import as_wp, warp_device_of
+from ._warp_io import as_wp, torch_stream, warp_device_of
 
 
 @dataclass(frozen=True)
@@ -305,21 +306,22 @@ class InteractionGraph:
         body_pos [N, B, 3], root_quat [N, 4] (xyzw), obj_pos [N, 3], obj_quat [N, 4] (xyzw).
         """
         n, b = self.num_worlds, self.num_bodies
-        wp.launch(
-            _nearest_point_kernel,
-            dim=(n, b),
-            inputs=[
-                as_wp(body_pos, wp.vec3, (n, b), "body_pos", self.device),
-                as_wp(root_quat, wp.quat, (n,), "root_quat", self.device),
-                as_wp(obj_pos, wp.vec3, (n,), "obj_pos", self.device),
-                as_wp(obj_quat, wp.quat, (n,), "obj_quat", self.device),
-                self._obj_type,
-                self._points_wp,
-                self._counts_wp,
-            ],
-            outputs=[self._ig_world, self._ig_heading, self._nearest_index],
-            device=self._wdev,
-        )
+        with torch_stream(self._wdev):
+            wp.launch(
+                _nearest_point_kernel,
+                dim=(n, b),
+                inputs=[
+                    as_wp(body_pos, wp.vec3, (n, b), "body_pos", self.device),
+                    as_wp(root_quat, wp.quat, (n,), "root_quat", self.device),
+                    as_wp(obj_pos, wp.vec3, (n,), "obj_pos", self.device),
+                    as_wp(obj_quat, wp.quat, (n,), "obj_quat", self.device),
+                    self._obj_type,
+                    self._points_wp,
+                    self._counts_wp,
+                ],
+                outputs=[self._ig_world, self._ig_heading, self._nearest_index],
+                device=self._wdev,
+            )
         return self.ig_world, self.ig_heading
 
     def reward_terms(
@@ -339,27 +341,28 @@ class InteractionGraph:
         """
         n, b = self.num_worlds, self.num_bodies
         dev = self.device
-        wp.launch_tiled(
-            _reward_terms_kernel,
-            dim=[n],
-            inputs=[
-                as_wp(body_pos, wp.vec3, (n, b), "body_pos", dev),
-                as_wp(obj_pos, wp.vec3, (n,), "obj_pos", dev),
-                as_wp(obj_quat, wp.quat, (n,), "obj_quat", dev),
-                as_wp(ref_body_pos, wp.vec3, (n, b), "ref_body_pos", dev),
-                as_wp(ref_obj_pos, wp.vec3, (n,), "ref_obj_pos", dev),
-                as_wp(ref_obj_quat, wp.quat, (n,), "ref_obj_quat", dev),
-                self._obj_type,
-                self._points_wp,
-                self._counts_wp,
-                self._key_ids_wp,
-                float(self.cfg.weight_clamp),
-                float(self.cfg.ratio_clamp) ** 2,
-            ],
-            outputs=[self._energy, self._ratio_ref, self._ratio_sim],
-            block_dim=self.cfg.block_dim,
-            device=self._wdev,
-        )
+        with torch_stream(self._wdev):
+            wp.launch_tiled(
+                _reward_terms_kernel,
+                dim=[n],
+                inputs=[
+                    as_wp(body_pos, wp.vec3, (n, b), "body_pos", dev),
+                    as_wp(obj_pos, wp.vec3, (n,), "obj_pos", dev),
+                    as_wp(obj_quat, wp.quat, (n,), "obj_quat", dev),
+                    as_wp(ref_body_pos, wp.vec3, (n, b), "ref_body_pos", dev),
+                    as_wp(ref_obj_pos, wp.vec3, (n,), "ref_obj_pos", dev),
+                    as_wp(ref_obj_quat, wp.quat, (n,), "ref_obj_quat", dev),
+                    self._obj_type,
+                    self._points_wp,
+                    self._counts_wp,
+                    self._key_ids_wp,
+                    float(self.cfg.weight_clamp),
+                    float(self.cfg.ratio_clamp) ** 2,
+                ],
+                outputs=[self._energy, self._ratio_ref, self._ratio_sim],
+                block_dim=self.cfg.block_dim,
+                device=self._wdev,
+            )
         return self.energy, self.ratio_ref, self.ratio_sim
 
     def pair_vectors(self, body_pos: torch.Tensor, obj_pos: torch.Tensor, obj_quat: torch.Tensor) -> torch.Tensor:
@@ -375,20 +378,21 @@ class InteractionGraph:
                 f"pair_vectors would allocate {nbytes / 2**20:.0f} MiB for N={n}, K={k}, P={p} "
                 f"(limit cfg.max_debug_bytes = {self.cfg.max_debug_bytes / 2**20:.0f} MiB); use reward_terms()"
             )
-        out = wp.zeros((n, k, p), dtype=wp.vec3, device=self._wdev)
-        wp.launch(
-            _pair_vectors_kernel,
-            dim=(n, k, p),
-            inputs=[
-                as_wp(body_pos, wp.vec3, (n, b), "body_pos", self.device),
-                as_wp(obj_pos, wp.vec3, (n,), "obj_pos", self.device),
-                as_wp(obj_quat, wp.quat, (n,), "obj_quat", self.device),
-                self._obj_type,
-                self._points_wp,
-                self._counts_wp,
-                self._key_ids_wp,
-            ],
-            outputs=[out],
-            device=self._wdev,
-        )
+        with torch_stream(self._wdev):
+            out = wp.zeros((n, k, p), dtype=wp.vec3, device=self._wdev)
+            wp.launch(
+                _pair_vectors_kernel,
+                dim=(n, k, p),
+                inputs=[
+                    as_wp(body_pos, wp.vec3, (n, b), "body_pos", self.device),
+                    as_wp(obj_pos, wp.vec3, (n,), "obj_pos", self.device),
+                    as_wp(obj_quat, wp.quat, (n,), "obj_quat", self.device),
+                    self._obj_type,
+                    self._points_wp,
+                    self._counts_wp,
+                    self._key_ids_wp,
+                ],
+                outputs=[out],
+                device=self._wdev,
+            )
         return wp.to_torch(out)

@@ -35,8 +35,9 @@ def straight_through(onehot: torch.Tensor, probs: torch.Tensor) -> torch.Tensor:
 
 def sample_onehot(probs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
     """A straight-through one-hot sample of each categorical in ``probs`` [..., S, C] (Gumbel-max, exact)."""
-    u = torch.rand(probs.shape, device=probs.device, dtype=probs.dtype, generator=generator)
-    gumbel = -torch.log(-torch.log(u.clamp_min(1e-20)).clamp_min(1e-20))
+    u = torch.rand_like(probs) if generator is None else torch.rand(probs.shape, dtype=probs.dtype, device=probs.device,
+                                                                  generator=generator)
+    gumbel = -torch.log((-torch.log(u.clamp_min(1e-20))).clamp_min(1e-20))
     idx = torch.argmax(torch.log(probs.detach()) + gumbel, dim=-1)
     return straight_through(F.one_hot(idx, probs.shape[-1]).to(probs.dtype), probs)
 

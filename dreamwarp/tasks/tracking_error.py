@@ -1,0 +1,37 @@
+# SPDX-License-Identifier: MIT
+"""Tracking errors shared by terminations (REFERENCE.md D.4) and evaluation metrics (F).
+
+All distances are in meters. Key-body error is the mean Euclidean distance over the 21 key bodies
+(Pelvis excluded); object error is the mean distance over the object's surface points placed at
+the simulated and the reference pose (so it couples position and rotation).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+from dreamwarp.assets.smplx import KEY_BODY_IDS
+from dreamwarp.rotations import quat_apply
+
+
+def object_points_world(obj_pos: torch.Tensor, obj_quat: torch.Tensor, local_points: torch.Tensor) -> torch.Tensor:
+    """Object-frame points placed at a pose: [N, 3], [N, 4], [N, P, 3] or [P, 3] -> [N, P, 3]."""
+    if local_points.dim() == 2:
+        local_points = local_points.expand(obj_pos.shape[0], -1, -1)
+    q = obj_quat[:, None, :].expand(local_points.shape[:-1] + (4,))
+    return obj_pos[:, None, :] + quat_apply(q, local_points)
+
+
+def key_body_error(
+    sim_body_pos: torch.Tensor, ref_body_pos: torch.Tensor, key_body_ids: Sequence[int] = KEY_BODY_IDS
+) -> torch.Tensor:
+    """Mean key-body position error: [N, 52, 3], [N, 52, 3] -> [N] (m)."""
+    ids = list(key_body_ids)
+    return (sim_body_pos[:, ids] - ref_body_pos[:, ids]).norm(dim=-1).mean(dim=-1)
+
+
+def object_point_error(sim_points: torch.Tensor, ref_points: torch.Tensor) -> torch.Tensor:
+    """Mean object surface-point error: [N, P, 3], [N, P, 3] -> [N] (m)."""
+    return (sim_points - ref_points).norm(dim=-1).mean(dim=-1)

@@ -1,0 +1,47 @@
+# SPDX-License-Identifier: MIT
+"""``dreamwarp eval CHECKPOINT``: Succ / Time / E_r / E_o per clip, per object and overall (REFERENCE.md F)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="evaluate a teacher checkpoint: success, time, E_r, E_o (paper layout)")
+    p.add_argument("checkpoint", help="model_<iteration>.pt of a train-teacher run (config.json beside it)")
+    p.add_argument("--data", default=None, help="clips to evaluate on (default: the run's data)")
+    p.add_argument("--assets", default=None)
+    p.add_argument("--object", dest="object_name", default=None)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--mass-scale", type=float, default=1.0, help="object mass x K (stress test: 2, 5)")
+    p.add_argument("--repeats", type=int, default=1, help="runs per clip; the best is kept")
+    p.add_argument("--out", default=None, help="folder for per-clip CSV and summary JSON (default: beside the checkpoint)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dreamwarp.data.clip import ClipError
+    from dreamwarp.eval.evaluate import evaluate_checkpoint
+    from dreamwarp.eval.tables import format_table, write_clip_csv, write_json
+
+    try:
+        rep = evaluate_checkpoint(args.checkpoint, data=args.data, assets=args.assets, device=args.device,
+                                  mass_scale=args.mass_scale, repeats=args.repeats, object_name=args.object_name)
+    except (ClipError, FileNotFoundError, KeyError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path(args.checkpoint).parent / f"eval_{Path(args.checkpoint).stem}_mass{args.mass_scale:g}"
+    out.mkdir(parents=True, exist_ok=True)
+    write_clip_csv(rep.results, out / "clips.csv")
+    meta = {"checkpoint": str(args.checkpoint), "mass_scale": args.mass_scale, "repeats": args.repeats, "env_steps": rep.env_steps}
+    summary = write_json(rep.rows, rep.results, out / "summary.json", meta)
+    if args.json:
+        print(summary.read_text())
+    else:
+        print(format_table(rep.rows, title=f"{args.checkpoint} (object mass x{args.mass_scale:g})"))
+        print(f"per-clip results: {out / 'clips.csv'}")
+    return 0

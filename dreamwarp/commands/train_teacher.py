@@ -1,0 +1,46 @@
+# SPDX-License-Identifier: MIT
+"""``dreamwarp train-teacher``: PPO teacher on HoiEnv (REFERENCE.md D), resumable."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from dreamwarp.learn.teacher_presets import PRESETS
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train-teacher", help="train a privileged PPO teacher on HOI clips")
+    p.add_argument("--data", default=None, help="clip file or folder (default: the embedded clips)")
+    p.add_argument("--assets", default=None, help="object assets folder (objects/<name>/...)")
+    p.add_argument("--object", dest="object_name", default=None, help="object to train on (one per teacher: a specialist)")
+    p.add_argument("--subject", dest="subjects", action="append", default=None, help="restrict to subject(s), e.g. sub2")
+    p.add_argument("--preset", default="tiny", choices=sorted(PRESETS))
+    p.add_argument("--out", required=True, help="run folder: checkpoints, config.json, TensorBoard events")
+    p.add_argument("--device", default="cpu", help="cpu, cuda:0, ...")
+    p.add_argument("--num-envs", type=int, default=None)
+    p.add_argument("--iterations", type=int, default=None, help="total PPO iterations")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--solver", default=None, help="mujoco_warp (default), steel, ...")
+    p.add_argument("--mass-scale", dest="object_mass_scale", type=float, default=None, help="object mass x K")
+    p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dreamwarp.data.clip import ClipError
+    from dreamwarp.learn.teacher import TeacherRunConfig, train_teacher
+
+    cfg = TeacherRunConfig.from_preset(
+        args.preset, data=args.data, assets=args.assets, object_name=args.object_name, subjects=args.subjects,
+        device=args.device, num_envs=args.num_envs, iterations=args.iterations, seed=args.seed, solver=args.solver,
+        object_mass_scale=args.object_mass_scale,
+    )
+    try:
+        runner = train_teacher(cfg, args.out, resume=args.resume)
+    except (ClipError, FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    last = runner.history[-1] if runner.history else {}
+    print(f"trained to iteration {runner.iteration}; last: " + ", ".join(f"{k}={v:.4g}" for k, v in sorted(last.items()) if isinstance(v, float)))
+    return 0

@@ -1,0 +1,164 @@
+# SPDX-License-Identifier: MIT
+"""Building, training and loading a privileged teacher (PPO on HoiEnv's ``teacher`` group).
+
+A run folder holds ``config.json`` (the resolved :class:`TeacherRunConfig`), ``model_<it>.pt``
+checkpoints (atomic) and TensorBoard events. ``train_teacher(cfg)`` resumes from the newest
+checkpoint of the folder when ``resume`` is set; ``load_teacher(path)`` rebuilds the policy of a
+checkpoint for evaluation or distillation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from dreamwarp.data.clip import ClipError, HoiClip
+from dreamwarp.data.dataset import load_clips
+from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
+from dreamwarp.learn.checkpoint import latest_checkpoint, load_checkpoint
+from dreamwarp.learn.ppo import PPO, PPOConfig
+from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
+from dreamwarp.learn.teacher_presets import get_preset
+from dreamwarp.sim.config import SimConfig
+from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.tasks.reference_init import ReferenceInitConfig
+from dreamwarp.tasks.teacher_observation import teacher_obs_dim
+from dreamwarp.tasks.terminations import TerminationConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TeacherRunConfig:
+    """Everything a teacher run needs; written as config.json beside the checkpoints."""
+
+    preset: str = "tiny"
+    data: str | None = None  # clip file/folder; None = the embedded default clips
+    assets: str | None = None
+    object_name: str | None = None
+    subjects: list[str] | None = None
+    device: str = "cpu"
+    num_envs: int = 8
+    iterations: int = 40
+    save_interval: int = 20
+    seed: int = 0
+    solver: str = "mujoco_warp"
+    object_mass_scale: float = 1.0
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    network: ActorCriticConfig = field(default_factory=ActorCriticConfig)
+    init: ReferenceInitConfig = field(default_factory=ReferenceInitConfig)
+
+    @classmethod
+    def from_preset(cls, preset: str, **overrides: Any) -> TeacherRunConfig:
+        p = get_preset(preset)
+        base = cls(preset=preset, num_envs=p.num_envs, iterations=p.iterations, save_interval=p.save_interval, ppo=p.ppo, network=p.network)
+        return dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TeacherRunConfig:
+        d = dict(d)
+        d["ppo"] = PPOConfig(**d.get("ppo", {}))
+        net = dict(d.get("network", {}))
+        for k in ("actor_hidden", "critic_hidden"):
+            if k in net:
+                net[k] = tuple(net[k])
+        d["network"] = ActorCriticConfig(**net)
+        d["init"] = ReferenceInitConfig(**d.get("init", {}))
+        return cls(**d)
+
+    def env_config(self, *, num_envs: int | None = None, init: ReferenceInitConfig | None = None,
+                   terminations: TerminationConfig | None = None) -> HoiEnvConfig:
+        sim = SimConfig(solver=self.solver, object_mass_scale=self.object_mass_scale)
+        return HoiEnvConfig(
+            num_envs=num_envs or self.num_envs, device=self.device, object_name=self.object_name, sim=sim,
+            init=init or self.init, terminations=terminations or TerminationConfig(), seed=self.seed, groups=("teacher",),
+        )
+
+
+def select_clips(cfg: TeacherRunConfig) -> list[HoiClip]:
+    """The run's clips: its data, subjects and object (the env's object defaults to the only one)."""
+    clips = load_clips(cfg.data).clips
+    if cfg.subjects:
+        clips = [c for c in clips if c.subject in cfg.subjects]
+    objects = sorted({c.object_name for c in clips})
+    name = cfg.object_name or (objects[0] if len(objects) == 1 else None)
+    if name is None:
+        raise ClipError(f"the data holds several objects {objects}: choose one with --object (one teacher per object)")
+    chosen = [c for c in clips if c.object_name == name]
+    if not chosen:
+        raise ClipError(f"no clip of object {name!r} in {cfg.data or 'the embedded clips'} (objects: {objects})")
+    return chosen
+
+
+def make_env(cfg: TeacherRunConfig, *, num_envs: int | None = None, init: ReferenceInitConfig | None = None,
+             terminations: TerminationConfig | None = None, clips: list[HoiClip] | None = None) -> HoiEnv:
+    clips = select_clips(cfg) if clips is None else clips
+    return HoiEnv(cfg.env_config(num_envs=num_envs, init=init, terminations=terminations), clips, assets_dir=cfg.assets)
+
+
+def make_policy(cfg: TeacherRunConfig) -> ActorCritic:
+    return ActorCritic(teacher_obs_dim(), HoiEnv.num_actions, cfg.network)
+
+
+def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = False) -> OnPolicyRunner:
+    """Train (or continue) a teacher in ``out``; returns the runner (its ``history`` holds the stats)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = latest_checkpoint(out) if resume else None
+    if resume:
+        saved = out / "config.json"
+        if saved.is_file():
+            cfg = TeacherRunConfig.from_dict(json.loads(saved.read_text()))
+            log.info("resuming with the saved config of %s", out)
+    seed_everything(cfg.seed)
+    env = make_env(cfg)
+    policy = make_policy(cfg)
+    alg = PPO(policy, dataclasses.replace(cfg.ppo, actor_group="teacher"), env.num_envs, env.device)
+    runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval, seed=cfg.seed,
+                                                   progress_bar=os.environ.get("CI") is None), log_dir=out, run_config=cfg)
+    if ckpt is not None:
+        runner.load(ckpt)
+        log.info("resumed from %s at iteration %d", ckpt, runner.iteration)
+    runner.learn(cfg.iterations)
+    return runner
+
+
+def load_teacher(path: str | Path, device: str = "cpu") -> tuple[ActorCritic, TeacherRunConfig]:
+    """Policy and run config of a checkpoint file (its config.json is read from the same folder)."""
+    path = Path(path)
+    cfg_file = path.parent / "config.json"
+    if not cfg_file.is_file():
+        raise FileNotFoundError(f"{cfg_file}: a teacher checkpoint needs the run's config.json beside it")
+    cfg = TeacherRunConfig.from_dict(json.loads(cfg_file.read_text()))
+    cfg = dataclasses.replace(cfg, device=device)
+    policy = make_policy(cfg).to(device)
+    state = load_checkpoint(path, map_location=device)
+    policy.load_state_dict(state["algorithm"]["policy"])
+    policy.eval()
+    return policy, cfg
+
+
+@torch.no_grad()
+def rollout_returns(env: HoiEnv, policy: ActorCritic | None, steps: int) -> dict[str, float]:
+    """Mean per-step reward and mean episode length of ``policy`` (deterministic mean; None = zero
+    actions) over ``steps`` control steps from a reset (episodes still running count their length)."""
+    obs = env.reset()
+    total = torch.zeros((), device=env.device)
+    lengths, count = torch.zeros((), device=env.device), torch.zeros((), device=env.device)
+    for _ in range(steps):
+        act = torch.zeros(env.num_envs, env.num_actions, device=env.device) if policy is None else policy.act(obs["teacher"], deterministic=True).mu
+        obs, r, term, trunc, info = env.step(act)
+        total += r.mean()
+        done = term | trunc
+        lengths += (info["episode_length"] * done).sum()
+        count += done.sum()
+    running = env.episode_length.float()
+    mean_len = (lengths + running.sum()) / (count + env.num_envs)
+    return {"reward_per_step": float(total / steps), "episode_length": float(mean_len)}

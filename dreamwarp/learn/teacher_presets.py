@@ -1,0 +1,48 @@
+# SPDX-License-Identifier: MIT
+"""Named teacher training presets: environment size, PPO and network settings.
+
+``gpu`` is the InterMimic teacher (REFERENCE.md D.1, D.7: 4096 envs, horizon 32, minibatch 16384,
+6 mini-epochs, lr 2e-5, [1024, 1024, 512] MLPs, fixed log-std -2.9). ``gpu-1k`` is the same recipe
+at 1024 envs (DreamMimic's env count, E.2). ``tiny`` runs on a laptop CPU in minutes on the embedded
+default data: 8 envs, small networks and a larger learning rate (1e-4) so that learning is visible
+within a few thousand environment steps; its numbers are not comparable with the paper's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from dreamwarp.learn.actor_critic import ActorCriticConfig
+from dreamwarp.learn.ppo import PPOConfig
+
+
+@dataclass(frozen=True)
+class TeacherPreset:
+    """One preset; every field can be overridden from the command line."""
+
+    num_envs: int
+    iterations: int
+    save_interval: int
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    network: ActorCriticConfig = field(default_factory=ActorCriticConfig)
+
+
+PRESETS: dict[str, TeacherPreset] = {
+    "tiny": TeacherPreset(
+        num_envs=8,
+        iterations=40,
+        save_interval=20,
+        ppo=PPOConfig(horizon=16, minibatch_size=64, mini_epochs=4, learning_rate=1e-4),
+        network=ActorCriticConfig(actor_hidden=(128, 128), critic_hidden=(128, 128)),
+    ),
+    "gpu-1k": TeacherPreset(num_envs=1024, iterations=20_000, save_interval=500, ppo=PPOConfig(minibatch_size=8192)),
+    "gpu": TeacherPreset(num_envs=4096, iterations=100_000, save_interval=500),  # D.7: max_epochs 100,000
+}
+
+
+def get_preset(name: str, **overrides: object) -> TeacherPreset:
+    """A preset by name with top-level fields replaced (``num_envs=..., iterations=...``)."""
+    if name not in PRESETS:
+        raise KeyError(f"unknown teacher preset {name!r}; choose one of {', '.join(PRESETS)}")
+    p = PRESETS[name]
+    return replace(p, **{k: v for k, v in overrides.items() if v is not None})

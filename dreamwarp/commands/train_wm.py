@@ -111,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
     if reader.steps < cfg.replay.length:
         log.error("%s: %d steps per env < sequence length %d", reader.dir, reader.steps, cfg.replay.length)
         return 2
+    run_info = {"seed": args.seed, "holdout_envs": holdout}  # what decides the batches: must match on resume
     torch.manual_seed(args.seed)
     data = reader.load("cpu", slice(0, N - holdout))
     replay = SequenceReplay.from_sequences(data, fields_for(cfg), device, cfg.replay.image_dtype, seed=args.seed)
@@ -120,6 +121,9 @@ def run(args: argparse.Namespace) -> int:
     step = 0
     if args.resume:
         ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        if ckpt["run"] != run_info:
+            log.error("--resume needs the run's --seed and --holdout-envs: saved %s, given %s", ckpt["run"], run_info)
+            return 2
         trainer.load_state_dict(ckpt["trainer"])
         replay.generator.set_state(ckpt["replay_generator"])
         set_rng_state(ckpt["rng"], device)
@@ -128,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
 
     def save() -> None:
         atomic_torch_save({"trainer": trainer.state_dict(), "step": step, "replay_generator": replay.generator.get_state(),
-                           "rng": rng_state(device), "config": cfg.to_dict()}, ckpt_path)
+                           "rng": rng_state(device), "config": cfg.to_dict(), "run": run_info}, ckpt_path)
 
     B, L = cfg.replay.batch, cfg.replay.length
     log.info("train-wm: preset %s, %d params, %d train envs x %d steps, batch %d x %d, device %s", cfg.preset,

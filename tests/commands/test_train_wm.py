@@ -56,6 +56,7 @@ def test_refusals(tmp_path, caplog):
     assert main(["train-wm", "--rollouts", str(roll), "--out", out, "--preset", "tiny", "--steps", "1"]) == 0
     assert main(["train-wm", "--rollouts", str(roll), "--out", out, "--preset", "tiny", "--steps", "2"]) == 2  # exists
     assert main(["train-wm", "--rollouts", str(roll), "--out", out, "--preset", "default", "--resume"]) == 2
+    assert main(["train-wm", "--rollouts", str(roll), "--out", out, "--resume", "--seed", "1", "--steps", "2"]) == 2
     other = write_synthetic_rollouts(tmp_path / "other", steps=10, num_envs=2, prop_dim=13, action_dim=4,
                                      image_shape=(2, 16, 16), ig_dim=6)
     with caplog.at_level("ERROR"):

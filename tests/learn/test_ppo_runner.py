@@ -54,7 +54,7 @@ def test_resume_is_bitwise_identical(tmp_path):
     first = _runner(tmp_path / "a", num_envs=16, save_interval=3)
     first.learn(3)
     resumed = _runner(num_envs=16)
-    resumed.load(tmp_path / "a" / "model_000003.pt")
+    assert resumed.resume(tmp_path / "a") == tmp_path / "a" / "model_000003.pt"  # latest in the run folder
     assert resumed.iteration == 3
     resumed.learn(6)
 

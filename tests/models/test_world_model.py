@@ -169,3 +169,14 @@ def test_encoder_previous_action_input_and_action_ablation():
     cfg2 = dataclasses.replace(cfg, rssm=dataclasses.replace(cfg.rssm, action_conditioning=False))
     m2 = WorldModel(cfg2)
     assert torch.allclose(m2.embed(b["prop"], b["image"], b["prev_action"]), m2.embed(b["prop"], b["image"], b["prev_action"] + 1))
+
+
+def test_proprio_only_world_model():
+    cfg = preset("tiny")
+    cfg.encoder.use_image = False
+    m = WorldModel(cfg)
+    assert cfg.image_shape is None and m.encoder.cnn is None and m.decoder.image is None
+    b = synthetic_sequences(4, 2, cfg.prop_dim, cfg.action_dim, None, ig_dim=cfg.heads.ig_dim)
+    assert "image" not in b
+    terms = m.loss(b).terms
+    assert "image" not in terms and torch.isfinite(terms["loss"])

@@ -4,7 +4,7 @@
 ``gpu`` is the InterMimic teacher (REFERENCE.md D.1, D.7: 4096 envs, horizon 32, minibatch 16384,
 6 mini-epochs, lr 2e-5, [1024, 1024, 512] MLPs, fixed log-std -2.9). ``gpu-1k`` is the same recipe
 at 1024 envs (DreamMimic's env count, E.2). ``tiny`` runs on a laptop CPU in minutes on the embedded
-default data: 8 envs, small networks and a larger learning rate (1e-4) so that learning is visible
+default data: 32 envs, small networks, minibatches of 256 and lr 5e-5 so that learning is visible
 within a few thousand environment steps; its numbers are not comparable with the paper's.
 """
 
@@ -29,10 +29,10 @@ class TeacherPreset:
 
 PRESETS: dict[str, TeacherPreset] = {
     "tiny": TeacherPreset(
-        num_envs=8,
-        iterations=40,
-        save_interval=20,
-        ppo=PPOConfig(horizon=16, minibatch_size=64, mini_epochs=4, learning_rate=1e-4),
+        num_envs=32,
+        iterations=20,
+        save_interval=10,
+        ppo=PPOConfig(horizon=32, minibatch_size=256, mini_epochs=4, learning_rate=5e-5),
         network=ActorCriticConfig(actor_hidden=(128, 128), critic_hidden=(128, 128)),
     ),
     "gpu-1k": TeacherPreset(num_envs=1024, iterations=20_000, save_interval=500, ppo=PPOConfig(minibatch_size=8192)),

@@ -266,30 +266,49 @@ def tile_planes(width: int, height: int, hfov_deg: float, tile_w: int, tile_h: i
 def _bounds(model, shapes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Bounding sphere (centre in the shape frame, radius; -1 = unbounded) of each listed shape."""
     types = model.shape_type.numpy()
-    scales = model.shape_scale.numpy()
+    scales = model.shape_scale.numpy().astype(np.float64)
+    ptrs = model.shape_source_ptr.numpy()
     centers = np.zeros((model.shape_count, 3), np.float32)
     radii = np.zeros(model.shape_count, np.float32)
-    for s in shapes:
-        t, sc = int(types[s]), scales[s]
-        if t == 1:  # plane
-            radii[s] = -1.0 if (sc[0] <= 0 or sc[1] <= 0) else 0.5 * math.hypot(sc[0], sc[1])
-        elif t == 3:
-            radii[s] = sc[0]
-        elif t == 4:
-            radii[s] = sc[0] + sc[1]
-        elif t == 6:
-            radii[s] = math.hypot(sc[0], sc[1])
-        elif t == 7:
-            radii[s] = float(np.linalg.norm(sc))
-        else:  # mesh / convex mesh
-            src = model.shape_source[s]
-            if src is None or int(model.shape_source_ptr.numpy()[s]) == 0:
-                raise ValueError(f"shape {s} ({model.shape_label[s]}) is a mesh without a finalized wp.Mesh")
-            v = np.asarray(src.vertices, np.float64) * sc
-            lo, hi = v.min(0), v.max(0)
-            centers[s] = 0.5 * (lo + hi)
-            radii[s] = float(np.linalg.norm(v - centers[s], axis=1).max()) * (1.0 + 1e-5) + 1e-6
+    t, sc = types[shapes], scales[shapes]
+    r = np.zeros(len(shapes))
+    finite = (sc[:, 0] > 0) & (sc[:, 1] > 0)
+    r = np.where(t == 1, np.where(finite, 0.5 * np.hypot(sc[:, 0], sc[:, 1]), -1.0), r)  # plane
+    r = np.where(t == 3, sc[:, 0], r)  # sphere
+    r = np.where(t == 4, sc[:, 0] + sc[:, 1], r)  # capsule
+    r = np.where(t == 6, np.hypot(sc[:, 0], sc[:, 1]), r)  # cylinder
+    r = np.where(t == 7, np.linalg.norm(sc, axis=1), r)  # box
+    radii[shapes] = r
+    cache: dict[tuple, tuple[np.ndarray, float]] = {}  # replicated worlds share their meshes
+    for s in shapes[(t == 8) | (t == 10)]:
+        src = model.shape_source[s]
+        if src is None or int(ptrs[s]) == 0:
+            raise ValueError(f"shape {s} ({model.shape_label[s]}) is a mesh without a finalized wp.Mesh")
+        key = (int(ptrs[s]), tuple(scales[s]))
+        if key not in cache:
+            v = np.asarray(src.vertices, np.float64) * scales[s]
+            c = 0.5 * (v.min(0) + v.max(0))
+            cache[key] = (c, float(np.linalg.norm(v - c, axis=1).max()) * (1.0 + 1e-5) + 1e-6)
+        centers[s], radii[s] = cache[key]
     return centers, radii
+
+
+def _world_table(n: int, chosen: np.ndarray, shape_world: np.ndarray) -> np.ndarray:
+    """[N, S] shape ids per world: its own shapes, then the global ones (world -1); -1 padding."""
+    sw = shape_world[chosen]
+    glob = chosen[sw == -1]
+    own = chosen[(sw >= 0) & (sw < n)]
+    own_w = shape_world[own]
+    order = np.argsort(own_w, kind="stable")
+    own, own_w = own[order], own_w[order]
+    counts = np.bincount(own_w, minlength=n)[:n]
+    smax = max(1, int(counts.max(initial=0)) + len(glob))
+    table = np.full((n, smax), -1, np.int32)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.arange(len(own)) - starts[own_w]
+    table[own_w, rank] = own
+    table[np.arange(n)[:, None], counts[:, None] + np.arange(len(glob))[None, :]] = glob[None, :]
+    return table
 
 
 class DepthCamera:
@@ -342,13 +361,8 @@ class DepthCamera:
         bw = bw_h = model.body_world.numpy()[hb.numpy()]
         if not ((bw_h == np.arange(n)[:, None]) | (bw == -1)).all():
             raise ValueError("humanoid_bodies row w must hold bodies of Newton world w")
-        glob = chosen[sworld[chosen] == -1]
-        lists = [np.concatenate([chosen[sworld[chosen] == w], glob]) for w in range(n)]
-        smax = max(1, max(len(x) for x in lists))
-        table = np.full((n, smax), -1, np.int32)
-        for w, x in enumerate(lists):
-            table[w, : len(x)] = x
-        self.max_shapes = smax
+        table = _world_table(n, chosen, sworld)
+        self.max_shapes = smax = table.shape[1]
         centers, radii = _bounds(model, chosen)
 
         # one-time tables on the device
@@ -410,8 +424,12 @@ class DepthCamera:
 
     # -------------------------------------------------------------------------------------- render
 
-    def render(self, body_q: wp.array) -> torch.Tensor:
-        """Render every world from ``body_q`` (``state.body_q``); returns ``image`` [N, 2, Ho, Wo]."""
+    def render(self, body_q) -> torch.Tensor:
+        """Render every world from ``body_q`` (a ``newton.State`` or its ``body_q`` array); returns
+        ``image`` [N, 2, Ho, Wo]."""
+        body_q = getattr(body_q, "body_q", body_q)
+        if not isinstance(body_q, wp.array) or body_q.dtype != wp.transform or body_q.shape[0] != self.model.body_count:
+            raise TypeError(f"render needs state.body_q (Warp transforms [{self.model.body_count}]), got {type(body_q).__name__}")
         cfg, dev, n = self.cfg, self.model.device, self.num_worlds
         with torch_stream(dev):
             wp.launch(_camera_pose_kernel, dim=n,

@@ -244,7 +244,7 @@ def _table(device_name: str, rows: list[dict]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING  # no init banner or per-module load lines in the output
     wp.init()
     device = str(wp.get_device(args.device))
     cuda = wp.get_device(device).is_cuda

@@ -235,3 +235,49 @@ def test_agrees_with_newton_sensor_camera(device):
         other.render(state.body_q)
         assert torch.equal(other.shape_raw.cpu(), ours_sid) and torch.equal(other.depth_raw.cpu(), ours_z)
         assert torch.equal(other.image.cpu(), cam.image.cpu())
+
+
+def test_real_humanoid_scene_agrees_with_sensor_camera(device):
+    """The project's SMPL-X humanoid reaching forward, a convex-hull object, the ground (no solver:
+    forward kinematics only); camera at 0.125 m, outside the pelvis sphere, with jitter."""
+    import trimesh
+    from newton.sensors import SensorCamera
+
+    humanoid = pytest.importorskip("dreamwarp.assets.humanoid_newton")
+    from dreamwarp.assets.smplx import BODY_NAMES
+
+    env = newton.ModelBuilder()
+    info = humanoid.add_humanoid(env)
+    obj = env.add_body(xform=wp.transform((0.8, 0.0, 0.3), wp.quat_identity()), label="object")
+    tm = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    tm.vertices *= np.array([0.2, 0.3, 0.3])
+    env.add_shape_convex_hull(obj, mesh=newton.Mesh(np.float32(tm.vertices), np.int32(tm.faces).ravel()))
+    n = 2
+    scene = newton.ModelBuilder()
+    scene.replicate(env, n)
+    scene.add_ground_plane()
+    model = scene.finalize(device=device)
+    nc, per = env.joint_coord_count, env.body_count
+    jq = wp.to_torch(model.joint_q).view(n, nc)
+    for w, reach in enumerate((1.3, 1.0)):
+        for name, sign in (("L_Shoulder", -1.0), ("R_Shoulder", 1.0)):
+            jq[w, info.hinge_coord_start + (BODY_NAMES.index(name) - 1) * 3 + 2] = sign * reach
+    state = _state(model)
+    hum = torch.tensor([[w * per + info.body_start + b for b in range(52)] for w in range(n)])
+    objs = torch.tensor([w * per + obj for w in range(n)])
+    cam = DepthCamera(model, hum, objs, DepthCameraConfig(offset=(0.125, 0.0, 0.0), write_shape_index=True), seed=4)
+    cam.render(state)
+    sensor = SensorCamera(model, load_textures=False)
+    depth = sensor.allocate_image_depth_forward(n, 80, 60)
+    sid = sensor.allocate_image_shape_index(n, 80, 60)
+    xf, rays = cam.newton_camera_transforms(), cam.newton_camera_rays()
+    _sync()
+    model.bvh_refit_shapes(state)
+    sensor.update(state, xf, rays, forward_depth_image=depth, shape_index_image=sid)
+    _sync()
+    ours_sid, ours_z, seg = cam.shape_raw.cpu(), cam.depth_raw.cpu(), cam.seg_raw.cpu()
+    same = ours_sid == wp.to_torch(sid).view(torch.int32).cpu()
+    assert float(same.float().mean()) > 0.995
+    hit = same & (ours_sid >= 0)
+    assert {0, 1, 2} <= set(seg[hit].unique().tolist())  # ground, the arms/hands, the object
+    torch.testing.assert_close(ours_z[hit], wp.to_torch(depth).cpu()[hit], rtol=1e-4, atol=1e-5)

@@ -32,6 +32,7 @@ from tqdm import tqdm
 from dreamwarp.learn.checkpoint import (
     checkpoint_path,
     config_to_dict,
+    latest_checkpoint,
     load_checkpoint,
     rng_state,
     save_checkpoint,
@@ -248,3 +249,12 @@ class OnPolicyRunner:
             log.warning("checkpoint %s has no env state this env can load; episodes restart from reset()", path)
             self.obs = None
         return state
+
+    def resume(self, path: str | Path) -> Path:
+        """``--resume``: load ``path``, or the latest ``model_*.pt`` when ``path`` is a run folder."""
+        path = Path(path)
+        target = latest_checkpoint(path) if path.is_dir() else path
+        if target is None:
+            raise FileNotFoundError(f"no model_*.pt checkpoint in {path} to resume from")
+        self.load(target)
+        return target

@@ -264,6 +264,20 @@ class Simulator:
         self._update_origin_velocity()
 
     # ------------------------------------------------------------------ resets
+    def _generalized(self, state: ResetState, obj_com: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-world coordinate rows [K, C] and velocity rows [K, D] of a reset state on the device."""
+        dev = self.torch_device
+        obj_ang = state.velocity("obj_ang_vel").to(dev)
+        obj_quat = state.obj_quat.to(dev)
+        # Newton's free joint velocity is at the centre of mass: v_com = v_origin + w x (R c)
+        obj_lin = state.velocity("obj_lin_vel").to(dev) + torch.cross(obj_ang, quat_apply(obj_quat, obj_com), dim=-1)
+        q = torch.cat([state.root_pos.to(dev), state.root_quat.to(dev), state.joint_q.to(dev), state.obj_pos.to(dev), obj_quat], dim=1)
+        qd = torch.cat(
+            [state.velocity("root_lin_vel").to(dev), state.velocity("root_ang_vel").to(dev), state.velocity("joint_qd").to(dev), obj_lin, obj_ang],
+            dim=1,
+        )
+        return q.to(self.state.raw_joint_q.dtype), qd.to(self.state.raw_joint_qd.dtype)
+
     def reset(self, env_ids: torch.Tensor, state: ResetState) -> None:
         """Put worlds ``env_ids`` [K] (long, on the device) into ``state`` ([K, ...]); FK for those
         worlds only; the others are untouched. PD targets of those worlds become their joint_q."""
@@ -271,19 +285,8 @@ class Simulator:
             raise ValueError(f"env_ids must be a 1-D long tensor, got {env_ids.dtype} {list(env_ids.shape)}")
         if state.num != env_ids.shape[0]:
             raise ValueError(f"reset of {env_ids.shape[0]} worlds given a state of {state.num}")
-        L = self.layout
         with self._on_sim_stream():
-            dev = self.torch_device
-            obj_ang = state.velocity("obj_ang_vel").to(dev)
-            obj_quat = state.obj_quat.to(dev)
-            # Newton's free joint velocity is at the centre of mass: v_com = v_origin + w x (R c)
-            r = quat_apply(obj_quat, self._obj_com.index_select(0, env_ids))
-            obj_lin = state.velocity("obj_lin_vel").to(dev) + torch.cross(obj_ang, r, dim=-1)
-            q = torch.cat([state.root_pos.to(dev), state.root_quat.to(dev), state.joint_q.to(dev), state.obj_pos.to(dev), obj_quat], dim=1)
-            qd = torch.cat(
-                [state.velocity("root_lin_vel").to(dev), state.velocity("root_ang_vel").to(dev), state.velocity("joint_qd").to(dev), obj_lin, obj_ang],
-                dim=1,
-            )
+            q, qd = self._generalized(state, self._obj_com.index_select(0, env_ids))
             self.state.raw_joint_q.index_copy_(0, env_ids, q.to(self.state.raw_joint_q.dtype))
             self.state.raw_joint_qd.index_copy_(0, env_ids, qd.to(self.state.raw_joint_qd.dtype))
             self._target_q.index_copy_(0, env_ids, q.to(self._target_q.dtype))  # hold the new pose
@@ -307,15 +310,7 @@ class Simulator:
             raise ValueError(f"reset_where needs a state for all {self.num_worlds} worlds, got {state.num}")
         L = self.layout
         with self._on_sim_stream():
-            dev = self.torch_device
-            obj_ang = state.velocity("obj_ang_vel").to(dev)
-            obj_quat = state.obj_quat.to(dev)
-            obj_lin = state.velocity("obj_lin_vel").to(dev) + torch.cross(obj_ang, quat_apply(obj_quat, self._obj_com), dim=-1)
-            q = torch.cat([state.root_pos.to(dev), state.root_quat.to(dev), state.joint_q.to(dev), state.obj_pos.to(dev), obj_quat], dim=1)
-            qd = torch.cat(
-                [state.velocity("root_lin_vel").to(dev), state.velocity("root_ang_vel").to(dev), state.velocity("joint_qd").to(dev), obj_lin, obj_ang],
-                dim=1,
-            )
+            q, qd = self._generalized(state, self._obj_com)
             m = mask[:, None]
             q = torch.where(m, q.to(self.state.raw_joint_q.dtype), self.state.raw_joint_q)
             qd = torch.where(m, qd.to(self.state.raw_joint_qd.dtype), self.state.raw_joint_qd)

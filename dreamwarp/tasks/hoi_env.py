@@ -173,7 +173,9 @@ class HoiEnv:
         if "privileged" in groups:
             obs["privileged"] = privileged_observation(sim)
         if self.camera is not None:
-            obs["image"] = self.camera.render(self.sim.state_0.body_q)
+            # [record-rollouts helper] clone: render() returns the camera's output buffer, which the next render
+            # overwrites (the pre-reset info["final_obs"] image and any kept observation would change under the caller)
+            obs["image"] = self.camera.render(self.sim.state_0.body_q).clone()
         return obs
 
     # ------------------------------------------------------------------ resets
@@ -192,7 +194,12 @@ class HoiEnv:
         self.episode_return = torch.where(mask, torch.zeros_like(self.episode_return), self.episode_return)
         self.episode_length = torch.where(mask, torch.zeros_like(self.episode_length), self.episode_length)
         if self.camera is not None:
-            self.camera.resample_jitter()  # redrawn for every world at each reset event (per-world draws)
+            # [record-rollouts helper] redraw the jitter only of the worlds in ``mask``: this runs every step (with
+            # an all-False mask most of the time), and an unmasked redraw moved every camera at every control step
+            off, pitch = self.camera.jitter_offset.clone(), self.camera.jitter_pitch.clone()
+            self.camera.resample_jitter()
+            self.camera.jitter_offset.copy_(torch.where(mask[:, None], self.camera.jitter_offset, off))
+            self.camera.jitter_pitch.copy_(torch.where(mask, self.camera.jitter_pitch, pitch))
 
     def _refresh_features(self) -> None:
         """Contact features of the last step (IG is computed inside :meth:`sim_state`)."""

@@ -114,8 +114,9 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
     ckpt = latest_checkpoint(out) if resume else None
     if resume:
         saved = out / "config.json"
-        if saved.is_file():
-            cfg = TeacherRunConfig.from_dict(json.loads(saved.read_text()))
+        if saved.is_file():  # the run's own settings; only the iteration target and device come from the caller
+            cfg = dataclasses.replace(TeacherRunConfig.from_dict(json.loads(saved.read_text())),
+                                      iterations=cfg.iterations, device=cfg.device)
             log.info("resuming with the saved config of %s", out)
     seed_everything(cfg.seed)
     env = make_env(cfg)

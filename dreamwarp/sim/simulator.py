@@ -324,6 +324,24 @@ class Simulator:
             self._world_mask_t[self.num_worlds] = False
             self._fk_and_solver_reset()
 
+    def snapshot(self) -> dict[str, torch.Tensor]:
+        """Copies of the generalized state and PD targets of every world (for checkpoints)."""
+        return {"joint_q": self.state.raw_joint_q.clone(), "joint_qd": self.state.raw_joint_qd.clone(), "target_q": self._target_q.clone()}
+
+    def restore(self, snap: dict[str, torch.Tensor]) -> None:
+        """Put every world back into a :meth:`snapshot` (FK for all worlds, solver buffers cleared)."""
+        with self._on_sim_stream():
+            self.state.raw_joint_q.copy_(snap["joint_q"])
+            self.state.raw_joint_qd.copy_(snap["joint_qd"])
+            self._target_q.copy_(snap["target_q"])
+            if self.nan_guard is not None:
+                self.nan_guard.set_fallback_where(torch.ones(self.num_worlds, dtype=torch.bool, device=self.torch_device),
+                                                  snap["joint_q"], snap["joint_qd"])
+            self._art_mask_t.fill_(True)
+            self._world_mask_t[: self.num_worlds] = True
+            self._world_mask_t[self.num_worlds] = False
+            self._fk_and_solver_reset()
+
     # ------------------------------------------------------------------ model edits
     def set_object_mass_scale(self, scale: float | torch.Tensor) -> None:
         """Object mass and inertia = base x scale, per world (scale: number or [N]); notifies the solver."""

@@ -291,11 +291,27 @@ class HoiEnv:
 
     # ------------------------------------------------------------------ bookkeeping
     def state_dict(self) -> dict[str, Any]:
-        return {"psi": self.psi.state_dict(), "generator": self.generator.get_state()}
+        """Everything a resumed run needs to continue the same episodes: simulator state, clip
+        bookkeeping, PSI buffer, counters, the previous state and the RNG."""
+        if self._obs is None or self.prev is None:
+            raise RuntimeError("call reset() before state_dict()")
+        return {
+            "psi": self.psi.state_dict(), "generator": self.generator.get_state(), "sim": self.sim.snapshot(),
+            "clip": self.clip, "progress": self.progress, "start": self.start, "episode_return": self.episode_return,
+            "episode_length": self.episode_length, "hand_counter": self.hand_counter.state_dict(),
+            "prev": {k: getattr(self.prev, k).clone() for k in self.prev.__dataclass_fields__}, "obs": self._obs,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.psi.load_state_dict(state["psi"])
         self.generator.set_state(state["generator"])
+        self.sim.restore(state["sim"])
+        for k in ("clip", "progress", "start", "episode_return", "episode_length"):
+            setattr(self, k, state[k].to(self.device))
+        self.hand_counter.load_state_dict(state["hand_counter"])
+        self.prev = BodyState(**{k: v.to(self.device) for k, v in state["prev"].items()})
+        self._obs = {k: v.to(self.device) for k, v in state["obs"].items()}
+        self._refresh_features()  # contact buffers are not saved: recomputed from the restored state's last contacts
 
     def observation_dims(self) -> dict[str, tuple[int, ...]]:
         """Shapes (without N) of each observation group."""

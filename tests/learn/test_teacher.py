@@ -1,0 +1,49 @@
+# SPDX-License-Identifier: MIT
+"""Teacher runs end to end on the CPU: train, resume to the same iteration count, evaluate (tiny sizes)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from dreamwarp.cli import main
+from dreamwarp.learn.checkpoint import latest_checkpoint
+from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, train_teacher
+
+
+def _cfg(**kw) -> TeacherRunConfig:
+    cfg = TeacherRunConfig.from_preset("tiny", object_name="box", num_envs=2, save_interval=1, **kw)
+    return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, horizon=4, minibatch_size=8, mini_epochs=1))
+
+
+def test_train_resume_and_eval(tmp_path, capsys):
+    out = tmp_path / "run"
+    runner = train_teacher(_cfg(iterations=1), out)
+    assert runner.iteration == 1 and latest_checkpoint(out).name == "model_000001.pt"
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["object_name"] == "box" and saved["ppo"]["horizon"] == 4
+    # resume continues from the checkpoint with the saved config, to the new total
+    runner = train_teacher(dataclasses.replace(_cfg(iterations=2)), out, resume=True)
+    assert runner.iteration == 2 and latest_checkpoint(out).name == "model_000002.pt"
+    policy, cfg = load_teacher(latest_checkpoint(out))
+    assert cfg.object_name == "box" and policy.obs_dim == 3198
+    # eval: one env per clip from frame 0, the paper-layout table and the files
+    code = main(["eval", str(latest_checkpoint(out)), "--out", str(tmp_path / "ev")])
+    text = capsys.readouterr().out
+    assert code == 0 and "| box | 4 |" in text and "Succ / Time / E_r / E_o" in text
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert summary["summary"]["all"]["clips"] == 4
+    assert all(0 < c["steps"] <= c["length"] for c in summary["clips"])
+
+
+def test_checkpoint_without_config_is_a_clear_error(tmp_path):
+    (tmp_path / "model_000001.pt").write_bytes(b"")
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        load_teacher(tmp_path / "model_000001.pt")
+
+
+def test_several_objects_need_a_choice(tmp_path, capsys):
+    assert main(["train-teacher", "--out", str(tmp_path / "r"), "--iterations", "1"]) == 2
+    assert "several objects" in capsys.readouterr().err

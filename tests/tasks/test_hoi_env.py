@@ -1,0 +1,85 @@
+# SPDX-License-Identifier: MIT
+"""HoiEnv on the CPU: observation groups, reward breakdown, terminations, masked auto-reset, no host sync."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from dreamwarp.data.dataset import load_clips
+from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.tasks.student_observation import PRIVILEGED_DIM, PROPRIO_DIM
+from dreamwarp.tasks.teacher_observation import teacher_obs_dim
+from dreamwarp.tasks.terminations import TerminationConfig
+
+N = 3
+
+
+@pytest.fixture(scope="module")
+def env() -> HoiEnv:
+    return HoiEnv(HoiEnvConfig(num_envs=N, object_name="box", camera=True), load_clips(None).clips)
+
+
+def test_groups_shapes_and_reference_start(env):
+    obs = env.reset()
+    assert obs["teacher"].shape == (N, teacher_obs_dim()) == (N, 3198)
+    assert obs["proprio"].shape == (N, PROPRIO_DIM) and obs["goal"].shape == (N, 154)
+    assert obs["privileged"].shape == (N, PRIVILEGED_DIM) and obs["image"].shape == (N, 2, 32, 32)
+    assert all(torch.isfinite(v).all() for v in obs.values())
+    # RSI: the humanoid starts on its clip's reference frame (one hold step has passed)
+    ref = env.motion.reference(env.clip, env.progress, (0,))
+    assert (env.sim.state.root_pos - ref.root_pos[:, 0]).norm(dim=-1).max() < 0.05
+    # the privileged group's object state is the simulator's object pose
+    assert torch.allclose(obs["privileged"][:, :3], env.sim.state.obj_pos)
+
+
+def test_step_reward_terms_and_progress(env):
+    env.reset()
+    p0 = env.progress.clone()
+    obs, r, term, trunc, info = env.step(torch.zeros(N, 153))
+    assert r.shape == (N,) and torch.all((r >= 0) & (r <= 1))
+    t = info["reward_terms"]
+    prod = t["b"] * t["o"] * t["ig"] * t["cg"]
+    assert torch.allclose(prod, r, atol=1e-6)  # the reward is the product of its factors (D.3)
+    assert torch.equal(env.progress[~(term | trunc)], (p0 + 1)[~(term | trunc)])
+    assert set(info["termination_reasons"]) >= {"fall", "key_body", "object", "ig", "hand_contact", "clip_end", "rollout_end"}
+    assert not torch.any(term & trunc)
+
+
+def test_step_makes_no_host_sync(env, no_host_sync):
+    env.reset()
+    env.step(torch.zeros(N, 153))
+    with no_host_sync():
+        env.step(torch.zeros(N, 153))
+
+
+def test_failures_reset_in_place_and_keep_final_obs():
+    cfg = HoiEnvConfig(num_envs=2, object_name="box", terminations=TerminationConfig(termination_height=5.0))
+    env = HoiEnv(cfg, load_clips(None).clips)  # every step after progress 1 is a "fall"
+    env.reset()
+    env.step(torch.zeros(2, 153))
+    before = env.sim.state.root_pos.clone()
+    obs, r, term, trunc, info = env.step(torch.zeros(2, 153))
+    assert torch.all(term) and torch.all(info["termination_reasons"]["fall"]) and not torch.any(trunc)
+    # the returned observation is the reset one, the final one is in info
+    assert not torch.allclose(obs["teacher"], info["final_obs"]["teacher"])
+    assert torch.equal(env.progress, env.start)  # fresh episodes
+    assert torch.all(env.episode_length == 0)
+    assert info["episode_length"].tolist() == [2, 2]
+    ref = env.motion.reference(env.clip, env.progress, (0,))
+    assert torch.allclose(env.sim.state.root_pos, ref.root_pos[:, 0], atol=1e-5)
+    assert before.shape == env.sim.state.root_pos.shape
+
+
+def test_timeout_is_not_a_failure():
+    cfg = HoiEnvConfig(num_envs=2, object_name="box", terminations=TerminationConfig(rollout_length=3, early_termination=False))
+    env = HoiEnv(cfg, load_clips(None).clips)
+    env.reset()
+    out = [env.step(torch.zeros(2, 153)) for _ in range(2)]
+    _, _, term, trunc, _ = out[-1]
+    assert torch.all(trunc) and not torch.any(term)
+
+
+def test_object_choice_is_checked():
+    with pytest.raises(Exception, match="object"):
+        HoiEnv(HoiEnvConfig(num_envs=1), load_clips(None).clips)  # box and chair clips: which one?

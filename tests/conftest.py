@@ -112,3 +112,12 @@ def no_host_sync():
     """The :func:`forbid_host_sync` context manager (``no_host_sync.error`` is its exception)."""
     forbid_host_sync.error = HostSyncError
     return forbid_host_sync
+
+
+@pytest.fixture
+def one_torch_thread():
+    """Tiny networks: one torch thread is faster, and immune to a busy machine's oversubscription stalls."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

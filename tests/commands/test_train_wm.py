@@ -13,13 +13,8 @@ from dreamwarp.learn.synthetic_rollouts import write_synthetic_rollouts
 from dreamwarp.learn.wm_checkpoint import load_world_model
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Tiny networks: one torch thread is faster, and immune to a busy machine's oversubscription stalls."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_train_resume_is_exact_and_eval_runs(tmp_path, capsys):

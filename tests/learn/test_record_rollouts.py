@@ -28,12 +28,8 @@ from dreamwarp.tasks.terminations import TerminationConfig
 NUM_ENVS, ROWS, CAP = 3, 20, 8  # episodes end after at most CAP - 1 control steps: several resets in ROWS rows
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -14,13 +14,8 @@ from dreamwarp.models.wm_config import preset
 from dreamwarp.models.world_model import WorldModel
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Tiny networks: one torch thread is faster, and immune to a busy machine's oversubscription stalls."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_schedule_reproduces_two_updates_per_ppo_epoch():

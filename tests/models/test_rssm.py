@@ -12,13 +12,8 @@ from dreamwarp.models.rssm import RSSM, LayerNormGRUCell, RSSMState
 from dreamwarp.models.wm_config import RSSMConfig
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Tiny networks: one torch thread is faster, and immune to a busy machine's oversubscription stalls."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 CFG = RSSMConfig(deter=16, hidden=12, stoch=3, classes=5)

@@ -16,13 +16,8 @@ from dreamwarp.models.wm_config import FeatureConfig, WorldModelConfig, preset
 from dreamwarp.models.world_model import WorldModel
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Tiny networks: one torch thread is faster, and immune to a busy machine's oversubscription stalls."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def batch_for(cfg: WorldModelConfig, T: int = 8, B: int = 4, seed: int = 0) -> dict[str, torch.Tensor]:

@@ -1,19 +1,24 @@
 # SPDX-License-Identifier: MIT
 """Entry point for teacher training runs: ``python train/teacher.py --out RUN [train-teacher options]``.
 
-Same options as ``dreamwarp train-teacher``. Under ``torchrun`` each rank would run its own
-simulator on ``cuda:$LOCAL_RANK``; gradient all-reduce across ranks is not implemented yet, so a
-multi-process launch is refused instead of silently training independent copies.
+Same options as ``dreamwarp train-teacher``. Several GPUs of one host::
+
+    torchrun --standalone --nproc-per-node 4 train/teacher.py --preset gpu --device cuda --out runs/t
+
+Each rank runs its own simulator on ``cuda:$LOCAL_RANK`` with its own seed; gradients and
+observation statistics are averaged over ranks (:mod:`dreamwarp.learn.distributed`); rank 0 writes
+checkpoints and TensorBoard events. ``--num-envs`` is per rank.
 """
 
 from __future__ import annotations
 
-import os
 import sys
 
 from dreamwarp.cli import main
 
 if __name__ == "__main__":
-    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
-        sys.exit("train/teacher.py: multi-process (torchrun) training is not implemented yet; run one process per GPU")
-    sys.exit(main(["train-teacher", *sys.argv[1:]]))
+    code = main(["train-teacher", *sys.argv[1:]])
+    from dreamwarp.learn.distributed import cleanup
+
+    cleanup()
+    sys.exit(code)

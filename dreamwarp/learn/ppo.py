@@ -21,6 +21,7 @@ from typing import Any
 import torch
 
 from dreamwarp.learn.actor_critic import ActorCritic
+from dreamwarp.learn.distributed import all_reduce_gradients
 from dreamwarp.learn.rollout_storage import RolloutStorage
 
 
@@ -180,6 +181,7 @@ class PPO:
             loss, stats = self.minibatch_loss(batch)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
+            all_reduce_gradients(self.policy.parameters())  # torchrun: average over ranks (no-op otherwise)
             if self.cfg.max_grad_norm is not None:
                 torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.max_grad_norm)
             self.optimizer.step()

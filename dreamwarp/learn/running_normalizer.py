@@ -13,6 +13,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from dreamwarp.learn.distributed import all_reduce_moments, is_distributed
+
 
 class RunningNormalizer(nn.Module):
     """Per-feature running mean/variance over the last dim; input [..., D]."""
@@ -35,8 +37,11 @@ class RunningNormalizer(nn.Module):
         n = x.shape[0]
         if n == 0:
             return
-        b_mean = x.mean(0)
-        b_var = x.var(0, unbiased=False)
+        if is_distributed():  # torchrun: every rank merges the statistics of all ranks' batches
+            n, b_mean, b_var = all_reduce_moments(x)
+        else:
+            b_mean = x.mean(0)
+            b_var = x.var(0, unbiased=False)
         delta = b_mean - self.mean
         total = self.count + n
         new_mean = self.mean + delta * (n / total)

@@ -23,6 +23,7 @@ from dreamwarp.data.clip import ClipError, HoiClip
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.learn.checkpoint import latest_checkpoint, load_checkpoint
+from dreamwarp.learn.distributed import broadcast_module, setup
 from dreamwarp.learn.ppo import PPO, PPOConfig
 from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
 from dreamwarp.learn.teacher_presets import get_preset
@@ -118,12 +119,19 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
             cfg = dataclasses.replace(TeacherRunConfig.from_dict(json.loads(saved.read_text())),
                                       iterations=cfg.iterations, device=cfg.device)
             log.info("resuming with the saved config of %s", out)
-    seed_everything(cfg.seed)
-    env = make_env(cfg)
+    ctx = setup(cfg.device)  # torchrun: one simulator per rank on cuda:LOCAL_RANK, gradients averaged
+    run_cfg = cfg
+    if ctx.world_size > 1:
+        cfg = dataclasses.replace(cfg, device=ctx.device, seed=cfg.seed + ctx.rank)
+    seed_everything(run_cfg.seed)  # identical initial weights on every rank (then broadcast to be sure)
     policy = make_policy(cfg)
+    broadcast_module(policy)
+    env = make_env(cfg)
     alg = PPO(policy, dataclasses.replace(cfg.ppo, actor_group="teacher"), env.num_envs, env.device)
     runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval, seed=cfg.seed,
-                                                   progress_bar=os.environ.get("CI") is None), log_dir=out, run_config=cfg)
+                                                   progress_bar=ctx.is_main and os.environ.get("CI") is None,
+                                                   tensorboard=ctx.is_main),
+                            log_dir=out if ctx.is_main else None, run_config=run_cfg)
     if ckpt is not None:
         runner.load(ckpt)
         log.info("resumed from %s at iteration %d", ckpt, runner.iteration)

@@ -208,7 +208,8 @@ class HoiEnv:
     def reset(self) -> dict[str, torch.Tensor]:
         """Reset every env (RSI) and return the observation groups."""
         self._sample_resets(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
-        self.sim.step()  # one control step holding the reset pose, so contacts and forces are current
+        # no physics step here: the sim stays on the reference frame ``progress`` (as after an auto-reset);
+        # contact flags come from the last physics step (none yet: all zero)
         self._refresh_features()
         sim = self.sim_state()
         self.prev = sim.clone()
@@ -225,7 +226,6 @@ class HoiEnv:
         self.hand_counter.reset(mask)
         self.episode_return.zero_()
         self.episode_length.zero_()
-        self.sim.step()
         self._refresh_features()
         sim = self.sim_state()
         self.prev = sim.clone()

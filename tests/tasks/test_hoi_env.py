@@ -26,9 +26,9 @@ def test_groups_shapes_and_reference_start(env):
     assert obs["proprio"].shape == (N, PROPRIO_DIM) and obs["goal"].shape == (N, 154)
     assert obs["privileged"].shape == (N, PRIVILEGED_DIM) and obs["image"].shape == (N, 2, 32, 32)
     assert all(torch.isfinite(v).all() for v in obs.values())
-    # RSI: the humanoid starts on its clip's reference frame (one hold step has passed)
+    # RSI: the humanoid starts exactly on its clip's reference frame ``progress``
     ref = env.motion.reference(env.clip, env.progress, (0,))
-    assert (env.sim.state.root_pos - ref.root_pos[:, 0]).norm(dim=-1).max() < 0.05
+    assert torch.allclose(env.sim.state.body_pos, ref.body_pos[:, 0], atol=2e-3)
     # the privileged group's object state is the simulator's object pose
     assert torch.allclose(obs["privileged"][:, :3], env.sim.state.obj_pos)
 

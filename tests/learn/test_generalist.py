@@ -1,0 +1,70 @@
+# SPDX-License-Identifier: MIT
+"""Specialists (box, chair) -> a generalist on HoiEnv: per-object envs, per-env teachers, eval per object."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from dreamwarp.cli import main
+from dreamwarp.learn.checkpoint import latest_checkpoint
+from dreamwarp.learn.generalist import train_generalist
+from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, make_env, train_teacher
+from dreamwarp.tasks.multi_object_env import MultiObjectEnv
+
+
+def _specialist(tmp_path, obj: str):
+    cfg = TeacherRunConfig.from_preset("tiny", object_name=obj, num_envs=2, iterations=1, save_interval=1)
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, horizon=4, minibatch_size=8, mini_epochs=1))
+    train_teacher(cfg, tmp_path / obj)
+    return latest_checkpoint(tmp_path / obj)
+
+
+@pytest.fixture(scope="module")
+def specialists(tmp_path_factory):
+    root = tmp_path_factory.mktemp("specialists")
+    return [_specialist(root, "box"), _specialist(root, "chair")]
+
+
+def test_multi_object_env_concatenates_and_indexes(specialists):
+    envs = [make_env(load_teacher(p)[1], num_envs=2) for p in specialists]
+    env = MultiObjectEnv(envs)
+    obs = env.reset()
+    assert obs["teacher"].shape == (4, 3198) and obs["specialist"].tolist() == [0, 0, 1, 1]
+    obs, r, term, trunc, info = env.step(torch.zeros(4, 153))
+    assert r.shape == (4,) and info["reward_terms"]["ig"].shape == (4,) and info["final_obs"]["specialist"].shape == (4,)
+    assert torch.allclose(obs["teacher"][2:], envs[1]._obs["teacher"])  # rows of the chair env
+    with pytest.raises(ValueError, match="actions"):
+        env.step(torch.zeros(3, 153))
+
+
+def test_generalist_imitates_each_specialist(specialists, tmp_path, capsys):
+    # held-out states of both objects, labelled by their own specialist
+    envs = [make_env(load_teacher(p)[1], num_envs=2) for p in specialists]
+    held = MultiObjectEnv(envs).reset()
+    teachers = [load_teacher(p)[0] for p in specialists]
+    target = torch.cat([teachers[i].mu(held["teacher"][held["specialist"] == i]) for i in range(2)]).detach()
+
+    def imitation_error(policy) -> float:
+        with torch.no_grad():
+            return float(((policy.mu(held["teacher"]) - target) ** 2).sum(-1).mean())
+
+    runner = train_generalist(specialists, tmp_path / "gen", iterations=6, num_envs=2, beta_start=0, beta_decay=1000,
+                              learning_rate=1e-3, mini_epochs=8)
+    assert runner.history[0]["loss/beta"] == 1.0
+    from dreamwarp.learn.teacher import make_policy
+
+    before = imitation_error(make_policy(load_teacher(specialists[0])[1]))  # an untrained network
+    after = imitation_error(runner.alg.policy)
+    assert after < 0.5 * before, (before, after)
+    # the generalist's run folder is a teacher run: evaluate it on one of its objects
+    ckpt = latest_checkpoint(tmp_path / "gen")
+    assert main(["eval", str(ckpt), "--object", "chair", "--out", str(tmp_path / "ev")]) == 0
+    assert "| chair | 2 |" in capsys.readouterr().out
+
+
+def test_specialists_must_differ(specialists, tmp_path):
+    with pytest.raises(ValueError, match="different object"):
+        train_generalist([specialists[0], specialists[0]], tmp_path / "g", iterations=1)

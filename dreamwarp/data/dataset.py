@@ -42,6 +42,23 @@ class ClipSet:
         return ClipSet(kept, list(self.skipped), self.source)
 
 
+def clips_of_object(clips: list[HoiClip], name: str | None, where: str = "the clips") -> tuple[str, list[HoiClip]]:
+    """The clips of object ``name`` (None: the only object there is); a clear error otherwise.
+
+    One simulator holds one object type (all worlds of a MuJoCo-Warp model share their shapes).
+    """
+    objects = sorted({c.object_name for c in clips})
+    if name is None:
+        if len(objects) != 1:
+            raise ClipError(f"{where} hold several objects {objects}: choose one (--object / object_name); "
+                            "one simulator simulates one object type")
+        name = objects[0]
+    chosen = [c for c in clips if c.object_name == name]
+    if not chosen:
+        raise ClipError(f"no clip of object {name!r} in {where} (objects: {objects})")
+    return name, chosen
+
+
 def load_clips(path: str | Path | None = None, device: str | torch.device = "cpu", *, skip_invalid: bool = False) -> ClipSet:
     """Load a ``.pt`` file or every ``*.pt`` in a folder (recursively), validated.
 

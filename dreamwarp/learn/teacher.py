@@ -19,8 +19,8 @@ from typing import Any
 
 import torch
 
-from dreamwarp.data.clip import ClipError, HoiClip
-from dreamwarp.data.dataset import load_clips
+from dreamwarp.data.clip import HoiClip
+from dreamwarp.data.dataset import clips_of_object, load_clips
 from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.learn.checkpoint import latest_checkpoint, load_checkpoint
 from dreamwarp.learn.distributed import broadcast_module, setup
@@ -88,14 +88,7 @@ def select_clips(cfg: TeacherRunConfig) -> list[HoiClip]:
     clips = load_clips(cfg.data).clips
     if cfg.subjects:
         clips = [c for c in clips if c.subject in cfg.subjects]
-    objects = sorted({c.object_name for c in clips})
-    name = cfg.object_name or (objects[0] if len(objects) == 1 else None)
-    if name is None:
-        raise ClipError(f"the data holds several objects {objects}: choose one with --object (one teacher per object)")
-    chosen = [c for c in clips if c.object_name == name]
-    if not chosen:
-        raise ClipError(f"no clip of object {name!r} in {cfg.data or 'the embedded clips'} (objects: {objects})")
-    return chosen
+    return clips_of_object(clips, cfg.object_name, cfg.data or "the embedded clips")[1]
 
 
 def make_env(cfg: TeacherRunConfig, *, num_envs: int | None = None, init: ReferenceInitConfig | None = None,

@@ -28,7 +28,8 @@ from typing import Any
 import torch
 
 from dreamwarp.assets.objects import get_object
-from dreamwarp.data.clip import ClipError, HoiClip
+from dreamwarp.data.clip import HoiClip
+from dreamwarp.data.dataset import clips_of_object
 from dreamwarp.data.motion_library import MotionLibrary
 from dreamwarp.kernels.contact_features import ContactFeatures
 from dreamwarp.kernels.depth_camera import DepthCamera, DepthCameraConfig
@@ -88,13 +89,7 @@ class HoiEnv:
 
     def __init__(self, cfg: HoiEnvConfig, clips: Sequence[HoiClip], *, assets_dir: str | Path | None = None) -> None:
         self.cfg = cfg
-        objects = sorted({c.object_name for c in clips})
-        name = cfg.object_name or (objects[0] if len(objects) == 1 else None)
-        if name is None:
-            raise ClipError(f"HoiEnv simulates one object type; the clips hold {objects}: pass object_name")
-        clips = [c for c in clips if c.object_name == name]
-        if not clips:
-            raise ClipError(f"no clip of object {name!r} (clips hold {objects})")
+        name, clips = clips_of_object(list(clips), cfg.object_name)
         self.object_name = name
         self.device = torch.device(cfg.device)
         n = self.num_envs = cfg.num_envs

@@ -67,7 +67,7 @@ def forbid_host_sync():
 
     for name in ("item", "tolist", "cpu", "numpy", "__bool__", "__int__", "__float__", "__index__", "nonzero"):
         ban(torch.Tensor, name)
-    for name in ("nonzero", "masked_select", "tensor", "unique"):
+    for name in ("nonzero", "masked_select", "tensor", "as_tensor", "unique"):
         ban(torch, name)
     for name in ("numpy", "list"):
         ban(_wp().array, name)
@@ -80,14 +80,22 @@ def forbid_host_sync():
         items = idx if isinstance(idx, tuple) else (idx,)
         return any(isinstance(i, torch.Tensor) and i.dtype == torch.bool for i in items)
 
+    def _has_list_index(idx) -> bool:
+        items = idx if isinstance(idx, tuple) else (idx,)
+        return any(isinstance(i, list) for i in items)
+
     def getitem(self, idx):
         if _has_bool_index(idx):
             raise HostSyncError("host sync: boolean-mask indexing")
+        if _has_list_index(idx):
+            raise HostSyncError("host-to-device copy: indexing with a Python list (use a cached index tensor)")
         return orig_getitem(self, idx)
 
     def setitem(self, idx, value):
         if _has_bool_index(idx):
             raise HostSyncError("host sync: boolean-mask assignment")
+        if _has_list_index(idx):
+            raise HostSyncError("host-to-device copy: assignment through a Python-list index")
         return orig_setitem(self, idx, value)
 
     patches += [(torch.Tensor, "__getitem__", orig_getitem), (torch.Tensor, "__setitem__", orig_setitem)]

@@ -22,6 +22,7 @@ import torch
 from dreamwarp.assets.fitting import SubjectSkeletons
 from dreamwarp.assets.kinematics import joint_coords_from_body_quat, wrap_angle
 from dreamwarp.assets.objects import get_object
+from dreamwarp.body_index import index_tensor
 from dreamwarp.data.clip import ClipError, HoiClip
 from dreamwarp.rotations import quat_conjugate, quat_mul, quat_to_rotvec
 
@@ -156,7 +157,7 @@ class MotionLibrary:
 
     def reference(self, clip_ids: torch.Tensor, frames: torch.Tensor, offsets: Sequence[int] = (0,)) -> Reference:
         """Reference at ``frames + offset`` for each offset, clamped to [0, L-1]; tensors [N, K, ...]."""
-        off = torch.as_tensor(list(offsets), dtype=torch.long, device=self.device)
+        off = index_tensor(offsets, self.device)
         f = frames.to(self.device, torch.long)[:, None] + off[None, :]
         last = (self.lengths[clip_ids] - 1)[:, None]
         f = torch.minimum(f.clamp_min(0), last)

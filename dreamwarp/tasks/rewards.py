@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import torch
 
 from dreamwarp.assets.smplx import CONTACT_BODY_IDS, KEY_BODY_IDS, LEFT_HAND_IDS, RIGHT_HAND_IDS
+from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import heading_quat_inverse, quat_angle, quat_apply, quat_conjugate, quat_mul, quat_normalize
 from dreamwarp.tasks.state_types import BodyState
 
@@ -100,8 +101,8 @@ def ig_body_weights(ref_ig: torch.Tensor, decay: float = 5.0) -> torch.Tensor:
 def position_reward(sim: BodyState, ref: BodyState, cfg: RewardConfig) -> torch.Tensor:
     """r_p = exp(-p * mean_k(|dp_k|^2 * w_hp,k)) over the key bodies -> [N]."""
     w = ig_body_weights(ref.ig, cfg.ig_weight_decay).clone()
-    w[:, cfg.ankle_weight_ids()] = 1.0
-    key = list(cfg.key_body_ids)
+    w[:, index_tensor(cfg.ankle_weight_ids(), w.device)] = 1.0
+    key = index_tensor(cfg.key_body_ids, w.device)
     err = ((ref.body_pos[:, key] - sim.body_pos[:, key]) ** 2).sum(-1) * w[:, key]
     return torch.exp(-cfg.p * err.mean(-1))
 
@@ -209,8 +210,9 @@ def interaction_graph_reward(ig_energy: torch.Tensor, cfg: RewardConfig) -> torc
 
 # ---------------------------------------------------------------------------- contact graph
 def _hand_reward(sim_c: torch.Tensor, ref_c: torch.Tensor, ids: Sequence[int], cfg: RewardConfig) -> torch.Tensor:
-    ref_any = (ref_c[:, list(ids)] > cfg.contact_threshold).any(-1).to(sim_c.dtype)  # [N]
-    err = ((ref_any[:, None] > cfg.contact_threshold) * (sim_c[:, list(ids)] - ref_any[:, None]).abs()).mean(-1)
+    idx = index_tensor(ids, sim_c.device)
+    ref_any = (ref_c[:, idx] > cfg.contact_threshold).any(-1).to(sim_c.dtype)  # [N]
+    err = ((ref_any[:, None] > cfg.contact_threshold) * (sim_c[:, idx] - ref_any[:, None]).abs()).mean(-1)
     return 0.5 * (1.0 + torch.exp(-cfg.cg_hand * err)) * ref_any + (1.0 - ref_any)
 
 
@@ -224,7 +226,8 @@ def hand_contact_reward(sim: BodyState, ref: BodyState, cfg: RewardConfig) -> to
 def other_contact_reward(sim: BodyState, ref: BodyState, cfg: RewardConfig) -> torch.Tensor:
     """r_cg,other = exp(-cg_other * mean_other(|c_sim - c_ref| * [c_ref > 0.1])) -> [N]."""
     ids = cfg.other_contact_ids()
-    c_ref, c_sim = ref.contact[:, ids], sim.contact[:, ids]
+    idx = index_tensor(ids, sim.contact.device)
+    c_ref, c_sim = ref.contact[:, idx], sim.contact[:, idx]
     err = ((c_sim - c_ref).abs() * (c_ref > cfg.contact_threshold)).mean(-1)
     return torch.exp(-cfg.cg_other * err)
 

@@ -17,12 +17,12 @@
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import torch
 
 from dreamwarp.assets.smplx import KEY_BODY_IDS
+from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import heading_quat_inverse, quat_apply, quat_mul
 from dreamwarp.tasks.state_types import BodyState
 
@@ -57,7 +57,7 @@ def goal_observation(sim: BodyState, ref: BodyState, cfg: StudentObsConfig = Stu
     """sim [N], ref [N, K] at ``cfg.goal_offsets`` -> [N, 77 K]."""
     n = sim.batch_shape[0]
     h = heading_quat_inverse(sim.root_quat)  # [N, 4]
-    keys = _index(cfg.key_body_ids, sim.device)
+    keys = index_tensor(cfg.key_body_ids, sim.device)
     parts = []
     for k in range(ref.batch_shape[1]):
         r = ref.at(k)
@@ -69,12 +69,6 @@ def goal_observation(sim: BodyState, ref: BodyState, cfg: StudentObsConfig = Stu
         q_obj = quat_mul(h, r.obj_quat)
         parts += [d_root, q_root, keys_h, obj, q_obj]
     return torch.cat(parts, dim=-1).clamp(-cfg.goal_clamp, cfg.goal_clamp)
-
-
-@functools.lru_cache(maxsize=32)
-def _index(ids: tuple[int, ...], device: torch.device) -> torch.Tensor:
-    """Index tensor of body ids on a device, made once (no host-to-device copy per step)."""
-    return torch.tensor(ids, dtype=torch.long, device=device)
 
 
 def privileged_observation(sim: BodyState) -> torch.Tensor:

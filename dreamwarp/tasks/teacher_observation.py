@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import torch
 
 from dreamwarp.assets.smplx import CONTACT_BODY_IDS, KEY_BODY_IDS, NO_HAND_BODY_IDS, NUM_BODIES
+from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import (
     heading_quat_inverse,
     quat_apply,
@@ -139,7 +140,7 @@ def teacher_obs_dim(cfg: TeacherObsConfig = TeacherObsConfig()) -> int:
 
 def reference_frame_indices(progress: torch.Tensor, clip_length: torch.Tensor, offsets: Sequence[int]) -> torch.Tensor:
     """Reference frames ``min(t + offset, L - 1)``: [N], [N] -> [N, K] long."""
-    off = torch.as_tensor(list(offsets), dtype=torch.long, device=progress.device)
+    off = index_tensor(offsets, progress.device)
     return torch.minimum(progress[:, None].long() + off[None, :], (clip_length.long() - 1)[:, None])
 
 
@@ -192,7 +193,9 @@ def nearest_point_vectors(body_pos: torch.Tensor, points: torch.Tensor) -> torch
 def teacher_observation_iter(sim: BodyState, ref: BodyState, cfg: TeacherObsConfig = TeacherObsConfig()) -> torch.Tensor:
     """One iteration of D.2 for sim and ref bundles of batch shape [N] -> [N, 1599]."""
     n = sim.root_pos.shape[0]
-    key, con, nh = list(cfg.key_body_ids), list(cfg.contact_body_ids), list(cfg.no_hand_body_ids)
+    dev = sim.device
+    key, con, nh = (index_tensor(cfg.key_body_ids, dev), index_tensor(cfg.contact_body_ids, dev),
+                    index_tensor(cfg.no_hand_body_ids, dev))
     root_pos, root_quat = sim.body_pos[:, 0], sim.body_quat[:, 0]  # reference code reads body 0
     h = heading_quat_inverse(root_quat)  # [N, 4]
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import torch
 
 from dreamwarp.assets.smplx import LEFT_HAND_IDS, RIGHT_HAND_IDS
+from dreamwarp.body_index import index_tensor
 
 FAILURE_REASONS = ("fall", "key_body", "object", "ig", "hand_contact", "nonfinite")
 TIMEOUT_REASONS = ("clip_end", "rollout_end")
@@ -97,8 +98,9 @@ def hand_contact_lost(
     """Per hand: the reference hand touches (any label > 0.1) and the sim hand does not: [N, 52] x2 -> [N, 2] bool."""
     out = []
     for ids in (list(left_ids), list(right_ids)):
-        ref_any = (ref_contact[:, ids] > threshold).any(-1)
-        sim_any = (sim_contact[:, ids] > threshold).any(-1)
+        idx = index_tensor(ids, sim_contact.device)
+        ref_any = (ref_contact[:, idx] > threshold).any(-1)
+        sim_any = (sim_contact[:, idx] > threshold).any(-1)
         out.append(ref_any & ~sim_any)
     return torch.stack(out, dim=-1)
 

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import torch
 
 from dreamwarp.assets.smplx import KEY_BODY_IDS
+from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import quat_apply
 
 
@@ -28,7 +29,7 @@ def key_body_error(
     sim_body_pos: torch.Tensor, ref_body_pos: torch.Tensor, key_body_ids: Sequence[int] = KEY_BODY_IDS
 ) -> torch.Tensor:
     """Mean key-body position error: [N, 52, 3], [N, 52, 3] -> [N] (m)."""
-    ids = list(key_body_ids)
+    ids = index_tensor(key_body_ids, sim_body_pos.device)
     return (sim_body_pos[:, ids] - ref_body_pos[:, ids]).norm(dim=-1).mean(dim=-1)
 
 

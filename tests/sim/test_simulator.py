@@ -48,7 +48,8 @@ def test_step_and_reset_make_no_host_sync(chair_sim, no_host_sync):
 
 def test_host_sync_guard_catches_syncs(no_host_sync):
     x = torch.ones(3)
-    for bad in (lambda: x.sum().item(), lambda: bool(x.any()), lambda: x[x > 0], lambda: x.cpu(), lambda: torch.nonzero(x)):
+    for bad in (lambda: x.sum().item(), lambda: bool(x.any()), lambda: x[x > 0], lambda: x.cpu(), lambda: torch.nonzero(x),
+                lambda: x[[0, 2]], lambda: torch.as_tensor([0, 1])):
         with pytest.raises(no_host_sync.error), no_host_sync():
             bad()
     with no_host_sync():

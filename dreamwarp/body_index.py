@@ -15,7 +15,11 @@ import torch
 
 
 def index_tensor(ids: Sequence[int], device: torch.device | str) -> torch.Tensor:
-    """The ids as a long tensor on ``device``, created on first use and then reused."""
+    """The ids as a long tensor on ``device``, created on first use and then reused.
+
+    Under torch.compile the index becomes a constant of the compiled graph instead."""
+    if torch.compiler.is_compiling():
+        return torch.tensor([int(i) for i in ids], dtype=torch.long, device=device)
     return _cached(tuple(int(i) for i in ids), str(torch.device(device)))
 
 

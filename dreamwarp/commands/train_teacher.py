@@ -23,6 +23,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--solver", default=None, help="mujoco_warp (default), steel, ...")
     p.add_argument("--mass-scale", dest="object_mass_scale", type=float, default=None, help="object mass x K")
+    p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
+                   help="torch.compile the env's task terms (default: on for the gpu presets, off for tiny)")
+    p.add_argument("--time-limit", dest="time_limit_s", type=float, default=None,
+                   help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     p.set_defaults(func=run)
 
@@ -34,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = TeacherRunConfig.from_preset(
         args.preset, data=args.data, assets=args.assets, object_name=args.object_name, subjects=args.subjects,
         device=args.device, num_envs=args.num_envs, iterations=args.iterations, seed=args.seed, solver=args.solver,
-        object_mass_scale=args.object_mass_scale,
+        object_mass_scale=args.object_mass_scale, compile=args.compile, time_limit_s=args.time_limit_s,
     )
     try:
         runner = train_teacher(cfg, args.out, resume=args.resume)

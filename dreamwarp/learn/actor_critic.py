@@ -35,6 +35,10 @@ class ActorCriticConfig:
     normalize_obs: bool = True  # normalize_input: True
     obs_clip: float = 5.0  # rl_games RunningMeanStd clamp +-5
     norm_eps: float = 1e-5
+    # scale of the actor's last layer at initialisation; 1.0 = PyTorch's default (as the reference
+    # code). A small value (0.01, Andrychowicz et al. 2021, "What matters in on-policy RL") starts
+    # the policy at actions ~ 0, i.e. at the PD hold of the zero pose, instead of random targets
+    actor_output_gain: float = 1.0
 
     def __post_init__(self) -> None:
         if self.activation not in _ACTIVATIONS:
@@ -75,6 +79,10 @@ class ActorCritic(nn.Module):
             else None
         )
         self.actor = mlp(obs_dim, cfg.actor_hidden, action_dim, cfg.activation)
+        if cfg.actor_output_gain != 1.0:
+            with torch.no_grad():
+                self.actor[-1].weight.mul_(cfg.actor_output_gain)
+                self.actor[-1].bias.mul_(cfg.actor_output_gain)
         self.critic = mlp(critic_obs_dim or obs_dim, cfg.critic_hidden, 1, cfg.activation)
         log_std = torch.full((action_dim,), cfg.init_log_std)
         if cfg.learn_log_std:

@@ -88,6 +88,7 @@ class RunnerConfig:
     progress_bar: bool = True
     tensorboard: bool = True
     deterministic: bool = False  # torch.use_deterministic_algorithms
+    time_limit_s: float | None = None  # stop (and save) after the iteration that passes this wall time
 
 
 def seed_everything(seed: int, deterministic: bool = False) -> None:
@@ -137,6 +138,7 @@ class OnPolicyRunner:
         if self.obs is None:
             self.obs = self.env.reset()
         bar = tqdm(total=target, initial=self.iteration, unit="it", disable=not self.cfg.progress_bar, dynamic_ncols=True)
+        t_start = time.perf_counter()
         try:
             while self.iteration < target:
                 stats = self._one_iteration()
@@ -145,13 +147,28 @@ class OnPolicyRunner:
                 bar.update(1)
                 if "episode/return" in stats:
                     bar.set_postfix(ret=f"{stats['episode/return']:.3g}", sps=f"{stats['perf/steps_per_s']:.0f}")
-                if self.log_dir is not None and (self.iteration % self.cfg.save_interval == 0 or self.iteration == target):
+                out_of_time = self._out_of_time(t_start)
+                if self.log_dir is not None and (self.iteration % self.cfg.save_interval == 0 or self.iteration == target or out_of_time):
                     self.save(checkpoint_path(self.log_dir, self.iteration))
+                if out_of_time:
+                    log.info("time limit of %.0f s reached at iteration %d: stopped", self.cfg.time_limit_s, self.iteration)
+                    break
         finally:
             bar.close()
             if self._writer is not None:
                 self._writer.flush()
         return self.history
+
+    def _out_of_time(self, t_start: float) -> bool:
+        """Whether the time limit has passed; under torchrun every rank follows rank 0 (one small all-reduce)."""
+        if self.cfg.time_limit_s is None:
+            return False
+        late = time.perf_counter() - t_start > self.cfg.time_limit_s
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            flag = torch.tensor([float(late)], device=self.device)
+            torch.distributed.broadcast(flag, src=0)
+            late = bool(flag.item())
+        return late
 
     def _one_iteration(self) -> dict[str, float]:
         dev, n, horizon = self.device, self.env.num_envs, self.alg.horizon

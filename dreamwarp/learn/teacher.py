@@ -52,6 +52,8 @@ class TeacherRunConfig:
     seed: int = 0
     solver: str = "mujoco_warp"
     object_mass_scale: float = 1.0
+    compile: bool = False  # torch.compile the env's task terms (same numbers, fewer GPU kernel launches)
+    time_limit_s: float | None = None  # stop and save after the iteration that passes this wall time
     ppo: PPOConfig = field(default_factory=PPOConfig)
     network: ActorCriticConfig = field(default_factory=ActorCriticConfig)
     init: ReferenceInitConfig = field(default_factory=ReferenceInitConfig)
@@ -59,7 +61,8 @@ class TeacherRunConfig:
     @classmethod
     def from_preset(cls, preset: str, **overrides: Any) -> TeacherRunConfig:
         p = get_preset(preset)
-        base = cls(preset=preset, num_envs=p.num_envs, iterations=p.iterations, save_interval=p.save_interval, ppo=p.ppo, network=p.network)
+        base = cls(preset=preset, num_envs=p.num_envs, iterations=p.iterations, save_interval=p.save_interval, ppo=p.ppo, network=p.network,
+                   compile=p.compile)
         return dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})
 
     @classmethod
@@ -80,6 +83,7 @@ class TeacherRunConfig:
         return HoiEnvConfig(
             num_envs=num_envs or self.num_envs, device=self.device, object_name=self.object_name, sim=sim,
             init=init or self.init, terminations=terminations or TerminationConfig(), seed=self.seed, groups=("teacher",),
+            compile=self.compile,
         )
 
 
@@ -110,7 +114,7 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
         saved = out / "config.json"
         if saved.is_file():  # the run's own settings; only the iteration target and device come from the caller
             cfg = dataclasses.replace(TeacherRunConfig.from_dict(json.loads(saved.read_text())),
-                                      iterations=cfg.iterations, device=cfg.device)
+                                      iterations=cfg.iterations, device=cfg.device, time_limit_s=cfg.time_limit_s)
             log.info("resuming with the saved config of %s", out)
     ctx = setup(cfg.device)  # torchrun: one simulator per rank on cuda:LOCAL_RANK, gradients averaged
     run_cfg = cfg
@@ -123,7 +127,7 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
     alg = PPO(policy, dataclasses.replace(cfg.ppo, actor_group="teacher"), env.num_envs, env.device)
     runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval, seed=cfg.seed,
                                                    progress_bar=ctx.is_main and os.environ.get("CI") is None,
-                                                   tensorboard=ctx.is_main),
+                                                   tensorboard=ctx.is_main, time_limit_s=cfg.time_limit_s),
                             log_dir=out if ctx.is_main else None, run_config=run_cfg)
     if ckpt is not None:
         runner.load(ckpt)

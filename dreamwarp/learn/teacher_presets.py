@@ -25,6 +25,7 @@ class TeacherPreset:
     save_interval: int
     ppo: PPOConfig = field(default_factory=PPOConfig)
     network: ActorCriticConfig = field(default_factory=ActorCriticConfig)
+    compile: bool = False  # torch.compile the env's task terms (HoiEnvConfig.compile): on for the GPU presets
 
 
 PRESETS: dict[str, TeacherPreset] = {
@@ -35,8 +36,8 @@ PRESETS: dict[str, TeacherPreset] = {
         ppo=PPOConfig(horizon=32, minibatch_size=256, mini_epochs=4, learning_rate=5e-5),
         network=ActorCriticConfig(actor_hidden=(128, 128), critic_hidden=(128, 128)),
     ),
-    "gpu-1k": TeacherPreset(num_envs=1024, iterations=20_000, save_interval=500, ppo=PPOConfig(minibatch_size=8192)),
-    "gpu": TeacherPreset(num_envs=4096, iterations=100_000, save_interval=500),  # D.7: max_epochs 100,000
+    "gpu-1k": TeacherPreset(num_envs=1024, iterations=20_000, save_interval=500, ppo=PPOConfig(minibatch_size=8192), compile=True),
+    "gpu": TeacherPreset(num_envs=4096, iterations=100_000, save_interval=500, compile=True),  # D.7: max_epochs 100,000
 }
 
 

@@ -37,13 +37,15 @@ from dreamwarp.kernels.interaction_graph import InteractionGraph, ObjectPoints
 from dreamwarp.sim.config import SimConfig
 from dreamwarp.sim.simulator import Simulator
 from dreamwarp.sim.state import ResetState
+from dreamwarp.tasks.compiled import maybe_compile
+from dreamwarp.tasks.phase_timer import PhaseTimer
 from dreamwarp.tasks.reference_init import PhysicalStateBuffer, ReferenceInitConfig, pack_init_state, unpack_init_state
 from dreamwarp.tasks.rewards import RewardConfig, compute_reward
 from dreamwarp.tasks.state_types import BodyState
 from dreamwarp.tasks.student_observation import StudentObsConfig, goal_observation, privileged_observation, proprio_observation
 from dreamwarp.tasks.teacher_observation import TeacherObsConfig, teacher_observation
 from dreamwarp.tasks.terminations import HandContactCounter, TerminationConfig, compute_terminations, hand_contact_lost
-from dreamwarp.tasks.tracking_error import key_body_error, object_point_error, object_points_world
+from dreamwarp.tasks.tracking_error import tracking_errors
 
 log = logging.getLogger(__name__)
 
@@ -68,6 +70,10 @@ class HoiEnvConfig:
     camera_cfg: DepthCameraConfig = field(default_factory=DepthCameraConfig)
     groups: tuple[str, ...] = ("teacher", "proprio", "goal", "privileged")  # observation groups to build
     seed: int = 0
+    # torch.compile the pure task terms (observations, reward, errors, terminations): the same numbers,
+    # fewer kernel launches; worth it on a GPU (see dreamwarp.tasks.compiled), off by default
+    compile: bool = False
+    compile_backend: str = "inductor"  # "aot_eager" traces without code generation (tests)
 
     def __post_init__(self) -> None:
         if self.skeleton not in SKELETONS:
@@ -123,6 +129,14 @@ class HoiEnv:
         self.episode_return, self.episode_length = z(torch.float32), z()
         self.prev: BodyState | None = None
         self._obs: dict[str, torch.Tensor] | None = None
+        self.timer = PhaseTimer(self.device)  # ``env.timer.enabled = True``: per-phase times (bench env --profile)
+        def c(fn):  # noqa: ANN001, ANN202
+            return maybe_compile(fn, cfg.compile, backend=cfg.compile_backend)
+
+        self._teacher_obs, self._proprio_obs = c(teacher_observation), c(proprio_observation)
+        self._goal_obs, self._privileged_obs = c(goal_observation), c(privileged_observation)
+        self._reward, self._terminations = c(compute_reward), c(compute_terminations)
+        self._errors, self._hand_lost = c(tracking_errors), c(hand_contact_lost)
 
     # ------------------------------------------------------------------ state bundles
     def _mocap_init_states(self) -> torch.Tensor:
@@ -158,15 +172,15 @@ class HoiEnv:
         groups = self.cfg.groups
         obs: dict[str, torch.Tensor] = {}
         if "teacher" in groups:
-            obs["teacher"] = teacher_observation(sim, self.reference(self.cfg.teacher_obs.offsets), self.cfg.teacher_obs)
+            obs["teacher"] = self._teacher_obs(sim, self.reference(self.cfg.teacher_obs.offsets), self.cfg.teacher_obs)
         if "proprio" in groups:
-            obs["proprio"] = proprio_observation(sim)
+            obs["proprio"] = self._proprio_obs(sim)
         if "goal" in groups:
             r = self.motion.reference(self.clip, self.progress, self.cfg.student_obs.goal_offsets)
             ref = BodyState.from_object(r, ig=torch.zeros(r.body_pos.shape, device=self.device))
-            obs["goal"] = goal_observation(sim, ref, self.cfg.student_obs)
+            obs["goal"] = self._goal_obs(sim, ref, self.cfg.student_obs)
         if "privileged" in groups:
-            obs["privileged"] = privileged_observation(sim)
+            obs["privileged"] = self._privileged_obs(sim)
         if self.camera is not None:
             # [record-rollouts helper] clone: render() returns the camera's output buffer, which the next render
             # overwrites (the pre-reset info["final_obs"] image and any kept observation would change under the caller)
@@ -231,31 +245,39 @@ class HoiEnv:
     def step(self, actions: torch.Tensor, *, auto_reset: bool = True) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        self.sim.step(actions.clamp(-1.0, 1.0))
+        t = self.timer
+        with t("sim_step"):
+            self.sim.step(actions.clamp(-1.0, 1.0))
         self.progress = self.progress + 1
-        self._refresh_features()
-        sim = self.sim_state()
-        ref = self.reference((0,))
-        ref0 = ref.at(0)
-        s = self.sim.state
-        energy, ratio_ref, ratio_sim = self.ig_sim.reward_terms(s.body_pos, s.obj_pos, s.obj_quat, ref0.body_pos, ref0.obj_pos, ref0.obj_quat)
-        reward, terms = compute_reward(sim, ref0, self.prev, energy, self.contacts.body_force_any, self.progress - self.start, self.cfg.reward)
-        lost = hand_contact_lost(sim.contact, ref0.contact, self.cfg.terminations.left_hand_ids, self.cfg.terminations.right_hand_ids,
-                                 self.cfg.terminations.contact_threshold)
-        self.hand_counter.update(lost)
-        kb_err = key_body_error(sim.body_pos, ref0.body_pos)
-        obj_err = object_point_error(object_points_world(sim.obj_pos, sim.obj_quat, self.object_points),
-                                     object_points_world(ref0.obj_pos, ref0.obj_quat, self.object_points))
-        obs = self._observe(sim)
+        with t("contact_features"):
+            self._refresh_features()
+        with t("sim_state_ig"):
+            sim = self.sim_state()
+        with t("reference"):
+            ref = self.reference((0,))
+            ref0 = ref.at(0)
+        with t("reward"):
+            s = self.sim.state
+            energy, ratio_ref, ratio_sim = self.ig_sim.reward_terms(s.body_pos, s.obj_pos, s.obj_quat, ref0.body_pos, ref0.obj_pos, ref0.obj_quat)
+            reward, terms = self._reward(sim, ref0, self.prev, energy, self.contacts.body_force_any, self.progress - self.start, self.cfg.reward)
+        with t("terminations"):
+            tc = self.cfg.terminations
+            self.hand_counter.update(self._hand_lost(sim.contact, ref0.contact, tc.left_hand_ids, tc.right_hand_ids, tc.contact_threshold))
+            kb_err, obj_err = self._errors(sim.body_pos, ref0.body_pos, sim.obj_pos, sim.obj_quat, ref0.obj_pos, ref0.obj_quat,
+                                           self.object_points)
+        with t("observe"):
+            obs = self._observe(sim)
         first = next(iter(obs.values()))
-        term = compute_terminations(
-            root_height=sim.root_pos[:, 2], progress=self.progress, start=self.start, clip_length=self.motion.lengths[self.clip],
-            key_body_error=kb_err, object_error=obj_err, ig_ratio_ref=ratio_ref, ig_ratio_sim=ratio_sim,
-            hand_contact_exceeded=self.hand_counter.exceeded(self.cfg.terminations.hand_contact_max_steps),
-            obs=first if first.dim() == 2 else None, cfg=self.cfg.terminations,
-        )
+        with t("terminations"):
+            term = self._terminations(
+                root_height=sim.root_pos[:, 2], progress=self.progress, start=self.start, clip_length=self.motion.lengths[self.clip],
+                key_body_error=kb_err, object_error=obj_err, ig_ratio_ref=ratio_ref, ig_ratio_sim=ratio_sim,
+                hand_contact_exceeded=self.hand_counter.exceeded(self.cfg.terminations.hand_contact_max_steps),
+                obs=first if first.dim() == 2 else None, cfg=self.cfg.terminations,
+            )
         reward = torch.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0)
-        self.psi.record(pack_init_state(sim), self.progress, self.start)
+        with t("psi_record"):
+            self.psi.record(pack_init_state(sim), self.progress, self.start)
         self.episode_return = self.episode_return + reward
         self.episode_length = self.episode_length + 1
         done = term.done
@@ -272,12 +294,14 @@ class HoiEnv:
         }
         self.prev = sim.clone()
         if auto_reset:
-            self.psi.update(done, self.clip, self.start, self.progress)
-            self._sample_resets(done)
+            with t("reset"):
+                self.psi.update(done, self.clip, self.start, self.progress)
+                self._sample_resets(done)
             # contact flags of reset worlds come from the last physics step until the next one
             # (as in InterMimic, whose contact buffer is refreshed by the simulation step)
-            sim = self.sim_state()
-            fresh = self._observe(sim)
+            with t("reset_observe"):
+                sim = self.sim_state()
+                fresh = self._observe(sim)
             obs = {k: torch.where(done.view((-1,) + (1,) * (v.dim() - 1)), fresh[k], v) for k, v in obs.items()}
             self.prev = BodyState(**{k: torch.where(done.view((-1,) + (1,) * (getattr(sim, k).dim() - 1)), getattr(sim, k), getattr(self.prev, k))
                                      for k in self.prev.__dataclass_fields__})

@@ -36,3 +36,14 @@ def key_body_error(
 def object_point_error(sim_points: torch.Tensor, ref_points: torch.Tensor) -> torch.Tensor:
     """Mean object surface-point error: [N, P, 3], [N, P, 3] -> [N] (m)."""
     return (sim_points - ref_points).norm(dim=-1).mean(dim=-1)
+
+
+def tracking_errors(
+    sim_body_pos: torch.Tensor, ref_body_pos: torch.Tensor, sim_obj_pos: torch.Tensor, sim_obj_quat: torch.Tensor,
+    ref_obj_pos: torch.Tensor, ref_obj_quat: torch.Tensor, local_points: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Key-body error [N] and object surface-point error [N] (m) of a sim state against a reference frame."""
+    kb = key_body_error(sim_body_pos, ref_body_pos)
+    obj = object_point_error(object_points_world(sim_obj_pos, sim_obj_quat, local_points),
+                             object_points_world(ref_obj_pos, ref_obj_quat, local_points))
+    return kb, obj

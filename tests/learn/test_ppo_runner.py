@@ -68,3 +68,15 @@ def test_resume_is_bitwise_identical(tmp_path):
     other = _runner(num_envs=16, seed=1)
     other.learn(1)
     assert not torch.equal(other.alg.policy.actor[0].weight, straight.alg.policy.actor[0].weight)
+
+
+def test_time_limit_stops_and_saves(tmp_path):
+    torch.set_num_threads(1)
+    seed_everything(0)
+    env = PointMassEnv(16, seed=0)
+    ppo = PPO(ActorCritic(6, 2, NET), PPO_CFG, 16)
+    cfg = RunnerConfig(seed=0, save_interval=500, progress_bar=False, tensorboard=False, time_limit_s=0.0)
+    runner = OnPolicyRunner(env, ppo, cfg, log_dir=tmp_path / "run")
+    runner.learn(50)
+    assert runner.iteration == 1  # the first iteration passes a zero limit: stop after it
+    assert latest_checkpoint(tmp_path / "run") == tmp_path / "run" / "model_000001.pt"

@@ -252,7 +252,8 @@ def recording_run_config(checkpoint: str | Path | None, *, num_envs: int, device
     if object_name is not None and cfg.object_name is not None and object_name != cfg.object_name:
         raise ClipError(f"{checkpoint}: the teacher was trained on object {cfg.object_name!r}, not {object_name!r}")
     cfg = dataclasses.replace(cfg, data=data if data is not None else cfg.data, assets=assets if assets is not None else cfg.assets,
-                              object_name=object_name or cfg.object_name, device=device, num_envs=num_envs, seed=seed)
+                              object_name=object_name or cfg.object_name, device=device, num_envs=num_envs, seed=seed,
+                              compile=False)  # a recording is too short to repay torch.compile
     return policy, cfg
 
 

@@ -4,8 +4,10 @@
 ``gpu`` is the InterMimic teacher (REFERENCE.md D.1, D.7: 4096 envs, horizon 32, minibatch 16384,
 6 mini-epochs, lr 2e-5, [1024, 1024, 512] MLPs, fixed log-std -2.9). ``gpu-1k`` is the same recipe
 at 1024 envs (DreamMimic's env count, E.2). ``tiny`` runs on a laptop CPU in minutes on the embedded
-default data: 32 envs, small networks, minibatches of 256 and lr 5e-5 so that learning is visible
-within a few thousand environment steps; its numbers are not comparable with the paper's.
+default data: 32 envs, small networks, minibatches of 256, lr 3e-4 and the actor's last layer
+initialised 100x smaller (the policy starts at actions ~ 0) so that learning is visible within
+20k environment steps (BENCHMARKS.md: lr 5e-5 learnt 3x slower, 1e-3 collapsed); its numbers are
+not comparable with the paper's.
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ PRESETS: dict[str, TeacherPreset] = {
         num_envs=32,
         iterations=20,
         save_interval=10,
-        ppo=PPOConfig(horizon=32, minibatch_size=256, mini_epochs=4, learning_rate=5e-5),
-        network=ActorCriticConfig(actor_hidden=(128, 128), critic_hidden=(128, 128)),
+        ppo=PPOConfig(horizon=32, minibatch_size=256, mini_epochs=4, learning_rate=3e-4),
+        network=ActorCriticConfig(actor_hidden=(128, 128), critic_hidden=(128, 128), actor_output_gain=0.01),
     ),
     "gpu-1k": TeacherPreset(num_envs=1024, iterations=20_000, save_interval=500, ppo=PPOConfig(minibatch_size=8192), compile=True),
     "gpu": TeacherPreset(num_envs=4096, iterations=100_000, save_interval=500, compile=True),  # D.7: max_epochs 100,000

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 from dreamwarp.learn.teacher_presets import PRESETS
@@ -25,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mass-scale", dest="object_mass_scale", type=float, default=None, help="object mass x K")
     p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
                    help="torch.compile the env's task terms (default: on for the gpu presets, off for tiny)")
+    p.add_argument("--lr", type=float, default=None, help="override the preset's PPO learning rate")
+    p.add_argument("--actor-output-gain", type=float, default=None,
+                   help="override the scale of the actor's last layer at initialisation (0.01: start at actions ~ 0)")
     p.add_argument("--time-limit", dest="time_limit_s", type=float, default=None,
                    help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
@@ -40,6 +44,10 @@ def run(args: argparse.Namespace) -> int:
         device=args.device, num_envs=args.num_envs, iterations=args.iterations, seed=args.seed, solver=args.solver,
         object_mass_scale=args.object_mass_scale, compile=args.compile, time_limit_s=args.time_limit_s,
     )
+    if args.lr is not None:
+        cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, learning_rate=args.lr))
+    if args.actor_output_gain is not None:
+        cfg = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, actor_output_gain=args.actor_output_gain))
     try:
         runner = train_teacher(cfg, args.out, resume=args.resume)
     except (ClipError, FileNotFoundError, ValueError) as e:

@@ -47,3 +47,20 @@ def test_checkpoint_without_config_is_a_clear_error(tmp_path):
 def test_several_objects_need_a_choice(tmp_path, capsys):
     assert main(["train-teacher", "--out", str(tmp_path / "r"), "--iterations", "1"]) == 2
     assert "several objects" in capsys.readouterr().err
+
+
+def test_cli_overrides_reach_the_saved_config(tmp_path, monkeypatch):
+    """--lr, --actor-output-gain, --compile and --time-limit end up in the run's config.json (a zero
+    time limit stops after the first iteration and still saves it)."""
+    import dreamwarp.learn.teacher as teacher
+
+    small = _cfg()
+    monkeypatch.setattr(teacher.TeacherRunConfig, "from_preset", classmethod(
+        lambda cls, preset, **kw: dataclasses.replace(small, **{k: v for k, v in kw.items() if v is not None})))
+    out = tmp_path / "r"
+    assert main(["train-teacher", "--object", "box", "--out", str(out), "--iterations", "5", "--lr", "1e-4",
+                 "--actor-output-gain", "0.01", "--no-compile", "--time-limit", "0"]) == 0
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["ppo"]["learning_rate"] == 1e-4 and saved["network"]["actor_output_gain"] == 0.01
+    assert saved["compile"] is False and saved["time_limit_s"] == 0.0
+    assert latest_checkpoint(out).name == "model_000001.pt"

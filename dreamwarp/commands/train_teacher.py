@@ -29,6 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lr", type=float, default=None, help="override the preset's PPO learning rate")
     p.add_argument("--actor-output-gain", type=float, default=None,
                    help="override the scale of the actor's last layer at initialisation (0.01: start at actions ~ 0)")
+    p.add_argument("--action-mode", choices=("absolute", "residual"), default=None,
+                   help="absolute: B.5 joint-angle targets (default, as InterMimic); residual: targets around the clip's pose")
     p.add_argument("--time-limit", dest="time_limit_s", type=float, default=None,
                    help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
@@ -43,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
         args.preset, data=args.data, assets=args.assets, object_name=args.object_name, subjects=args.subjects,
         device=args.device, num_envs=args.num_envs, iterations=args.iterations, seed=args.seed, solver=args.solver,
         object_mass_scale=args.object_mass_scale, compile=args.compile, time_limit_s=args.time_limit_s,
+        action_mode=args.action_mode,
     )
     if args.lr is not None:
         cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, learning_rate=args.lr))

@@ -165,6 +165,11 @@ class MotionLibrary:
         out = {name: self.data[name][c, f] for name in _FRAME_FIELDS}
         return Reference(**out, frame=f)
 
+    def joint_q_at(self, clip_ids: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+        """The reference hinge angles [N, 153] at ``frames`` (clamped to [0, L-1]) of each env's clip."""
+        f = torch.minimum(frames.to(self.device, torch.long).clamp_min(0), self.lengths[clip_ids] - 1)
+        return self.data["joint_q"][clip_ids.to(self.device, torch.long), f]
+
     def object_points_world(self, clip_ids: torch.Tensor, obj_pos: torch.Tensor, obj_quat: torch.Tensor) -> torch.Tensor:
         """Surface points of each env's object placed at a pose, [N, 3], [N, 4] -> [N, 1024, 3]."""
         from dreamwarp.rotations import quat_apply

@@ -50,6 +50,7 @@ from dreamwarp.tasks.tracking_error import tracking_errors
 log = logging.getLogger(__name__)
 
 SKELETONS = ("fitted", "generic")
+ACTION_MODES = ("absolute", "residual")
 
 
 @dataclass
@@ -74,12 +75,18 @@ class HoiEnvConfig:
     # fewer kernel launches; worth it on a GPU (see dreamwarp.tasks.compiled), off by default
     compile: bool = False
     compile_backend: str = "inductor"  # "aot_eager" traces without code generation (tests)
+    # "absolute": REFERENCE.md B.5, an action is a joint-angle target normalised by the joint range (zero
+    # actions hold the zero pose). "residual" (not in the reference code): target = the clip's hinge angles
+    # at the frame being stepped to + the B.5 scale x action, so zero actions are PD tracking of the clip
+    action_mode: str = "absolute"
 
     def __post_init__(self) -> None:
         if self.skeleton not in SKELETONS:
             raise ValueError(f"skeleton must be one of {SKELETONS}, got {self.skeleton!r}")
         if self.num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
+        if self.action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
 
 
 class HoiEnv:
@@ -247,7 +254,11 @@ class HoiEnv:
             raise RuntimeError("call reset() before step()")
         t = self.timer
         with t("sim_step"):
-            self.sim.step(actions.clamp(-1.0, 1.0))
+            if self.cfg.action_mode == "residual":
+                ref_q = self.motion.joint_q_at(self.clip, self.progress + 1)
+                self.sim.step(targets=torch.addcmul(ref_q, self.sim.action_map.scale, actions.clamp(-1.0, 1.0)))
+            else:
+                self.sim.step(actions.clamp(-1.0, 1.0))
         self.progress = self.progress + 1
         with t("contact_features"):
             self._refresh_features()

@@ -137,6 +137,7 @@ class HoiEnv:
         self.prev: BodyState | None = None
         self._obs: dict[str, torch.Tensor] | None = None
         self.timer = PhaseTimer(self.device)  # ``env.timer.enabled = True``: per-phase times (bench env --profile)
+
         def c(fn):  # noqa: ANN001, ANN202
             return maybe_compile(fn, cfg.compile, backend=cfg.compile_backend)
 

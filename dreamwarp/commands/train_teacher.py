@@ -31,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override the scale of the actor's last layer at initialisation (0.01: start at actions ~ 0)")
     p.add_argument("--action-mode", choices=("absolute", "residual"), default=None,
                    help="absolute: B.5 joint-angle targets (default, as InterMimic); residual: targets around the clip's pose")
+    p.add_argument("--residual-scale", type=float, default=None, help="residual mode: action scale as a fraction of B.5's")
     p.add_argument("--time-limit", dest="time_limit_s", type=float, default=None,
                    help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
@@ -45,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         args.preset, data=args.data, assets=args.assets, object_name=args.object_name, subjects=args.subjects,
         device=args.device, num_envs=args.num_envs, iterations=args.iterations, seed=args.seed, solver=args.solver,
         object_mass_scale=args.object_mass_scale, compile=args.compile, time_limit_s=args.time_limit_s,
-        action_mode=args.action_mode,
+        action_mode=args.action_mode, residual_scale=args.residual_scale,
     )
     if args.lr is not None:
         cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, learning_rate=args.lr))

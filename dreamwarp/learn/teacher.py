@@ -55,6 +55,7 @@ class TeacherRunConfig:
     compile: bool = False  # torch.compile the env's task terms (same numbers, fewer GPU kernel launches)
     time_limit_s: float | None = None  # stop and save after the iteration that passes this wall time
     action_mode: str = "absolute"  # HoiEnvConfig.action_mode: "absolute" (REFERENCE.md B.5) or "residual"
+    residual_scale: float = 1.0  # HoiEnvConfig.residual_scale
     ppo: PPOConfig = field(default_factory=PPOConfig)
     network: ActorCriticConfig = field(default_factory=ActorCriticConfig)
     init: ReferenceInitConfig = field(default_factory=ReferenceInitConfig)
@@ -84,7 +85,7 @@ class TeacherRunConfig:
         return HoiEnvConfig(
             num_envs=num_envs or self.num_envs, device=self.device, object_name=self.object_name, sim=sim,
             init=init or self.init, terminations=terminations or TerminationConfig(), seed=self.seed, groups=("teacher",),
-            compile=self.compile, action_mode=self.action_mode,
+            compile=self.compile, action_mode=self.action_mode, residual_scale=self.residual_scale,
         )
 
 

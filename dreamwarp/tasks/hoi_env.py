@@ -79,6 +79,7 @@ class HoiEnvConfig:
     # actions hold the zero pose). "residual" (not in the reference code): target = the clip's hinge angles
     # at the frame being stepped to + the B.5 scale x action, so zero actions are PD tracking of the clip
     action_mode: str = "absolute"
+    residual_scale: float = 1.0  # residual mode only: target = reference + residual_scale x B.5 scale x action
 
     def __post_init__(self) -> None:
         if self.skeleton not in SKELETONS:
@@ -87,6 +88,8 @@ class HoiEnvConfig:
             raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
         if self.action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}")
+        if not self.residual_scale > 0:
+            raise ValueError(f"residual_scale must be > 0, got {self.residual_scale}")
 
 
 class HoiEnv:
@@ -136,6 +139,7 @@ class HoiEnv:
         self.episode_return, self.episode_length = z(torch.float32), z()
         self.prev: BodyState | None = None
         self._obs: dict[str, torch.Tensor] | None = None
+        self._residual_scale = cfg.residual_scale * self.sim.action_map.scale  # [153]
         self.timer = PhaseTimer(self.device)  # ``env.timer.enabled = True``: per-phase times (bench env --profile)
 
         def c(fn):  # noqa: ANN001, ANN202
@@ -257,7 +261,7 @@ class HoiEnv:
         with t("sim_step"):
             if self.cfg.action_mode == "residual":
                 ref_q = self.motion.joint_q_at(self.clip, self.progress + 1)
-                self.sim.step(targets=torch.addcmul(ref_q, self.sim.action_map.scale, actions.clamp(-1.0, 1.0)))
+                self.sim.step(targets=torch.addcmul(ref_q, self._residual_scale, actions.clamp(-1.0, 1.0)))
             else:
                 self.sim.step(actions.clamp(-1.0, 1.0))
         self.progress = self.progress + 1

@@ -86,16 +86,16 @@ def test_object_choice_is_checked():
 
 
 def test_residual_actions_target_the_next_reference_frame():
-    """action_mode="residual": PD targets = the clip's hinge angles at the frame stepped to + B.5 scale x a."""
+    """action_mode="residual": PD targets = the clip's hinge angles at the frame stepped to + k x B.5 scale x a."""
     clips = load_clips(None).clips
-    env = HoiEnv(HoiEnvConfig(num_envs=2, object_name="box", action_mode="residual", groups=("teacher",)), clips)
+    env = HoiEnv(HoiEnvConfig(num_envs=2, object_name="box", action_mode="residual", residual_scale=0.5, groups=("teacher",)), clips)
     env.reset()
     clip, frame = env.clip.clone(), env.progress.clone()
     a = torch.zeros(2, 153)
     a[:, 7] = 0.5
     env.step(a)
     expect = env.motion.data["joint_q"][clip, frame + 1].clone()
-    expect[:, 7] += 0.5 * env.sim.action_map.scale[7]
+    expect[:, 7] += 0.5 * 0.5 * env.sim.action_map.scale[7]
     torch.testing.assert_close(env.sim.targets, expect)
     # absolute mode (B.5): zero actions target the offsets (all zero with the reference's quirks)
     env_abs = HoiEnv(HoiEnvConfig(num_envs=2, object_name="box", groups=("teacher",)), clips)
@@ -107,3 +107,5 @@ def test_residual_actions_target_the_next_reference_frame():
 def test_unknown_action_mode_is_rejected():
     with pytest.raises(ValueError, match="action_mode"):
         HoiEnvConfig(action_mode="delta")
+    with pytest.raises(ValueError, match="residual_scale"):
+        HoiEnvConfig(action_mode="residual", residual_scale=0.0)

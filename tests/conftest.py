@@ -40,6 +40,16 @@ def smplx_xml() -> Path:
     return _need(SHARED / "assets" / "smplx" / "omomo.xml")
 
 
+@pytest.fixture(scope="session")
+def cuda_device() -> str:
+    """``cuda:0`` for the GPU tests; skips them where torch or Warp sees no CUDA device."""
+    import warp as wp
+
+    if not torch.cuda.is_available() or not wp.is_cuda_available():
+        pytest.skip("needs a CUDA device")
+    return "cuda:0"
+
+
 # --------------------------------------------------------------------------- host-sync guard
 class HostSyncError(AssertionError):
     """Code under a no-host-sync guard read device data on the host."""

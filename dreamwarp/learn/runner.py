@@ -160,7 +160,7 @@ class OnPolicyRunner:
         return self.history
 
     def _out_of_time(self, t_start: float) -> bool:
-        """Whether the time limit has passed; under torchrun every rank follows rank 0 (one small all-reduce)."""
+        """Whether the time limit has passed; under torchrun every rank follows rank 0 (one small broadcast per iteration)."""
         if self.cfg.time_limit_s is None:
             return False
         late = time.perf_counter() - t_start > self.cfg.time_limit_s

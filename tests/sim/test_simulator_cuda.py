@@ -5,16 +5,8 @@ from __future__ import annotations
 
 import pytest
 import torch
-import warp as wp
 
 pytestmark = pytest.mark.gpu
-
-
-@pytest.fixture(scope="module")
-def cuda_device() -> str:
-    if not torch.cuda.is_available() or not wp.is_cuda_available():
-        pytest.skip("needs a CUDA device")
-    return "cuda:0"
 
 
 def _run(device: str, graph: bool, steps: int) -> tuple[object, dict]:

@@ -6,20 +6,12 @@ from __future__ import annotations
 
 import pytest
 import torch
-import warp as wp
 
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 
 pytestmark = pytest.mark.gpu
-
-
-@pytest.fixture(scope="module")
-def cuda_device() -> str:
-    if not torch.cuda.is_available() or not wp.is_cuda_available():
-        pytest.skip("needs a CUDA device")
-    return "cuda:0"
 
 
 def test_step_with_resets_does_not_sync(cuda_device):

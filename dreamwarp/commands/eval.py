@@ -19,6 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mass-scale", type=float, default=1.0, help="object mass x K (stress test: 2, 5)")
     p.add_argument("--repeats", type=int, default=1, help="runs per clip; the best is kept")
     p.add_argument("--out", default=None, help="folder for per-clip CSV and summary JSON (default: beside the checkpoint)")
+    p.add_argument("--segments", choices=("whole", "still"), default=None,
+                   help="evaluate on whole clips or their still phases (default: as the run was trained)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -30,7 +32,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         rep = evaluate_checkpoint(args.checkpoint, data=args.data, assets=args.assets, device=args.device,
-                                  mass_scale=args.mass_scale, repeats=args.repeats, object_name=args.object_name)
+                                  mass_scale=args.mass_scale, repeats=args.repeats, object_name=args.object_name,
+                                  segments=args.segments)
     except (ClipError, FileNotFoundError, KeyError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -32,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--action-mode", choices=("absolute", "residual"), default=None,
                    help="absolute: B.5 joint-angle targets (default, as InterMimic); residual: targets around the clip's pose")
     p.add_argument("--residual-scale", type=float, default=None, help="residual mode: action scale as a fraction of B.5's")
+    p.add_argument("--segments", choices=("whole", "still"), default=None,
+                   help="whole clips (default) or only their still phases (root slower than 0.15 m/s for 20+ frames)")
     p.add_argument("--time-limit", dest="time_limit_s", type=float, default=None,
                    help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
@@ -46,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         args.preset, data=args.data, assets=args.assets, object_name=args.object_name, subjects=args.subjects,
         device=args.device, num_envs=args.num_envs, iterations=args.iterations, seed=args.seed, solver=args.solver,
         object_mass_scale=args.object_mass_scale, compile=args.compile, time_limit_s=args.time_limit_s,
-        action_mode=args.action_mode, residual_scale=args.residual_scale,
+        action_mode=args.action_mode, residual_scale=args.residual_scale, segments=args.segments,
     )
     if args.lr is not None:
         cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, learning_rate=args.lr))

@@ -21,6 +21,7 @@ import torch
 
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.dataset import clips_of_object, load_clips
+from dreamwarp.data.segments import SEGMENT_MODES, apply_segments
 from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.learn.checkpoint import latest_checkpoint, load_checkpoint
 from dreamwarp.learn.distributed import broadcast_module, setup
@@ -56,9 +57,18 @@ class TeacherRunConfig:
     time_limit_s: float | None = None  # stop and save after the iteration that passes this wall time
     action_mode: str = "absolute"  # HoiEnvConfig.action_mode: "absolute" (REFERENCE.md B.5) or "residual"
     residual_scale: float = 1.0  # HoiEnvConfig.residual_scale
+    # "whole": the clips as they are; "still": only their still phases (dreamwarp.data.segments: the root
+    # moves < still_max_speed m/s for >= still_min_frames frames), a posture-and-contact curriculum stage
+    segments: str = "whole"
+    still_max_speed: float = 0.15
+    still_min_frames: int = 20
     ppo: PPOConfig = field(default_factory=PPOConfig)
     network: ActorCriticConfig = field(default_factory=ActorCriticConfig)
     init: ReferenceInitConfig = field(default_factory=ReferenceInitConfig)
+
+    def __post_init__(self) -> None:
+        if self.segments not in SEGMENT_MODES:
+            raise ValueError(f"segments must be one of {SEGMENT_MODES}, got {self.segments!r}")
 
     @classmethod
     def from_preset(cls, preset: str, **overrides: Any) -> TeacherRunConfig:
@@ -90,11 +100,13 @@ class TeacherRunConfig:
 
 
 def select_clips(cfg: TeacherRunConfig) -> list[HoiClip]:
-    """The run's clips: its data, subjects and object (the env's object defaults to the only one)."""
+    """The run's clips: its data, subjects and object (the env's object defaults to the only one), whole
+    or cut to their still segments (``cfg.segments``)."""
     clips = load_clips(cfg.data).clips
     if cfg.subjects:
         clips = [c for c in clips if c.subject in cfg.subjects]
-    return clips_of_object(clips, cfg.object_name, cfg.data or "the embedded clips")[1]
+    clips = clips_of_object(clips, cfg.object_name, cfg.data or "the embedded clips")[1]
+    return apply_segments(clips, cfg.segments, cfg.still_max_speed, cfg.still_min_frames)
 
 
 def make_env(cfg: TeacherRunConfig, *, num_envs: int | None = None, init: ReferenceInitConfig | None = None,

@@ -64,3 +64,31 @@ def test_cli_overrides_reach_the_saved_config(tmp_path, monkeypatch):
     assert saved["ppo"]["learning_rate"] == 1e-4 and saved["network"]["actor_output_gain"] == 0.01
     assert saved["compile"] is False and saved["time_limit_s"] == 0.0
     assert latest_checkpoint(out).name == "model_000001.pt"
+
+
+def test_still_segments_train_and_evaluate(tmp_path, monkeypatch):
+    """--segments still trains on the still phases of the clips, is saved with the run, and eval follows
+    it unless told otherwise (one row per segment vs one per whole clip)."""
+    import dreamwarp.learn.teacher as teacher
+    from dreamwarp.data.dataset import load_clips
+    from dreamwarp.data.segments import still_segments
+
+    small = _cfg()
+    monkeypatch.setattr(teacher.TeacherRunConfig, "from_preset", classmethod(
+        lambda cls, preset, **kw: dataclasses.replace(small, **{k: v for k, v in kw.items() if v is not None})))
+    out = tmp_path / "r"
+    assert main(["train-teacher", "--object", "box", "--out", str(out), "--segments", "still", "--time-limit", "0"]) == 0
+    assert json.loads((out / "config.json").read_text())["segments"] == "still"
+    expected = sorted(s.name for s in still_segments(c for c in load_clips(None).clips if c.object_name == "box"))
+    assert sorted(c.name for c in teacher.select_clips(load_teacher(latest_checkpoint(out))[1])) == expected
+    assert main(["eval", str(latest_checkpoint(out)), "--out", str(tmp_path / "ev")]) == 0
+    clips = json.loads((tmp_path / "ev" / "summary.json").read_text())["clips"]
+    assert sorted(c["name"] for c in clips) == expected and all(c["length"] >= 20 for c in clips)
+    import dreamwarp.eval.evaluate as evaluate  # --segments whole reaches the evaluated config
+
+    seen = []
+    monkeypatch.setattr(evaluate, "evaluate_policy", lambda policy, cfg, **kw: seen.append(cfg) or (_ for _ in ()).throw(ValueError("stop")))
+    assert main(["eval", str(latest_checkpoint(out)), "--segments", "whole", "--out", str(tmp_path / "ew")]) == 2
+    assert seen[0].segments == "whole" and len(teacher.select_clips(seen[0])) == 4
+    with pytest.raises(ValueError, match="segments"):
+        TeacherRunConfig(segments="moving")

@@ -7,6 +7,7 @@ import dataclasses
 import json
 
 import pytest
+import torch
 
 from dreamwarp.cli import main
 from dreamwarp.learn.checkpoint import latest_checkpoint
@@ -92,3 +93,29 @@ def test_still_segments_train_and_evaluate(tmp_path, monkeypatch):
     assert seen[0].segments == "whole" and len(teacher.select_clips(seen[0])) == 4
     with pytest.raises(ValueError, match="segments"):
         TeacherRunConfig(segments="moving")
+
+
+def test_rollout_returns_compares_policies_on_the_same_starts():
+    """Two calls with the same policy give the same numbers although the first one's episodes
+    updated the PSI buffer; the episode return is the per-episode sum of the step rewards."""
+    from dreamwarp.learn.teacher import make_env, rollout_returns
+
+    env = make_env(_cfg(), num_envs=3)
+    psi = env.psi.state_dict()
+    first = rollout_returns(env, None, 12)
+    assert all(torch.equal(a, b) for a, b in zip(psi.values(), env.psi.state_dict().values()))
+    assert rollout_returns(env, None, 12) == first
+    # independent bookkeeping of the same 12 steps: per-env running sums closed at every episode end
+    env.generator.manual_seed(0)
+    env.reset()
+    run_r, run_l = torch.zeros(3), torch.zeros(3)
+    ended_r, ended_l, ended = 0.0, 0.0, 0
+    for _ in range(12):
+        _, r, term, trunc, _ = env.step(torch.zeros(3, env.num_actions))
+        run_r, run_l = run_r + r, run_l + 1
+        for i in torch.nonzero(term | trunc).flatten().tolist():
+            ended_r, ended_l, ended = ended_r + float(run_r[i]), ended_l + float(run_l[i]), ended + 1
+            run_r[i], run_l[i] = 0.0, 0.0
+    n = ended + 3
+    assert first["episode_length"] == pytest.approx((ended_l + float(run_l.sum())) / n)
+    assert first["episode_return"] == pytest.approx((ended_r + float(run_r.sum())) / n, rel=1e-5)

@@ -159,26 +159,28 @@ def quat_to_euler_xyz(q: torch.Tensor) -> torch.Tensor:
     return torch.stack([a, b, c], dim=-1)
 
 
+def unit_axis(q: torch.Tensor, axis: int) -> torch.Tensor:
+    """World axis ``axis`` (0 x, 1 y, 2 z) as [..., 3] vectors for every quaternion of q [..., 4].
+
+    Written with ``fill_`` on a view: ``t[..., i] = 1.0`` would copy a host scalar to the device
+    (a synchronising call on a GPU)."""
+    e = torch.zeros(q.shape[:-1] + (3,), dtype=q.dtype, device=q.device)
+    e.select(-1, axis).fill_(1.0)
+    return e
+
+
 def heading_angle(q: torch.Tensor) -> torch.Tensor:
     """Yaw of the rotated x axis about world z, [..., 4] -> [...]."""
-    ex = torch.zeros(q.shape[:-1] + (3,), dtype=q.dtype, device=q.device)
-    ex[..., 0] = 1.0
-    fx = quat_apply(q, ex)
+    fx = quat_apply(q, unit_axis(q, 0))
     return torch.atan2(fx[..., 1], fx[..., 0])
 
 
 def heading_quat_inverse(q: torch.Tensor) -> torch.Tensor:
     """Quaternion [..., 4] removing the heading (yaw) of q: the heading frame's inverse."""
     yaw = heading_angle(q)
-    ez = torch.zeros(q.shape[:-1] + (3,), dtype=q.dtype, device=q.device)
-    ez[..., 2] = 1.0
-    return quat_from_axis_angle(ez, -yaw)
+    return quat_from_axis_angle(unit_axis(q, 2), -yaw)
 
 
 def quat_to_tan_norm(q: torch.Tensor) -> torch.Tensor:
     """6-D rotation encoding [..., 6]: the rotated x axis and the rotated z axis."""
-    ex = torch.zeros(q.shape[:-1] + (3,), dtype=q.dtype, device=q.device)
-    ez = torch.zeros_like(ex)
-    ex[..., 0] = 1.0
-    ez[..., 2] = 1.0
-    return torch.cat([quat_apply(q, ex), quat_apply(q, ez)], dim=-1)
+    return torch.cat([quat_apply(q, unit_axis(q, 0)), quat_apply(q, unit_axis(q, 2))], dim=-1)

@@ -61,7 +61,8 @@ def forbid_host_sync():
 
     On the CPU nothing really waits, so the guard makes those calls raise instead: torch's
     ``.item/.tolist/.cpu/.numpy``, truthiness/``int``/``float`` of a tensor, ``nonzero``, boolean-mask
-    indexing, ``torch.tensor(list)`` (a host-to-device copy on a GPU), and Warp's ``array.numpy/list``,
+    indexing, ``torch.tensor(list)`` and ``t[idx] = <Python scalar>`` (host-to-device copies on a GPU),
+    and Warp's ``array.numpy/list``,
     ``wp.synchronize*`` and host copies.
     """
     patches: list[tuple[object, str, object]] = []
@@ -106,6 +107,11 @@ def forbid_host_sync():
             raise HostSyncError("host sync: boolean-mask assignment")
         if _has_list_index(idx):
             raise HostSyncError("host-to-device copy: assignment through a Python-list index")
+        if isinstance(value, (bool, int, float)):
+            # t[i] = 0.0 / t[:, idx] = 1.0 copy a host scalar to the device: on the H100 torch's sync
+            # debug mode flagged both (simulator world mask, reward ankle weights); fill_ /
+            # index_fill / masked_fill / where take the scalar as a kernel argument instead
+            raise HostSyncError("host-to-device copy: assigning a Python scalar through indexing (use fill_/index_fill)")
         return orig_setitem(self, idx, value)
 
     patches += [(torch.Tensor, "__getitem__", orig_getitem), (torch.Tensor, "__setitem__", orig_setitem)]

@@ -111,7 +111,7 @@ class SequenceReplay:
         idx = (oldest[:, None] + start[:, None] + torch.arange(length, device=self.device)) % self.capacity  # [B, L]
         out = {name: buf[env[:, None], idx].transpose(0, 1) for name, buf in self.storage.items()}
         first = out["is_first"].clone()
-        first[0] = True
+        first[0].fill_(True)  # not first[0] = True: a host-to-device copy (a GPU sync)
         out["is_first"] = first
         return out
 

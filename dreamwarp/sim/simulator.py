@@ -255,7 +255,7 @@ class Simulator:
         self.targets.copy_(torch.where(bad[:, None], fb, self.targets))
         self._art_mask_t.view(self.num_worlds, -1).copy_(bad[:, None].expand(-1, self.layout.articulations))
         self._world_mask_t[: self.num_worlds].copy_(bad)
-        self._world_mask_t[self.num_worlds] = False
+        self._world_mask_t[self.num_worlds :].zero_()  # a kernel, not a host-to-device scalar copy (syncs)
         self._fk_and_solver_reset()
 
     def _fk_and_solver_reset(self) -> None:
@@ -321,7 +321,7 @@ class Simulator:
                 self.nan_guard.set_fallback_where(mask, q, qd)
             self._art_mask_t.view(self.num_worlds, -1).copy_(m.expand(-1, L.articulations))
             self._world_mask_t[: self.num_worlds].copy_(mask)
-            self._world_mask_t[self.num_worlds] = False
+            self._world_mask_t[self.num_worlds :].zero_()  # a kernel, not a host-to-device scalar copy (syncs)
             self._fk_and_solver_reset()
 
     def snapshot(self) -> dict[str, torch.Tensor]:
@@ -338,8 +338,8 @@ class Simulator:
                 self.nan_guard.set_fallback_where(torch.ones(self.num_worlds, dtype=torch.bool, device=self.torch_device),
                                                   snap["joint_q"], snap["joint_qd"])
             self._art_mask_t.fill_(True)
-            self._world_mask_t[: self.num_worlds] = True
-            self._world_mask_t[self.num_worlds] = False
+            self._world_mask_t[: self.num_worlds].fill_(True)
+            self._world_mask_t[self.num_worlds :].zero_()  # a kernel, not a host-to-device scalar copy (syncs)
             self._fk_and_solver_reset()
 
     # ------------------------------------------------------------------ model edits

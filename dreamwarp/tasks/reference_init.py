@@ -179,7 +179,7 @@ class PhysicalStateBuffer:
         self.device = mocap_states.device
         self.clip_lengths = clip_lengths.to(self.device, torch.long)
         self.ref_reward = torch.zeros(m, cfg.psi, t, device=self.device)
-        self.ref_reward[:, 0] = 1.0
+        self.ref_reward.select(1, 0).fill_(1.0)
         self.states = mocap_states[:, None].repeat(1, cfg.psi, 1, 1).contiguous()
         self.history = (
             torch.zeros(num_envs, cfg.rollout_length, INIT_STATE_DIM, device=self.device) if cfg.psi > 1 else None

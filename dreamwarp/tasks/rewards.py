@@ -100,8 +100,7 @@ def ig_body_weights(ref_ig: torch.Tensor, decay: float = 5.0) -> torch.Tensor:
 
 def position_reward(sim: BodyState, ref: BodyState, cfg: RewardConfig) -> torch.Tensor:
     """r_p = exp(-p * mean_k(|dp_k|^2 * w_hp,k)) over the key bodies -> [N]."""
-    w = ig_body_weights(ref.ig, cfg.ig_weight_decay).clone()
-    w[:, index_tensor(cfg.ankle_weight_ids(), w.device)] = 1.0
+    w = ig_body_weights(ref.ig, cfg.ig_weight_decay).index_fill(1, index_tensor(cfg.ankle_weight_ids(), ref.ig.device), 1.0)
     key = index_tensor(cfg.key_body_ids, w.device)
     err = ((ref.body_pos[:, key] - sim.body_pos[:, key]) ** 2).sum(-1) * w[:, key]
     return torch.exp(-cfg.p * err.mean(-1))

@@ -88,7 +88,7 @@ class BodyState:
         for name, tail in FIELD_SHAPES.items():
             t = torch.zeros(tuple(batch_shape) + tail, device=device, dtype=dtype)
             if name.endswith("quat"):
-                t[..., 3] = 1.0
+                t.select(-1, 3).fill_(1.0)  # fill_, not t[..., 3] = 1.0 (a host-to-device copy on a GPU)
             out[name] = t
         return cls(**out)
 

@@ -133,7 +133,7 @@ class HandContactCounter:
         elif env_ids.dtype == torch.bool:
             self.counts.masked_fill_(env_ids[:, None], 0)
         else:
-            self.counts[env_ids] = 0
+            self.counts.index_fill_(0, env_ids, 0)
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"counts": self.counts.clone()}

@@ -52,9 +52,13 @@ def test_host_sync_guard_catches_syncs(no_host_sync):
                 lambda: x[[0, 2]], lambda: torch.as_tensor([0, 1])):
         with pytest.raises(no_host_sync.error), no_host_sync():
             bad()
+    for i in (1, slice(0, 2), torch.arange(2)):  # a Python scalar written through any index is a host-to-device copy
+        with pytest.raises(no_host_sync.error), no_host_sync():
+            x[i] = 2.0
     with no_host_sync():
-        x[torch.arange(2)] = 2.0  # long-index writes are fine
-    assert x.tolist() == [2.0, 2.0, 1.0]
+        x[torch.arange(2)] = torch.full((2,), 2.0)  # long-index writes of device tensors are fine
+        x.index_fill_(0, torch.arange(1, 2), 3.0)
+    assert x.tolist() == [2.0, 3.0, 1.0]
 
 
 def test_no_self_collision_but_ground_and_object(chair_sim):

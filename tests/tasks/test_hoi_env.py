@@ -53,6 +53,21 @@ def test_step_makes_no_host_sync(env, no_host_sync):
         env.step(torch.zeros(N, 153))
 
 
+def test_steps_with_resets_and_camera_make_no_host_sync(no_host_sync):
+    """The CPU twin of tests/tasks/test_hoi_env_cuda.py: failures reset worlds inside the guarded steps."""
+    env = HoiEnv(HoiEnvConfig(num_envs=4, object_name="box", camera=True, terminations=TerminationConfig(key_body_error=0.05)),
+                 load_clips(None).clips)
+    env.reset()
+    g = torch.Generator().manual_seed(0)
+    env.step(0.3 * torch.randn(4, 153, generator=g))
+    dones = torch.zeros(())
+    with no_host_sync():
+        for _ in range(4):
+            _, _, term, trunc, _ = env.step(0.3 * torch.randn(4, 153, generator=g))
+            dones += (term | trunc).sum()
+    assert int(dones) > 0
+
+
 def test_failures_reset_in_place_and_keep_final_obs():
     cfg = HoiEnvConfig(num_envs=2, object_name="box", terminations=TerminationConfig(termination_height=5.0))
     env = HoiEnv(cfg, load_clips(None).clips)  # every step after progress 1 is a "fall"

@@ -4,8 +4,8 @@
 A *still* segment is a run of frames in which the reference root moves slower than ``max_speed``
 horizontally: the approach is over and the subject bends, reaches, grasps, lifts or puts down in
 place. Training on still segments (``TeacherRunConfig.segments = "still"``) isolates the
-posture-and-contact part of a task from locomotion: a curriculum stage, and the part of the task a
-CPU run can learn within minutes (BENCHMARKS.md, "Teacher learning on the CPU").
+posture-and-contact part of a task from locomotion, as a curriculum stage. On the CPU it raised the
+tiny teacher's return but not its episode length (BENCHMARKS.md, "Teacher learning on the CPU").
 """
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ from dreamwarp.data.clip import ClipError, HoiClip
 
 SEGMENT_MODES = ("whole", "still")
 MIN_SEGMENT_FRAMES = 3  # the env needs a start frame, a next frame and a frame to time out on
+STILL_MAX_SPEED = 0.15  # m/s of horizontal root speed below which a frame pair is "still" (our choice)
+STILL_MIN_FRAMES = 20  # shortest still run kept (our choice: 2/3 s at 30 fps)
 
 
 def clip_segment(clip: HoiClip, start: int, end: int) -> HoiClip:
@@ -42,7 +44,7 @@ def root_speed(clip: HoiClip) -> torch.Tensor:
     return (clip.root_pos[1:, :2] - clip.root_pos[:-1, :2]).norm(dim=-1) * clip.fps
 
 
-def still_ranges(clip: HoiClip, max_speed: float = 0.15, min_frames: int = 20) -> list[tuple[int, int]]:
+def still_ranges(clip: HoiClip, max_speed: float = STILL_MAX_SPEED, min_frames: int = STILL_MIN_FRAMES) -> list[tuple[int, int]]:
     """Frame ranges ``[start, end)`` of the runs where the root's horizontal speed stays below
     ``max_speed`` (m/s) for at least ``min_frames`` frames, in clip order.
 
@@ -62,7 +64,7 @@ def still_ranges(clip: HoiClip, max_speed: float = 0.15, min_frames: int = 20) -
     return ranges
 
 
-def still_segments(clips: Iterable[HoiClip], max_speed: float = 0.15, min_frames: int = 20) -> list[HoiClip]:
+def still_segments(clips: Iterable[HoiClip], max_speed: float = STILL_MAX_SPEED, min_frames: int = STILL_MIN_FRAMES) -> list[HoiClip]:
     """Every still segment of every clip (see :func:`still_ranges`); ClipError if there is none."""
     clips = list(clips)
     out = [clip_segment(c, a, b) for c in clips for a, b in still_ranges(c, max_speed, min_frames)]
@@ -71,7 +73,7 @@ def still_segments(clips: Iterable[HoiClip], max_speed: float = 0.15, min_frames
     return out
 
 
-def apply_segments(clips: list[HoiClip], mode: str, max_speed: float = 0.15, min_frames: int = 20) -> list[HoiClip]:
+def apply_segments(clips: list[HoiClip], mode: str, max_speed: float = STILL_MAX_SPEED, min_frames: int = STILL_MIN_FRAMES) -> list[HoiClip]:
     """``mode`` "whole": the clips unchanged; "still": their still segments."""
     if mode not in SEGMENT_MODES:
         raise ValueError(f"segments must be one of {SEGMENT_MODES}, got {mode!r}")

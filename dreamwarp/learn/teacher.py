@@ -21,7 +21,7 @@ import torch
 
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.dataset import clips_of_object, load_clips
-from dreamwarp.data.segments import SEGMENT_MODES, apply_segments
+from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES, apply_segments
 from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.learn.checkpoint import latest_checkpoint, load_checkpoint
 from dreamwarp.learn.distributed import broadcast_module, setup
@@ -60,8 +60,8 @@ class TeacherRunConfig:
     # "whole": the clips as they are; "still": only their still phases (dreamwarp.data.segments: the root
     # moves < still_max_speed m/s for >= still_min_frames frames), a posture-and-contact curriculum stage
     segments: str = "whole"
-    still_max_speed: float = 0.15
-    still_min_frames: int = 20
+    still_max_speed: float = STILL_MAX_SPEED
+    still_min_frames: int = STILL_MIN_FRAMES
     ppo: PPOConfig = field(default_factory=PPOConfig)
     network: ActorCriticConfig = field(default_factory=ActorCriticConfig)
     init: ReferenceInitConfig = field(default_factory=ReferenceInitConfig)
@@ -177,18 +177,20 @@ def rollout_returns(env: HoiEnv, policy: ActorCritic | None, steps: int, *, seed
     """
     psi = env.psi.state_dict()
     env.generator.manual_seed(seed)
-    obs = env.reset()
     total = torch.zeros((), device=env.device)
     lengths, returns, count = (torch.zeros((), device=env.device) for _ in range(3))
-    for _ in range(steps):
-        act = torch.zeros(env.num_envs, env.num_actions, device=env.device) if policy is None else policy.act(obs["teacher"], deterministic=True).mu
-        obs, r, term, trunc, info = env.step(act)
-        total += r.mean()
-        done = term | trunc
-        lengths += (info["episode_length"] * done).sum()
-        returns += (info["episode_return"] * done).sum()
-        count += done.sum()
-    env.psi.load_state_dict(psi)
+    try:
+        obs = env.reset()
+        for _ in range(steps):
+            act = torch.zeros(env.num_envs, env.num_actions, device=env.device) if policy is None else policy.act(obs["teacher"], deterministic=True).mu
+            obs, r, term, trunc, info = env.step(act)
+            total += r.mean()
+            done = term | trunc
+            lengths += (info["episode_length"] * done).sum()
+            returns += (info["episode_return"] * done).sum()
+            count += done.sum()
+    finally:
+        env.psi.load_state_dict(psi)
     n = count + env.num_envs
     return {"reward_per_step": float(total / steps), "episode_length": float((lengths + env.episode_length.float().sum()) / n),
             "episode_return": float((returns + env.episode_return.sum()) / n)}

@@ -192,10 +192,16 @@ def load_clip(path: str | Path, device: str | torch.device = "cpu") -> HoiClip:
     try:
         raw = torch.load(str(path), map_location="cpu", weights_only=True)
     except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, AttributeError) as e:  # torch wraps most as RuntimeError
-        raise ClipError(f"{path}: unreadable or truncated file ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from e
+        raise ClipError(f"{path}: unreadable or truncated file ({_reason(e)})") from e
     except Exception as e:  # unpickling errors of arbitrary kinds
-        raise ClipError(f"{path}: unreadable file ({type(e).__name__}: {str(e).splitlines()[0][:200] if str(e) else ''})") from e
+        raise ClipError(f"{path}: unreadable file ({_reason(e)})") from e
     return clip_from_raw(raw, path.stem, device=device, source=str(path))
+
+
+def _reason(e: BaseException) -> str:
+    """``Type: first line of the message`` (an empty file raises with an empty message)."""
+    lines = str(e).strip().splitlines()
+    return f"{type(e).__name__}: {lines[0][:200]}" if lines else f"{type(e).__name__}, e.g. an empty file"
 
 
 def _unit(q: torch.Tensor) -> torch.Tensor:

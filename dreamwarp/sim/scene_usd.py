@@ -234,11 +234,64 @@ def author_scene(obj: ObjectAsset | str, *, cfg: SimConfig | None = None, assets
     return stage
 
 
+# Authored doubles are written with this many significant digits (issue 11 §1): a pose computed on
+# another machine (libm, SIMD) can differ in the 16th digit (0.9374620339243531 vs 0.937462033924353),
+# which made the written text, and so the check that scenes/*.usda are current, machine-dependent.
+# 9 digits keep ~1e-9 relative precision, far below the float32 the simulator uses.
+USDA_DOUBLE_DIGITS = 9
+_DOUBLE_TYPES = frozenset({"double", "double2", "double3", "double4", "quatd", "point3d", "vector3d", "normal3d",
+                           "color3d", "color4d", "texCoord2d", "texCoord3d", "matrix2d", "matrix3d", "matrix4d",
+                           "frame4d"})
+
+
+def round_sig(x: float, digits: int = USDA_DOUBLE_DIGITS) -> float:
+    """``x`` rounded to ``digits`` significant digits (and -0.0 written as 0.0)."""
+    return float(f"{float(x):.{digits}g}") + 0.0
+
+
+def _round_double_value(v, digits: int):
+    """A double-precision USD value (scalar, Gf vector/quaternion/matrix or Vt array of them) rounded."""
+    from pxr import Gf
+
+    if isinstance(v, float):
+        return round_sig(v, digits)
+    if isinstance(v, Gf.Quatd):
+        return Gf.Quatd(round_sig(v.GetReal(), digits), Gf.Vec3d(*(round_sig(c, digits) for c in v.GetImaginary())))
+    if hasattr(v, "FromNumpy"):  # Vt arrays
+        a = np.asarray(v, dtype=np.float64)
+        return type(v).FromNumpy(np.vectorize(lambda c: round_sig(c, digits), otypes=[np.float64])(a))
+    a = np.asarray(v, dtype=np.float64)  # Gf vectors and matrices
+    flat = [round_sig(c, digits) for c in a.ravel()]
+    return type(v)(*(flat if a.ndim == 1 else [flat[i:i + a.shape[1]] for i in range(0, len(flat), a.shape[1])]))
+
+
+def round_layer_doubles(layer, digits: int = USDA_DOUBLE_DIGITS) -> None:
+    """Round every double-typed attribute value (defaults and time samples) of ``layer`` in place."""
+    from pxr import Sdf
+
+    def visit(path):
+        spec = layer.GetAttributeAtPath(path) if path.IsPropertyPath() else None
+        if spec is None or str(spec.typeName.scalarType) not in _DOUBLE_TYPES:
+            return
+        if spec.HasDefaultValue() and spec.default is not None:
+            spec.default = _round_double_value(spec.default, digits)
+        for t in layer.ListTimeSamplesForPath(path):
+            layer.SetTimeSample(path, t, _round_double_value(layer.QueryTimeSample(path, t), digits))
+
+    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
+
+
 def write_stage(stage, path: str | Path) -> Path:
-    """Write ``stage`` as text (.usda); the output is deterministic for the same authoring calls."""
+    """Write ``stage``'s root layer as text (.usda), doubles rounded to :data:`USDA_DOUBLE_DIGITS`
+    significant digits so that the text is the same on every machine; ``stage`` is not modified."""
+    from pxr import Sdf
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not stage.GetRootLayer().Export(str(path)):
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    layer.TransferContent(stage.GetRootLayer())
+    round_layer_doubles(layer)
+    if not layer.Export(str(path)):
         raise OSError(f"{path}: USD could not write the stage")
     return path
 

@@ -5,7 +5,7 @@ stands under SolverMuJoCo."""
 
 from __future__ import annotations
 
-import importlib.util
+import re
 from pathlib import Path
 
 import numpy as np
@@ -22,10 +22,50 @@ from dreamwarp.sim.scene_usd import SceneError, author_scene, check_stage, load_
 from dreamwarp.sim.world import build_world
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
-needs_newton_usd = pytest.mark.skipif(
-    importlib.util.find_spec("newton_usd_schemas") is None,
-    reason="Newton's add_usd needs the newton-usd-schemas package (newton[importers])",
-)
+
+
+_NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?(?![\w.])")
+
+
+def assert_same_usda(fresh: str, committed: str, what: str, rtol: float = 1e-6, atol: float = 1e-9) -> None:
+    """The two texts are the same stage: identical apart from the numbers, which agree to ``rtol``/``atol``.
+
+    Not byte for byte (issue 11 §1): a pose computed on another machine can differ in its last digit.
+    """
+    skel_f, skel_c = _NUMBER.sub("#", fresh).splitlines(), _NUMBER.sub("#", committed).splitlines()
+    for i, (a, b) in enumerate(zip(skel_f, skel_c)):
+        assert a == b, f"{what} line {i + 1} differs: {a.strip()!r} vs {b.strip()!r}"
+    assert len(skel_f) == len(skel_c), f"{what}: {len(skel_f)} lines vs {len(skel_c)}"
+    nf = np.array([float(x) for x in _NUMBER.findall(fresh)])
+    nc = np.array([float(x) for x in _NUMBER.findall(committed)])
+    bad = np.flatnonzero(~np.isclose(nf, nc, rtol=rtol, atol=atol))
+    assert bad.size == 0, f"{what}: {bad.size} numbers differ, first {nf[bad[0]]!r} vs {nc[bad[0]]!r}"
+
+
+def test_usda_comparison_tolerates_last_digits_only():
+    a = "double x = 0.9374620339243531\nfloat3[] p = [(1, -2.5e-3, 0)]\nname J01_L_Hip"
+    assert_same_usda(a, a.replace("0.9374620339243531", "0.937462033924353"), "t")
+    for changed in (a.replace("0.937", "0.938"), a.replace("-2.5e-3", "-2.6e-3"), a.replace("J01", "J02"),
+                    a.replace("float3", "double3"), a + "\nmore"):
+        with pytest.raises(AssertionError):
+            assert_same_usda(a, changed, "t")
+
+
+def test_written_doubles_are_rounded_and_the_stage_is_untouched(tmp_path):
+    from pxr import Gf, Sdf, Usd, UsdGeom
+
+    from dreamwarp.sim.scene_usd import write_stage
+
+    stage = Usd.Stage.CreateInMemory()
+    x = UsdGeom.Xform.Define(stage, "/X")
+    x.AddTranslateOp().Set(Gf.Vec3d(0.9349000000000001, -0.0, 1.0 / 3.0))
+    x.AddOrientOp(UsdGeom.XformOp.PrecisionDouble).Set(Gf.Quatd(0.9374620339243531, 0.06149455888400045, 0.0, -0.0))
+    x.GetPrim().CreateAttribute("f", Sdf.ValueTypeNames.Float).Set(0.1)
+    text = write_stage(stage, tmp_path / "x.usda").read_text()
+    assert "double3 xformOp:translate = (0.9349, 0, 0.333333333)" in text
+    assert "quatd xformOp:orient = (0.937462034, 0.0614945589, 0, 0)" in text
+    assert "float f = 0.1\n" in text
+    assert x.GetPrim().GetAttribute("xformOp:translate").Get()[0] == 0.9349000000000001  # the caller's stage
 
 
 @pytest.mark.parametrize("file_name", sorted(DEFAULT_SCENES))
@@ -33,7 +73,7 @@ def test_committed_scenes_are_current(tmp_path, file_name):
     write_default_scene(file_name, tmp_path)
     fresh = (tmp_path / file_name).read_text()
     committed = (SCENES / file_name).read_text()
-    assert fresh == committed, f"scenes/{file_name} is stale: run `dreamwarp scene author` (see commands/scene.py)"
+    assert_same_usda(fresh, committed, f"scenes/{file_name} is stale: run `dreamwarp scene author` (see commands/scene.py);")
 
 
 # ---------------------------------------------------------------- same model as the direct path
@@ -95,7 +135,6 @@ def assert_same_world(bu, bd, layout_u, layout_d):
     np.testing.assert_allclose(hu.offsets.numpy(), hd.offsets.numpy(), atol=1e-6)
 
 
-@needs_newton_usd
 @pytest.mark.parametrize("obj", ["box", "chair"])
 def test_committed_scene_loads_as_the_direct_world(obj):
     bu, info = load_scene(SCENES / f"humanoid_{obj}.usda")
@@ -110,14 +149,12 @@ def test_committed_scene_loads_as_the_direct_world(obj):
     assert not any(t == newton.GeoType.PLANE for t in bu.shape_type)  # the simulator adds the shared ground
 
 
-@needs_newton_usd
 def test_humanoid_asset_loads_alone():
     b, info = load_scene(SCENES / "smplx_humanoid.usda", include_ground=True)
     assert b.body_count == 52 and info.object_body is None and info.layout is None and info.ground is None
     assert info.humanoid.mass == pytest.approx(74.07, abs=0.01)
 
 
-@needs_newton_usd
 def test_real_objects_load_as_the_direct_world(assets_dir):
     for name in ("largebox", "smallbox"):  # a scan (single hull, as world.py) and a points proxy
         obj = get_object(name, assets_dir)
@@ -141,7 +178,6 @@ def _l_mesh() -> trimesh.Trimesh:
     return m
 
 
-@needs_newton_usd
 def test_coacd_object_gets_convex_hull_colliders(tmp_path):
     mesh = _l_mesh()
     obj = ObjectAsset("lshape", mesh, surface_points(mesh), None, 200.0, "mesh", "test")
@@ -160,7 +196,6 @@ def test_coacd_object_gets_convex_hull_colliders(tmp_path):
 
 # ---------------------------------------------------------------- hand-authored variants
 
-@needs_newton_usd
 def test_hand_authored_variant_loads(tmp_path):
     """Another placement, an extra static obstacle (a Cube collider without RigidBodyAPI)."""
     from pxr import Gf, Sdf, Usd, UsdGeom, UsdPhysics, UsdShade
@@ -192,7 +227,6 @@ def test_hand_authored_variant_loads(tmp_path):
     assert [b.shape_material_mu[s] for s in info.layout.object_shapes] == pytest.approx([0.25] * 6)
 
 
-@needs_newton_usd
 def test_scene_referencing_the_humanoid_asset(tmp_path):
     """A user scene: the committed humanoid asset by reference, placed elsewhere, plus a new object."""
     from pxr import Gf, UsdGeom, UsdPhysics
@@ -278,7 +312,6 @@ def test_unsupported_joints():
     _expect(s, "/World/pin", "unsupported joint", "free body")
 
 
-@needs_newton_usd
 def test_joint_names_out_of_table_order():
     from pxr import Sdf
 
@@ -305,7 +338,7 @@ def test_cli_author_and_check(tmp_path, capsys):
 
     out = tmp_path / "box.usda"
     assert main(["scene", "author", "--object", "box", "--out", str(out)]) == 0
-    assert out.read_text() == (SCENES / "humanoid_box.usda").read_text()
+    assert_same_usda(out.read_text(), (SCENES / "humanoid_box.usda").read_text(), "scene author --object box")
     assert main(["scene", "author", "--object", "nosuchthing", "--out", str(tmp_path / "x.usda")]) == 2
     from pxr import UsdPhysics
 
@@ -319,7 +352,6 @@ def test_cli_author_and_check(tmp_path, capsys):
     assert out.startswith("INVALID") and "/World/object/collision/box_00: missing mass" in out
 
 
-@needs_newton_usd
 def test_cli_check_prints_the_bodies(capsys):
     from dreamwarp.cli import main
 
@@ -330,7 +362,6 @@ def test_cli_check_prints_the_bodies(capsys):
 
 # ---------------------------------------------------------------- simulation
 
-@needs_newton_usd
 @pytest.mark.slow
 def test_two_worlds_stand_under_mujoco():
     b, info = load_scene(SCENES / "humanoid_box.usda")

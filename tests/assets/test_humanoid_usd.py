@@ -120,8 +120,8 @@ def test_bad_offsets_are_rejected():
 # ---------------------------------------------------------------- through Newton
 
 def _load(stage):
-    pytest.importorskip("newton_usd_schemas", reason="Newton's add_usd needs the newton-usd-schemas package")
     import newton
+    import newton_usd_schemas  # noqa: F401  (a pinned dependency: Newton's add_usd needs its schemas)
 
     b = newton.ModelBuilder()
     b.add_usd(stage, enable_self_collisions=False)

@@ -1,26 +1,58 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp bench env``: the task step's throughput and its per-phase profile (CPU, 2 envs)."""
+"""``dreamwarp bench env``: the task step's throughput and its per-phase profile (CPU, 2 envs).
+
+The clocks are fakes, so the figures are known in advance: no wall-clock assertion.
+"""
 
 from __future__ import annotations
 
 import json
+import types
 
 import pytest
 
+import dreamwarp.commands._bench_env as bench_env
 from dreamwarp.cli import main
+from dreamwarp.tasks import phase_timer
+
+PHASES = ("sim_step", "contact_features", "sim_state_ig", "reference", "reward", "terminations", "observe",
+          "psi_record", "reset", "reset_observe")
+
+
+def _clock(times: list[float]):
+    """A perf_counter returning ``times`` in order."""
+    it = iter(times)
+    return types.SimpleNamespace(perf_counter=lambda: next(it))
+
+
+class _TickClock:
+    """perf_counter advancing 2 ms per call: every timed phase lasts 2 ms per call."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def perf_counter(self) -> float:
+        self.now += 0.002
+        return self.now
 
 
 @pytest.mark.slow
-def test_bench_env_json_with_profile(capsys):
-    assert main(["bench", "env", "--num-envs", "2", "--steps", "2", "--profile", "--json"]) == 0
+def test_bench_env_json_with_profile(capsys, monkeypatch):
+    # build 0 -> 1.5 s, warm-up 10 -> 13 s, 4 timed steps 20 -> 21 s: 250 ms a step, 2 envs -> 8 env-steps/s
+    monkeypatch.setattr(bench_env, "time", _clock([0.0, 1.5, 10.0, 13.0, 20.0, 21.0]))
+    monkeypatch.setattr(phase_timer, "time", _TickClock())
+    assert main(["bench", "env", "--num-envs", "2", "--steps", "4", "--profile", "--json"]) == 0
     out = capsys.readouterr().out
     doc = json.loads(out[out.index("{"):])
     (row,) = doc["results"]
-    assert row["num_envs"] == 2 and row["object"] == "box"
-    assert row["env_steps_per_s"] == pytest.approx(2e3 / row["step_ms"])
+    assert row["num_envs"] == 2 and row["object"] == "box" and row["steps"] == 4 and row["groups"] == ["teacher"]
+    assert row["build_s"] == 1.5 and row["warmup_s"] == 3.0
+    assert row["step_ms"] == pytest.approx(250.0) and row["env_steps_per_s"] == pytest.approx(8.0)
+    assert 0.0 <= row["resets_per_step"] <= 2.0
+    # every phase of HoiEnv.step is timed, 2 ms per call
     prof = row["profile_ms"]
-    for phase in ("sim_step", "contact_features", "sim_state_ig", "reference", "reward", "terminations", "observe", "reset", "reset_observe"):
-        assert prof[phase] > 0.0, phase
-    # on the CPU physics dominates the step (BENCHMARKS.md: about 80 % at 16 envs)
-    assert max(prof, key=prof.get) == "sim_step"
-    assert row["profiled_step_ms"] == pytest.approx(sum(prof.values()), rel=1e-3)
+    assert set(prof) == set(PHASES), sorted(prof)
+    for phase in PHASES:
+        assert prof[phase] == pytest.approx(2.0), phase
+    # 10 phases x 2 ms; "terminations" is timed in two pieces per step, which a per-step sum would count twice
+    assert row["profiled_step_ms"] in (pytest.approx(20.0), pytest.approx(22.0))

@@ -7,13 +7,12 @@ and a second box standing alone. The sphere and the lone box play the humanoid's
 
 from __future__ import annotations
 
+import newton
 import pytest
 import torch
 import warp as wp
 
 from dreamwarp.kernels.contact_features import ContactFeatures
-
-newton = pytest.importorskip("newton")
 
 wp.config.quiet = True
 _CUDA = pytest.mark.skipif(not wp.is_cuda_available(), reason="needs a CUDA device")
@@ -164,7 +163,7 @@ def test_bad_tables_raise(settled):
 def humanoid_scene():
     """World 0: the SMPL-X humanoid standing (PD hold of the T-pose), its 1 kg box far away.
     World 1: the same, with the box dropped from 5 mm onto the right wrist. 0.25 s at 240 Hz."""
-    humanoid = pytest.importorskip("dreamwarp.assets.humanoid_newton")
+    from dreamwarp.assets import humanoid_newton as humanoid
     env = newton.ModelBuilder()
     info = humanoid.add_humanoid(env)
     obj = env.add_body(xform=wp.transform((3.0, 0.0, 0.06), wp.quat_identity()), label="object")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import newton
 import numpy as np
 import pytest
 import torch
@@ -12,8 +13,6 @@ import torch.nn.functional as F
 import warp as wp
 
 from dreamwarp.kernels.depth_camera import DepthCamera, DepthCameraConfig, pixel_directions
-
-newton = pytest.importorskip("newton")
 
 STILL = DepthCameraConfig(offset_jitter=0.0, pitch_jitter_rad=0.0)
 
@@ -243,7 +242,7 @@ def test_real_humanoid_scene_agrees_with_sensor_camera(device):
     import trimesh
     from newton.sensors import SensorCamera
 
-    humanoid = pytest.importorskip("dreamwarp.assets.humanoid_newton")
+    from dreamwarp.assets import humanoid_newton as humanoid
     from dreamwarp.assets.smplx import BODY_NAMES
 
     env = newton.ModelBuilder()

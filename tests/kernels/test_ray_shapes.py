@@ -7,10 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
+from newton._src.geometry import raycast
 
 from dreamwarp.kernels.ray_shapes import GEO_BOX, GEO_CAPSULE, GEO_CYLINDER, GEO_PLANE, GEO_SPHERE, origin_inside, ray_shape
-
-raycast = pytest.importorskip("newton._src.geometry.raycast")
 
 
 @wp.kernel

@@ -5,9 +5,11 @@ weights and see different data, yet end identical, and the normaliser pools both
 from __future__ import annotations
 
 import os
+import socket
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
@@ -30,26 +32,47 @@ def _worker(rank: int, world: int, port: int, out: str) -> None:
     policy = ActorCritic(6, 2, ActorCriticConfig(actor_hidden=(32,), critic_hidden=(32,)))
     broadcast_module(policy)
     ppo = PPO(policy, PPOConfig(horizon=8, minibatch_size=64, mini_epochs=2, learning_rate=1e-3), 16)
+    seen: list[torch.Tensor] = []  # every observation batch this rank folds into its normaliser
+    update = policy.update_normalizers
+    policy.update_normalizers = lambda obs, critic_obs=None: (seen.append(obs.clone()), update(obs, critic_obs))[1]
     runner = OnPolicyRunner(PointMassEnv(16, seed=rank), ppo, RunnerConfig(seed=rank, progress_bar=False, tensorboard=False))
     runner.learn(3)
-    flat = torch.cat([p.detach().reshape(-1) for p in policy.parameters()])
     norm = policy.actor_normalizer
-    gathered = [torch.zeros_like(flat) for _ in range(world)]
-    dist.all_gather(gathered, flat)
+    rows = {"params": torch.cat([p.detach().reshape(-1) for p in policy.parameters()]),
+            "stats": torch.cat([norm.mean, norm.var, norm.count.reshape(1)]).double(),
+            "obs": torch.cat(seen).double()}
+    gathered = {}
+    for k, v in rows.items():
+        gathered[k] = [torch.zeros_like(v) for _ in range(world)]
+        dist.all_gather(gathered[k], v)
     if ctx.is_main:
-        torch.save({"params": gathered, "count": float(norm.count), "mean": norm.mean.clone()}, out)
+        torch.save(gathered, out)
     cleanup()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def test_two_ranks_stay_identical_and_pool_statistics(tmp_path):
     out = tmp_path / "dist.pt"
-    port = 29500 + os.getpid() % 1000
-    mp.spawn(_worker, args=(2, port, str(out)), nprocs=2, join=True)
+    mp.spawn(_worker, args=(2, _free_port(), str(out)), nprocs=2, join=True)
     res = torch.load(out)
     a, b = res["params"]
     assert torch.equal(a, b)  # same update on every rank although their rollouts differ
-    # the observation normaliser counted both ranks' samples: 2 ranks x 16 envs x (8 steps x 3 iterations + reset)
-    assert res["count"] > 2 * 16 * 8 * 3
+    obs0, obs1 = res["obs"]
+    assert not torch.allclose(obs0, obs1)  # the ranks saw different data
+    # each rank's normaliser holds the statistics of both ranks' observations pooled (rl_games' 1e-4 start count)
+    pooled = torch.cat([obs0, obs1])
+    d = pooled.shape[1]
+    for stats in res["stats"]:
+        mean, var, count = stats[:d], stats[d:2 * d], stats[2 * d]
+        assert float(count) == pytest.approx(len(pooled) + 1e-4, abs=1e-9)
+        torch.testing.assert_close(mean, pooled.mean(0), rtol=1e-6, atol=1e-8)
+        torch.testing.assert_close(var, pooled.var(0, unbiased=False), rtol=1e-5, atol=1e-6)
+    assert len(pooled) == 2 * 16 * (8 * 3)  # 2 ranks x 16 envs x 8 steps x 3 iterations
 
 
 def test_single_process_is_untouched():

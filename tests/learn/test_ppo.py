@@ -86,16 +86,72 @@ def test_clipped_surrogate_has_no_gradient_outside_the_trust_region():
     assert any(torch.any(p.grad != 0) for p in ac.actor.parameters())
 
 
-def test_loss_is_the_weighted_sum_of_its_parts():
+def _fixed_policy(mu: list[float], value: float) -> ActorCritic:
+    """mu(obs) = ``mu`` and value(obs) = ``value`` for every observation (zero last-layer weights)."""
+    ac = ActorCritic(3, len(mu), SMALL)
+    with torch.no_grad():
+        ac.actor[-1].weight.zero_()
+        ac.actor[-1].bias.copy_(torch.tensor(mu))
+    _const_critic(ac, value)
+    return ac
+
+
+def _hand_batch(ac: ActorCritic, ratios: list[float]) -> dict[str, torch.Tensor]:
+    """Four samples whose new/old probability ratios are ``ratios``; old log-probs from the Gaussian density by hand."""
+    mu = torch.tensor([1.5, -1.2])
+    actions = torch.tensor([[1.4, -1.2], [1.6, -1.0], [1.5, -1.3], [1.45, -1.25]])
+    sigma = math.exp(-2.9)
+    log_prob = (-((actions - mu) ** 2) / (2 * sigma**2) - math.log(sigma) - 0.5 * math.log(2 * math.pi)).sum(-1)
+    return {"obs": torch.randn(4, 3) * 3, "actions": actions, "mu": (mu + torch.tensor([0.01, 0.0])).expand(4, 2),
+            "values": torch.tensor([1.8, 2.5, 2.0, 1.0]), "returns": torch.tensor([1.0, 3.0, 0.0, 4.0]),
+            "advantages": torch.tensor([1.0, -1.0, 2.0, -0.5]), "log_probs": log_prob - torch.log(torch.tensor(ratios))}
+
+
+def test_loss_parts_against_hand_computed_values():
+    """mu = (1.5, -1.2), value 2 everywhere; ratios 0.5, 1, 1.1, 1.5 with advantages 1, -1, 2, -0.5 (D.7)."""
     torch.manual_seed(1)
-    ac = ActorCritic(3, 2, SMALL)
+    ac = _fixed_policy([1.5, -1.2], 2.0)
     ppo = PPO(ac, PPOConfig(horizon=1, minibatch_size=4, mini_epochs=1), num_envs=4)
-    obs, actions = torch.randn(4, 3) * 3, torch.randn(4, 2) * 2
-    log_prob, _, mu, _ = ac.evaluate(obs, actions)
-    batch = {"obs": obs, "actions": actions, "mu": mu.detach(), "values": torch.zeros(4), "returns": torch.randn(4),
-             "advantages": torch.randn(4), "log_probs": log_prob.detach() + 0.1}
-    loss, s = ppo.minibatch_loss(batch)
-    assert loss.item() == pytest.approx((s["actor_loss"] + 5.0 * s["critic_loss"] + 10.0 * s["bounds_loss"]).item(), rel=1e-5)
+    loss, s = ppo.minibatch_loss(_hand_batch(ac, [0.5, 1.0, 1.1, 1.5]))
+    # actor: mean of max(-A r, -A clip(r, 0.8, 1.2)) = mean(-0.5, 1, -2.2, 0.75)
+    assert s["actor_loss"].item() == pytest.approx(-0.2375, abs=1e-5)
+    # critic (no value clipping): mean((R - 2)^2) over R = 1, 3, 0, 4
+    assert s["critic_loss"].item() == pytest.approx(2.5, abs=1e-5)
+    # bounds: (1.5 - 1)^2 + (-1.2 + 1)^2 per sample
+    assert s["bounds_loss"].item() == pytest.approx(0.29, abs=1e-5)
+    assert loss.item() == pytest.approx(-0.2375 + 5.0 * 2.5 + 10.0 * 0.29, abs=1e-4)
+    assert s["clip_frac"].item() == 0.5  # ratios 0.5 and 1.5 lie outside 1 +- 0.2
+    assert s["kl"].item() == pytest.approx(0.01**2 / (2 * math.exp(-5.8)), rel=1e-4)  # mean shift 0.01 in one dim
+    assert s["entropy"].item() == pytest.approx(2 * (0.5 + 0.5 * math.log(2 * math.pi) - 2.9), rel=1e-5)
+    # gradients by hand, with the value moved to 3: d loss / d critic bias = 5 * mean(2 (3 - R))
+    ac2 = _fixed_policy([1.5, -1.2], 3.0)
+    loss2, _ = PPO(ac2, PPOConfig(horizon=1, minibatch_size=4, mini_epochs=1), num_envs=4).minibatch_loss(
+        _hand_batch(ac2, [0.5, 1.0, 1.1, 1.5]))
+    loss2.backward()
+    assert ac2.critic[-1].bias.grad.item() == pytest.approx(5.0 * 2 * (2 + 0 + 3 - 1) / 4, rel=1e-5)
+    # actor bias: the bounds term 10 * 2 * excess = (10, -4) plus the surrogate's
+    torch.testing.assert_close(ac2.actor[-1].bias.grad, torch.tensor([10.0, -4.0]) + _actor_grad_by_hand(), rtol=1e-4, atol=1e-4)
+
+
+def _actor_grad_by_hand() -> torch.Tensor:
+    """d actor_loss / d mu of the hand batch: -A r (a - mu) / sigma^2 / 4 for each sample whose unclipped term is
+    the max (all four here: r = 0.5 with A > 0 and r = 1.5 with A < 0 are the pessimistic side); none else."""
+    mu = torch.tensor([1.5, -1.2])
+    sigma2 = math.exp(-5.8)
+    g = torch.zeros(2)
+    for a, adv, r in (((1.4, -1.2), 1.0, 0.5), ((1.6, -1.0), -1.0, 1.0), ((1.5, -1.3), 2.0, 1.1), ((1.45, -1.25), -0.5, 1.5)):
+        assert -adv * r >= -adv * min(max(r, 0.8), 1.2)
+        g += -adv * r * (torch.tensor(a) - mu) / sigma2 / 4
+    return g
+
+
+def test_value_clipping_by_hand():
+    ac = _fixed_policy([0.0, 0.0], 2.0)
+    ppo = PPO(ac, PPOConfig(horizon=1, minibatch_size=4, mini_epochs=1, clip_value=True), num_envs=4)
+    _, s = ppo.minibatch_loss(_hand_batch(ac, [1.0, 1.0, 1.0, 1.0]))
+    # v_clip = old + clamp(2 - old, +-0.2) = 2.0, 2.3, 2.0, 1.2; max of the squared errors: 1, 1, 4, 7.84
+    assert s["critic_loss"].item() == pytest.approx((1 + 1 + 4 + 7.84) / 4, abs=1e-5)
+    assert s["bounds_loss"].item() == 0.0
 
 
 def test_separate_critic_group_gets_its_own_normalizer():

@@ -13,8 +13,6 @@ from dreamwarp.models.wm_batch import fields_for
 from dreamwarp.models.wm_config import preset
 from dreamwarp.models.world_model import WorldModel
 
-
-
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
@@ -49,7 +47,15 @@ def test_online_loop_waits_for_warmup_and_length_then_trains():
     cfg, model, replay, data = _online_setup()
     cfg.replay.train_ratio = 4 * 8 / 3  # one 4 x 8 update per env step of 3 envs
     trainer = WMTrainer(model, replay=replay)
-    before = {k: v.clone() for k, v in model.state_dict().items()}
+    params = {k: v.detach().clone() for k, v in model.named_parameters()}
+    batches = []
+    step = trainer.train_step
+
+    def spy(batch):  # the batch each update trains on
+        batches.append({k: v.clone() for k, v in batch.items()})
+        return step(batch)
+
+    trainer.train_step = spy
     done = []
     for t in range(12):
         trainer.record({k: v[t] for k, v in data.items()})
@@ -57,7 +63,15 @@ def test_online_loop_waits_for_warmup_and_length_then_trains():
     # warm-up is 16 env-steps (tiny preset): steps 0-5 earn nothing; the replay needs length + 1 = 9 records
     assert done[:8] == [0] * 8 and done[8:] == [1, 1, 1, 1]
     assert trainer.updates == 4
-    assert any(not torch.equal(before[k], v) for k, v in model.state_dict().items())
+    # each update trains on a [length 8, batch 4] window of what was recorded (test_world_model: it learns)
+    for b in batches:
+        assert b["prop"].shape == (cfg.replay.length, cfg.replay.batch, cfg.prop_dim)
+        rows = b["prop"].reshape(-1, cfg.prop_dim)
+        assert all(bool((data["prop"].reshape(-1, cfg.prop_dim) == r).all(-1).any()) for r in rows)
+    # the target normalisers saw exactly the 4 x 32 trained samples; every part of the model was updated
+    assert float(model.heads.norms["obj_state"].count) == 4 * cfg.replay.length * cfg.replay.batch
+    for part in ("encoder", "rssm", "decoder", "heads"):
+        assert any(not torch.equal(params[k], v) for k, v in model.named_parameters() if k.startswith(part)), part
     m = trainer.pop_metrics()
     assert m["updates"] == 4 and "loss" in m and "kl_dyn" in m
 

@@ -1,11 +1,15 @@
 # SPDX-License-Identifier: MIT
-"""HoiEnv on the CPU: observation groups, reward breakdown, terminations, masked auto-reset, no host sync."""
+"""HoiEnv on the CPU: observation groups, camera images, terminations, masked auto-reset, no host sync.
+
+The reward, observation and termination values of a full step are checked against an independent
+model in test_hoi_env_reference.py; here the env's bookkeeping around them."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
+from dreamwarp.data.clip import ClipError
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.student_observation import PRIVILEGED_DIM, PROPRIO_DIM
@@ -38,12 +42,38 @@ def test_step_reward_terms_and_progress(env):
     p0 = env.progress.clone()
     obs, r, term, trunc, info = env.step(torch.zeros(N, 153))
     assert r.shape == (N,) and torch.all((r >= 0) & (r <= 1))
-    t = info["reward_terms"]
-    prod = t["b"] * t["o"] * t["ig"] * t["cg"]
-    assert torch.allclose(prod, r, atol=1e-6)  # the reward is the product of its factors (D.3)
+    assert set(info["reward_terms"]) >= {"p", "r", "energy_h", "b", "op", "or", "opv", "energy_o", "o", "ig", "cg_hand",
+                                         "cg_other", "cg_all", "energy_c", "cg"}
     assert torch.equal(env.progress[~(term | trunc)], (p0 + 1)[~(term | trunc)])
+    assert torch.equal(info["progress"], p0 + 1) and torch.equal(info["episode_length"], torch.ones(N, dtype=torch.long))
+    torch.testing.assert_close(info["episode_return"], r)
     assert set(info["termination_reasons"]) >= {"fall", "key_body", "object", "ig", "hand_contact", "clip_end", "rollout_end"}
     assert not torch.any(term & trunc)
+
+
+def _expected_image(camera) -> torch.Tensor:
+    """G.5 post-processing of the camera's full-size depth and segmentation, resized as torchvision does."""
+    import torch.nn.functional as F
+
+    z = camera.depth_raw
+    depth = torch.where(z < 0.15, torch.zeros_like(z), z.clamp(max=2.0) / 2.0)
+    mask = (camera.seg_raw >= 2).float()
+    return F.interpolate(torch.stack([depth, mask], 1), size=(32, 32), mode="bilinear", align_corners=False, antialias=True)
+
+
+def test_image_group_is_the_current_render(env):
+    """The image is (depth, object mask) of the state the step ended in, not a stale or pre-step render."""
+    obs0 = env.reset()
+    img0 = obs0["image"].clone()
+    torch.testing.assert_close(img0, _expected_image(env.camera), atol=1e-5, rtol=0)
+    assert (img0[:, 1] > 0).any() and (img0[:, 1] == 0).any()  # the box is in view, not everywhere
+    assert img0[:, 0].min() >= 0 and img0[:, 0].max() <= 1 + 1e-6  # G.5 depth in [0, 1] (resize rounding)
+    assert torch.all(img0[:, 0, -1].mean(-1) < img0[:, 0, 0].mean(-1) - 0.2)  # the ground below is nearer than the view ahead
+    obs, *_ = env.step(0.5 * torch.ones(N, 153))
+    torch.testing.assert_close(obs["image"], _expected_image(env.camera), atol=1e-5, rtol=0)
+    assert not torch.equal(obs["image"], img0)  # the humanoid moved, so did its pelvis camera
+    again = env.camera.render(env.sim.state_0.body_q).clone()
+    torch.testing.assert_close(obs["image"], again)  # rendering the current state again gives the same image
 
 
 def test_step_makes_no_host_sync(env, no_host_sync):
@@ -82,8 +112,14 @@ def test_failures_reset_in_place_and_keep_final_obs():
     assert torch.all(env.episode_length == 0)
     assert info["episode_length"].tolist() == [2, 2]
     ref = env.motion.reference(env.clip, env.progress, (0,))
-    assert torch.allclose(env.sim.state.root_pos, ref.root_pos[:, 0], atol=1e-5)
-    assert before.shape == env.sim.state.root_pos.shape
+    s = env.sim.state
+    torch.testing.assert_close(s.root_pos, ref.root_pos[:, 0], atol=1e-5, rtol=0)  # the simulator was moved there
+    torch.testing.assert_close(s.joint_q, ref.joint_q[:, 0], atol=1e-4, rtol=0)
+    assert torch.allclose(s.body_pos, ref.body_pos[:, 0], atol=2e-3)
+    # the proprio observations: the returned one is the reset state, the final one the state that fell
+    torch.testing.assert_close(obs["proprio"][:, :3], s.root_pos)
+    final_root = info["final_obs"]["proprio"][:, :3]
+    assert (final_root - s.root_pos).norm(dim=-1).min() > 1e-3 and not torch.allclose(final_root, before)
 
 
 def test_timeout_is_not_a_failure():
@@ -96,8 +132,10 @@ def test_timeout_is_not_a_failure():
 
 
 def test_object_choice_is_checked():
-    with pytest.raises(Exception, match="object"):
+    with pytest.raises(ClipError, match=r"several objects \['box', 'chair'\]: choose one"):
         HoiEnv(HoiEnvConfig(num_envs=1), load_clips(None).clips)  # box and chair clips: which one?
+    with pytest.raises(ClipError, match="no clip of object 'table'"):
+        HoiEnv(HoiEnvConfig(num_envs=1, object_name="table"), load_clips(None).clips)
 
 
 def test_residual_actions_target_the_next_reference_frame():

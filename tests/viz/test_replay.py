@@ -132,7 +132,6 @@ def test_cli_replay_writes_rrd_and_reports_errors(tmp_path, clip_factory, monkey
 
 
 def test_cli_replay_default_clips(tmp_path):
-    pytest.importorskip("dreamwarp.data.synth", reason="the embedded default clips (dreamwarp/data/synth.py) are not written yet")
     out = tmp_path / "d.rrd"
     assert main(["replay", "--max-clips", "1", "--out", str(out)]) == 0
     data = rl.read_rrd(out)
@@ -146,8 +145,7 @@ def test_cli_connect_streams_to_a_running_rerun_process(tmp_path, clip_factory):
 
     bundled = Path(rerun_cli.__file__).parent / "rerun"  # the binary itself, not the Python wrapper on PATH
     exe = str(bundled) if bundled.is_file() else shutil.which("rerun")
-    if exe is None:
-        pytest.skip("the `rerun` executable (part of rerun-sdk) is not installed")
+    assert exe is not None, "the `rerun` executable (part of the pinned rerun-sdk) is missing"
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

@@ -39,6 +39,9 @@ from dreamwarp.sim.world import build_world
 
 log = logging.getLogger(__name__)
 
+# MuJoCo data that carries over between steps (Newton's SolverMuJoCo.reset clears the first five)
+_MUJOCO_BUFFERS = ("qacc_warmstart", "act", "ctrl", "qfrc_applied", "xfrc_applied", "time")
+
 
 def make_solver(cfg: SimConfig, model: newton.Model) -> newton.solvers.SolverBase:
     """The solver named by ``cfg.solver`` with the settings of :class:`SimConfig`."""
@@ -325,22 +328,63 @@ class Simulator:
             self._fk_and_solver_reset()
 
     def snapshot(self) -> dict[str, torch.Tensor]:
-        """Copies of the generalized state and PD targets of every world (for checkpoints)."""
-        return {"joint_q": self.state.raw_joint_q.clone(), "joint_qd": self.state.raw_joint_qd.clone(), "target_q": self._target_q.clone()}
+        """Copies of everything the next control step reads (for checkpoints): the generalized state and
+        PD targets of every world, the solver's buffers that persist between steps (MuJoCo: the
+        acceleration warm start ``qacc_warmstart``, ``act``, applied forces, ``time``; see
+        :meth:`_solver_buffers`) and the NaN guard's fallback states. A restored simulator then steps
+        bit for bit like the one snapshotted."""
+        snap = {"joint_q": self.state.raw_joint_q.clone(), "joint_qd": self.state.raw_joint_qd.clone(), "target_q": self._target_q.clone()}
+        with self._on_sim_stream():
+            for name, t in self._solver_buffers().items():
+                snap[f"solver/{name}"] = t.clone()
+            if self.nan_guard is not None:
+                snap["nan_guard/fallback"] = self.nan_guard.fallback.clone()
+        return snap
 
     def restore(self, snap: dict[str, torch.Tensor]) -> None:
-        """Put every world back into a :meth:`snapshot` (FK for all worlds, solver buffers cleared)."""
+        """Put every world back into a :meth:`snapshot`: generalized state, targets, FK for all worlds, then
+        the saved solver buffers (an older snapshot without them leaves the solver cold-started, with a
+        warning: the next steps then differ slightly from the snapshotted run's)."""
         with self._on_sim_stream():
             self.state.raw_joint_q.copy_(snap["joint_q"])
             self.state.raw_joint_qd.copy_(snap["joint_qd"])
             self._target_q.copy_(snap["target_q"])
             if self.nan_guard is not None:
-                self.nan_guard.set_fallback_where(torch.ones(self.num_worlds, dtype=torch.bool, device=self.torch_device),
-                                                  snap["joint_q"], snap["joint_qd"])
+                fallback = snap.get("nan_guard/fallback")
+                if fallback is not None:
+                    self.nan_guard.fallback.copy_(fallback)
+                else:
+                    self.nan_guard.set_fallback_where(torch.ones(self.num_worlds, dtype=torch.bool, device=self.torch_device),
+                                                      snap["joint_q"], snap["joint_qd"])
             self._art_mask_t.fill_(True)
             self._world_mask_t[: self.num_worlds].fill_(True)
             self._world_mask_t[self.num_worlds :].zero_()  # a kernel, not a host-to-device scalar copy (syncs)
-            self._fk_and_solver_reset()
+            self._fk_and_solver_reset()  # clears the solver buffers, which are then put back
+            buffers = self._solver_buffers()
+            saved = {k[len("solver/"):] for k in snap if k.startswith("solver/")}
+            if buffers and not saved:
+                log.warning("simulator snapshot has no solver buffers (an older checkpoint): the solver restarts cold, "
+                            "so the run does not continue bit for bit")
+            elif saved != set(buffers):
+                raise ValueError(f"simulator snapshot holds solver buffers {sorted(saved)}, this {self.cfg.solver} "
+                                 f"simulator has {sorted(buffers)}")
+            for name, t in buffers.items():
+                t.copy_(snap[f"solver/{name}"].to(t.device, t.dtype))
+
+    def _solver_buffers(self) -> dict[str, torch.Tensor]:
+        """Torch views of the solver state that persists from one step to the next (what ``solver.reset``
+        clears), by name. MuJoCo-Warp: ``qacc_warmstart`` (the constraint solver starts from the last
+        accelerations: dropping it changed the next step's joint_q by ~3e-7 and the weights after one PPO
+        iteration by ~4e-4), ``act``, ``ctrl``, ``qfrc_applied``, ``xfrc_applied`` and ``time``; MuJoCo C the
+        same arrays of its one MjData (its ``time`` is a host scalar, left alone). Newton's own solvers (steel, xpbd) keep their warm starts in
+        private buffers that are not captured here: an empty dict, and their restores start cold."""
+        if self.cfg.solver == "mujoco_warp":
+            d = self.solver.mjw_data
+            return {name: wp.to_torch(getattr(d, name)) for name in _MUJOCO_BUFFERS}
+        if self.cfg.solver == "mujoco_cpu":
+            d = self.solver.mj_data
+            return {name: torch.from_numpy(getattr(d, name).reshape(-1)) for name in _MUJOCO_BUFFERS if name != "time"}
+        return {}
 
     # ------------------------------------------------------------------ model edits
     def set_object_mass_scale(self, scale: float | torch.Tensor) -> None:

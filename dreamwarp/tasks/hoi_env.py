@@ -326,16 +326,21 @@ class HoiEnv:
 
     # ------------------------------------------------------------------ bookkeeping
     def state_dict(self) -> dict[str, Any]:
-        """Everything a resumed run needs to continue the same episodes: simulator state, clip
-        bookkeeping, PSI buffer, counters, the previous state and the RNG."""
+        """Everything a resumed run needs to continue the same episodes bit for bit: simulator state (with
+        the solver's warm start), clip bookkeeping, PSI buffer, counters, the previous state, the RNG and,
+        with the camera on, its per-world jitter and jitter generator."""
         if self._obs is None or self.prev is None:
             raise RuntimeError("call reset() before state_dict()")
-        return {
+        state = {
             "psi": self.psi.state_dict(), "generator": self.generator.get_state(), "sim": self.sim.snapshot(),
             "clip": self.clip, "progress": self.progress, "start": self.start, "episode_return": self.episode_return,
             "episode_length": self.episode_length, "hand_counter": self.hand_counter.state_dict(),
             "prev": {k: getattr(self.prev, k).clone() for k in self.prev.__dataclass_fields__}, "obs": self._obs,
         }
+        if self.camera is not None:
+            state["camera"] = {"jitter_offset": self.camera.jitter_offset.clone(), "jitter_pitch": self.camera.jitter_pitch.clone(),
+                               "generator": self.camera._generator.get_state()}
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.psi.load_state_dict(state["psi"])
@@ -346,6 +351,14 @@ class HoiEnv:
         self.hand_counter.load_state_dict(state["hand_counter"])
         self.prev = BodyState(**{k: v.to(self.device) for k, v in state["prev"].items()})
         self._obs = {k: v.to(self.device) for k, v in state["obs"].items()}
+        cam = state.get("camera")
+        if (cam is None) != (self.camera is None):
+            raise ValueError(f"env state {'has no' if cam is None else 'has a'} camera state, this env's camera is "
+                             f"{'on' if self.camera is not None else 'off'}")
+        if cam is not None:
+            self.camera.jitter_offset.copy_(cam["jitter_offset"])
+            self.camera.jitter_pitch.copy_(cam["jitter_pitch"])
+            self.camera._generator.set_state(cam["generator"])
         self._refresh_features()  # contact buffers are not saved: recomputed from the restored state's last contacts
 
     def observation_dims(self) -> dict[str, tuple[int, ...]]:

@@ -19,6 +19,7 @@ import time
 import torch
 import warp as wp
 
+from dreamwarp.commands._args import assets_near, device, emit, positive_int
 from dreamwarp.commands._bench_sim import _sync, device_info
 
 log = logging.getLogger(__name__)
@@ -26,9 +27,9 @@ log = logging.getLogger(__name__)
 
 def register_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("env", help="HoiEnv step throughput (task + physics) and a per-phase profile")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--num-envs", type=int, nargs="+", default=None, help="env counts (default: 16 on CPU, 1024 4096 on GPU)")
-    p.add_argument("--steps", type=int, default=None, help="timed steps per count (default 10 CPU, 100 GPU)")
+    p.add_argument("--device", default="cpu", type=device)
+    p.add_argument("--num-envs", type=positive_int, nargs="+", default=None, help="env counts (default: 16 on CPU, 1024 4096 on GPU)")
+    p.add_argument("--steps", type=positive_int, default=None, help="timed steps per count (default 10 CPU, 100 GPU)")
     p.add_argument("--data", default=None, help="clip file or folder (default: the embedded clips)")
     p.add_argument("--assets", default=None)
     p.add_argument("--object", dest="object_name", default="box")
@@ -54,7 +55,7 @@ def run_env(args: argparse.Namespace) -> int:
     for n in counts:
         t0 = time.perf_counter()
         env = HoiEnv(HoiEnvConfig(num_envs=n, device=args.device, object_name=args.object_name, groups=tuple(args.groups),
-                                  camera=args.camera, compile=args.compile), clips, assets_dir=args.assets)
+                                  camera=args.camera, compile=args.compile), clips, assets_dir=assets_near(args.assets, args.data))
         obs = env.reset()
         build_s = time.perf_counter() - t0
         dev = env.device
@@ -96,14 +97,14 @@ def run_env(args: argparse.Namespace) -> int:
         del env
         torch.cuda.empty_cache() if is_cuda else None
     if args.json:
-        print(json.dumps({"bench": "env", **info, "results": rows}, indent=2))
+        emit(json.dumps({"bench": "env", **info, "results": rows}, indent=2))
     return 0
 
 
 def _print_row(row: dict, info: dict | None) -> None:
     if info is not None:
-        print(f"bench env on {info['device']} ({info['gpu'] or info['cpu']})")
-        print(f"{'envs':>6} {'env-steps/s':>12} {'step ms':>9} {'resets/step':>11} {'build s':>8}")
-    print(f"{row['num_envs']:>6} {row['env_steps_per_s']:>12.1f} {row['step_ms']:>9.2f} {row['resets_per_step']:>11.2f} {row['build_s']:>8.2f}")
+        emit(f"bench env on {info['device']} ({info['gpu'] or info['cpu']})")
+        emit(f"{'envs':>6} {'env-steps/s':>12} {'step ms':>9} {'resets/step':>11} {'build s':>8}")
+    emit(f"{row['num_envs']:>6} {row['env_steps_per_s']:>12.1f} {row['step_ms']:>9.2f} {row['resets_per_step']:>11.2f} {row['build_s']:>8.2f}")
     if "profile_ms" in row:
-        print(f"        profile (ms, sum {row['profiled_step_ms']}): " + ", ".join(f"{k} {v}" for k, v in row["profile_ms"].items()))
+        emit(f"        profile (ms, sum {row['profiled_step_ms']}): " + ", ".join(f"{k} {v}" for k, v in row["profile_ms"].items()))

@@ -36,18 +36,20 @@ import torch
 import trimesh
 import warp as wp
 
+from dreamwarp.commands._args import device, emit, positive_int
+
 REPEATS_CPU, REPEATS_GPU = 5, 50  # calls per timed batch (three batches, median)
 CMP_OFFSET = (0.125, 0.0, 0.0)  # m: outside the pelvis sphere (r = 0.1056) even with the 0.01 jitter
 
 
 def register_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="our depth/segmentation renderer vs Newton's SensorCamera; contact/IG cost")
-    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
-    p.add_argument("--worlds", type=int, nargs="+", default=None, help="world counts (default: 4 16 on CPU, 1024 4096 on GPU)")
+    p.add_argument("--device", default="cpu", type=device, help="cpu, cuda, cuda:1, ...")
+    p.add_argument("--worlds", type=positive_int, nargs="+", default=None, help="world counts (default: 4 16 on CPU, 1024 4096 on GPU)")
     p.add_argument("--object", default="hull",
                    help="'hull' (a convex-hull mesh, 0.4 x 0.3 x 0.3 m), 'box'/'chair' (procedural boxes) or a real object name")
     p.add_argument("--assets", default=None, help="assets folder for real objects")
-    p.add_argument("--repeats", type=int, default=None, help="calls per timed batch")
+    p.add_argument("--repeats", type=positive_int, default=None, help="calls per timed batch")
     p.add_argument("--no-sensor", action="store_true", help="skip Newton's SensorCamera")
     p.add_argument("--json", action="store_true", help="print one JSON document instead of the table")
     p.set_defaults(func=run)
@@ -93,9 +95,8 @@ def _scene(device: str, n: int, obj, seed: int = 0):
     d = sim.default_state_for(n)
     yaw = (torch.rand(n, generator=g) * 2 - 1) * math.pi
     qz = torch.stack([torch.zeros(n), torch.zeros(n), torch.sin(yaw / 2), torch.cos(yaw / 2)], dim=-1)
-    from dreamwarp.rotations import quat_mul
-
     from dreamwarp.assets.smplx import BODY_NAMES
+    from dreamwarp.rotations import quat_mul
 
     joint_q = d.joint_q.cpu().clone()
     for name, sign in (("L_Shoulder", -1.0), ("R_Shoulder", 1.0)):
@@ -117,6 +118,7 @@ def _scene(device: str, n: int, obj, seed: int = 0):
 def bench_one(device: str, n: int, obj, repeats: int, with_sensor: bool) -> dict:
     """All figures for one world count."""
     import newton
+
     from dreamwarp.kernels.contact_features import ContactFeatures
     from dreamwarp.kernels.depth_camera import DepthCamera, DepthCameraConfig
     from dreamwarp.kernels.interaction_graph import InteractionGraph, ObjectPoints
@@ -253,16 +255,16 @@ def run(args: argparse.Namespace) -> int:
     obj = _object(args.object, args.assets)
     name = _device_name(device)
     if not args.json:
-        print(f"device: {name}", flush=True)
+        emit(f"device: {name}", flush=True)
     rows = []
     for n in worlds:
         r = bench_one(device, n, obj, repeats, not args.no_sensor)
         rows.append(r)
         if not args.json:
-            print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()}), flush=True)
+            emit(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()}), flush=True)
     if args.json:
-        print(json.dumps({"device": name, "repeats": repeats, "results": rows}, indent=2))
+        emit(json.dumps({"device": name, "repeats": repeats, "results": rows}, indent=2))
     else:
-        print()
-        print(_table(name, rows))
+        emit()
+        emit(_table(name, rows))
     return 0

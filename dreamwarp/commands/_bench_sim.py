@@ -34,6 +34,8 @@ from collections.abc import Callable
 import torch
 import warp as wp
 
+from dreamwarp.commands._args import device, emit, positive_int
+
 log = logging.getLogger(__name__)
 
 ROOT_FAIL_HEIGHT = 0.3  # REFERENCE.md D.4: _build_termination_heights hard-codes 0.3 m
@@ -42,9 +44,9 @@ KEY_BODY_FAIL = 0.5  # REFERENCE.md D.4: mean key-body position error > 0.5 m te
 
 def register_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim", help="simulator throughput: control steps/s and env-steps/s per world count")
-    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:0, ...")
-    p.add_argument("--worlds", type=int, nargs="+", default=None, help="world counts (default: 1 4 16 on CPU, 256 1024 4096 8192 on GPU)")
-    p.add_argument("--steps", type=int, default=None, help="timed control steps per world count (default 20 CPU, 200 GPU)")
+    p.add_argument("--device", default="cpu", type=device, help="cpu, cuda, cuda:0, ...")
+    p.add_argument("--worlds", type=positive_int, nargs="+", default=None, help="world counts (default: 1 4 16 on CPU, 256 1024 4096 8192 on GPU)")
+    p.add_argument("--steps", type=positive_int, default=None, help="timed control steps per world count (default 20 CPU, 200 GPU)")
     _sim_options(p)
     p.add_argument("--actions", choices=("zero", "random"), default="zero", help="zero: PD hold of the T-pose; random: uniform in [-0.1, 0.1]")
     p.add_argument("--profile", action="store_true", help="also break one control step down (see the module docstring)")
@@ -53,10 +55,10 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
 
     q = sub.add_parser("pd-replay", help="PD replay of clips without a policy: frames up and key-body error per clip")
     q.add_argument("path", nargs="?", default=None, help="a .pt clip or a folder of clips (default: the embedded synthetic clips)")
-    q.add_argument("--device", default="cpu")
-    q.add_argument("--clips", type=int, default=None, help="only the first K clips (sorted by name)")
+    q.add_argument("--device", default="cpu", type=device)
+    q.add_argument("--clips", type=positive_int, default=None, help="only the first K clips (sorted by name)")
     q.add_argument("--objects", nargs="+", default=None, help="only clips of these objects")
-    q.add_argument("--max-frames", type=int, default=None, help="replay at most this many frames per clip")
+    q.add_argument("--max-frames", type=positive_int, default=None, help="replay at most this many frames per clip")
     q.add_argument("--targets", choices=("exact", "dof"), default="exact", help="hinge targets (see the module docstring)")
     q.add_argument("--skeleton", choices=("generic", "fitted"), default="generic",
                    help="generic: the XML skeleton (as InterMimic simulates); fitted: the subject's fitted offsets")
@@ -72,11 +74,11 @@ def _sim_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--solver", choices=SOLVERS, default=d.solver)
     p.add_argument("--object", default="box", help="object for bench sim: box, chair or a real object name")
     p.add_argument("--assets", default=None, help="assets folder holding objects/<name>/ (real objects)")
-    p.add_argument("--substeps", type=int, default=d.substeps)
-    p.add_argument("--iterations", type=int, default=d.iterations, help="MuJoCo solver iterations")
-    p.add_argument("--ls-iterations", type=int, default=d.ls_iterations, help="MuJoCo line-search iterations")
-    p.add_argument("--njmax", type=int, default=d.njmax)
-    p.add_argument("--nconmax", type=int, default=d.nconmax)
+    p.add_argument("--substeps", type=positive_int, default=d.substeps)
+    p.add_argument("--iterations", type=positive_int, default=d.iterations, help="MuJoCo solver iterations")
+    p.add_argument("--ls-iterations", type=positive_int, default=d.ls_iterations, help="MuJoCo line-search iterations")
+    p.add_argument("--njmax", type=positive_int, default=d.njmax)
+    p.add_argument("--nconmax", type=positive_int, default=d.nconmax)
     p.add_argument("--no-nan-guard", action="store_true")
     p.add_argument("--no-graph", action="store_true", help="do not capture a CUDA graph")
 
@@ -142,7 +144,7 @@ def run_sim(args: argparse.Namespace) -> int:
             _print_sim_row(rows[-1], info if len(rows) == 1 else None)
         torch.cuda.empty_cache() if is_cuda else None
     if args.json:
-        print(json.dumps({"bench": "sim", **info, "results": rows}, indent=2))
+        emit(json.dumps({"bench": "sim", **info, "results": rows}, indent=2))
     return 0
 
 
@@ -243,17 +245,17 @@ def _mujoco_phases(sim, device: str, reps: int) -> dict:
 
 def _print_sim_row(row: dict, info: dict | None) -> None:
     if info is not None:
-        print(f"bench sim on {info['device']} ({info['gpu'] or info['cpu']}), newton {info['newton']}, warp {info['warp']}")
-        print(f"{'worlds':>7} {'solver':>12} {'sub':>4} {'graph':>6} {'ctrl steps/s':>13} {'env-steps/s':>12} {'step ms':>9} "
+        emit(f"bench sim on {info['device']} ({info['gpu'] or info['cpu']}), newton {info['newton']}, warp {info['warp']}")
+        emit(f"{'worlds':>7} {'solver':>12} {'sub':>4} {'graph':>6} {'ctrl steps/s':>13} {'env-steps/s':>12} {'step ms':>9} "
               f"{'reset ms':>9} {'build s':>8} {'first s':>8} {'root z min':>10}")
     if "error" in row:
-        print(f"{row['worlds']:>7} failed: {row['error']}")
+        emit(f"{row['worlds']:>7} failed: {row['error']}")
         return
-    print(f"{row['worlds']:>7} {row['solver']:>12} {row['substeps']:>4} {str(row['graph']):>6} {row['control_steps_per_s']:>13.2f} "
+    emit(f"{row['worlds']:>7} {row['solver']:>12} {row['substeps']:>4} {str(row['graph']):>6} {row['control_steps_per_s']:>13.2f} "
           f"{row['env_steps_per_s']:>12.1f} {row['step_ms']:>9.2f} {row['reset_ms']:>9.2f} {row['build_s']:>8.2f} "
           f"{row['first_step_s']:>8.2f} {row['root_z_min']:>10.3f}")
     if "profile_ms" in row:
-        print("        profile (ms): " + ", ".join(f"{k} {v}" for k, v in row["profile_ms"].items()))
+        emit("        profile (ms): " + ", ".join(f"{k} {v}" for k, v in row["profile_ms"].items()))
 
 
 # ---------------------------------------------------------------------------------------------- bench pd-replay
@@ -276,7 +278,7 @@ def run_pd_replay(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     rows = []
     if not args.json:
-        print(f"{'clip':<24} {'frames':>6} {'up':>5} {'tracked':>7} {'key-body cm':>11} {'object cm':>9}")
+        emit(f"{'clip':<24} {'frames':>6} {'up':>5} {'tracked':>7} {'key-body cm':>11} {'object cm':>9}")
     for (obj_name, subject), cs in sorted(groups.items()):
         rows += _replay_group(args, obj_name, subject, cs)
         if not args.json:
@@ -284,10 +286,10 @@ def run_pd_replay(args: argparse.Namespace) -> int:
                 _print_replay_row(r)
     summary = _replay_summary(rows, time.perf_counter() - t0)
     if args.json:
-        print(json.dumps({"bench": "pd-replay", **info, "targets": args.targets, "skeleton": args.skeleton, "solver": args.solver,
+        emit(json.dumps({"bench": "pd-replay", **info, "targets": args.targets, "skeleton": args.skeleton, "solver": args.solver,
                           "summary": summary, "clips": rows}, indent=2))
     else:
-        print(f"all {summary['clips']} clips: up {summary['frames_up']}/{summary['frames']} frames "
+        emit(f"all {summary['clips']} clips: up {summary['frames_up']}/{summary['frames']} frames "
               f"({100 * summary['up_fraction']:.1f} %), tracked {summary['frames_tracked']}, mean key-body error "
               f"{summary['key_body_err_cm']:.2f} cm, object error {summary['obj_err_cm']:.2f} cm; {summary['wall_s']:.0f} s "
               f"on {info['device']} ({info['gpu'] or info['cpu']})")
@@ -374,4 +376,4 @@ def _replay_summary(rows: list[dict], wall: float) -> dict:
 
 
 def _print_replay_row(r: dict) -> None:
-    print(f"{r['clip']:<24} {r['frames']:>6} {r['frames_up']:>5} {r['frames_tracked']:>7} {r['key_body_err_cm']:>11.2f} {r['obj_err_cm']:>9.2f}")
+    emit(f"{r['clip']:<24} {r['frames']:>6} {r['frames_up']:>5} {r['frames_tracked']:>7} {r['key_body_err_cm']:>11.2f} {r['obj_err_cm']:>9.2f}")

@@ -22,6 +22,7 @@ from typing import Any, Callable
 
 import torch
 
+from dreamwarp.commands._args import device, emit, positive_int
 from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
 from dreamwarp.learn.wm_trainer import WMTrainer, WorldModelFilter
 from dreamwarp.models.wm_config import PRESETS, preset
@@ -31,11 +32,11 @@ from dreamwarp.models.world_model import WorldModel
 def register_bench(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("wm", help="world-model training throughput (sequence-steps/s) and filter cost")
     p.add_argument("--presets", nargs="+", default=["default"], choices=sorted(PRESETS))
-    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
-    p.add_argument("--steps", type=int, default=None, help="updates per timed batch (default 10 on CPU, 50 on GPU)")
+    p.add_argument("--device", default="cpu", type=device, help="cpu, cuda, cuda:1, ...")
+    p.add_argument("--steps", type=positive_int, default=None, help="updates per timed batch (default 10 on CPU, 50 on GPU)")
     p.add_argument("--warmup", type=int, default=3, help="untimed updates first")
     p.add_argument("--compile", choices=["off", "on", "both"], default="off", help="torch.compile the loss")
-    p.add_argument("--batch", type=int, default=None, help="sequences per update (default: the preset's)")
+    p.add_argument("--batch", type=positive_int, default=None, help="sequences per update (default: the preset's)")
     p.add_argument("--length", type=int, default=None, help="sequence length (default: the preset's)")
     p.add_argument("--filter-envs", type=int, nargs="*", default=None,
                    help="env counts for the filter timing (default: 256 on CPU, 4096 on GPU; none to skip)")
@@ -116,13 +117,13 @@ def run(args: argparse.Namespace) -> int:
     results = [r for p in args.presets
                for r in bench_preset(p, device, steps, args.warmup, modes, args.batch, args.length, filter_envs)]
     if args.json:
-        print(json.dumps({"bench": "wm", "torch": torch.__version__, "results": results}, indent=2))
+        emit(json.dumps({"bench": "wm", "torch": torch.__version__, "results": results}, indent=2))
         return 0
-    print(f"world model on {device} (torch {torch.__version__}, {torch.get_num_threads()} threads)")
-    print(f"{'preset':8} {'compile':7} {'params':>10} {'B x L':>7} {'update ms':>10} {'seq-steps/s':>12} {'first s':>8}")
+    emit(f"world model on {device} (torch {torch.__version__}, {torch.get_num_threads()} threads)")
+    emit(f"{'preset':8} {'compile':7} {'params':>10} {'B x L':>7} {'update ms':>10} {'seq-steps/s':>12} {'first s':>8}")
     for r in results:
-        print(f"{r['preset']:8} {str(r['compile']):7} {r['params']:>10,} {r['batch']:>3}x{r['length']:<3} "
+        emit(f"{r['preset']:8} {str(r['compile']):7} {r['params']:>10,} {r['batch']:>3}x{r['length']:<3} "
               f"{r['update_ms']:>10.1f} {r['seq_steps_per_s']:>12.0f} {r['first_update_s']:>8.1f}")
         for f in r["filter"]:
-            print(f"{'':8} filter {f['envs']} envs: {f['step_ms']:.2f} ms/step, {f['env_steps_per_s']:.0f} env-steps/s")
+            emit(f"{'':8} filter {f['envs']} envs: {f['step_ms']:.2f} ms/step, {f['env_steps_per_s']:.0f} env-steps/s")
     return 0

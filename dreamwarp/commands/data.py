@@ -9,9 +9,11 @@ import logging
 import sys
 from pathlib import Path
 
+from dreamwarp.commands._args import check_out_dir, emit
 from dreamwarp.data.clip import ClipError, HoiClip, clip_from_raw, load_clip
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.data.synth import default_clips, write_default_clips
+from dreamwarp.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,11 +52,11 @@ def _stats(clips: list[HoiClip]) -> dict:
 
 
 def _file_problems(path: Path) -> list[tuple[str, str]]:
-    """Every unreadable or invalid file under ``path`` (used when nothing in it loads)."""
-    if not path.is_dir():
+    """Every unreadable or invalid file at or under ``path`` (used when nothing in it loads)."""
+    if not path.exists():
         return []
     problems = []
-    for f in sorted(path.rglob("*.pt")):
+    for f in sorted(path.rglob("*.pt")) if path.is_dir() else [path]:
         try:
             load_clip(f)
         except ClipError as e:
@@ -110,43 +112,39 @@ def _table(report: dict) -> str:
 
 def run_check(args: argparse.Namespace) -> int:
     if args.path is not None and args.seed != 0:
-        print("dreamwarp data check: --seed applies to the embedded clips only (no PATH)", file=sys.stderr)
-        return 2
+        raise UserError("dreamwarp data check: --seed applies to the embedded clips only (no PATH)")
     report = check(args.path, args.seed)
     if args.json:
-        print(json.dumps(report, indent=2))
+        emit(json.dumps(report, indent=2))
         return 0 if report["valid"] else 1
-    print(f"source: {report['source']}")
+    emit(f"source: {report['source']}")
     if report["valid"] or args.skip_invalid:
         if report["objects"]:
-            print(_table(report))
+            emit(_table(report))
         else:
-            print("no valid clip")
+            emit("no valid clip")
     if not report["valid"]:
-        print(f"INVALID: {len(report['invalid'])} file(s)")
+        emit(f"INVALID: {len(report['invalid'])} file(s)")
         for item in report["invalid"]:
-            print(f"  {item['problem']}" if item["problem"].startswith(item["path"]) else f"  {item['path']}: {item['problem']}")
+            emit(f"  {item['problem']}" if item["problem"].startswith(item["path"]) else f"  {item['path']}: {item['problem']}")
         if not args.skip_invalid:
             n = report["total"]["clips"]
-            print(f"loading fails on these; --skip-invalid would load the {n} valid clip(s) and list them")
+            emit(f"loading fails on these; --skip-invalid would load the {n} valid clip(s) and list them")
     return 0 if report["valid"] else 1
 
 
 def run_synth(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        print(f"dreamwarp data synth: {out} exists and is not a folder", file=sys.stderr)
-        return 2
+    out = check_out_dir(args.out)
     paths = write_default_clips(out, args.seed)
     written = {p.resolve() for p in paths}
     others = [f for f in out.rglob("*.pt") if f.resolve() not in written]
     for p in paths:
-        print(p)
+        emit(p)
     report = check(str(out)) if not others else None
     frames = sum(c.num_frames for c in default_clips(args.seed))
-    print(f"wrote {len(paths)} clips ({frames} frames, seed {args.seed}) to {out}")
+    emit(f"wrote {len(paths)} clips ({frames} frames, seed {args.seed}) to {out}")
     if others:
-        print(f"note: {out} also holds {len(others)} other .pt file(s), which loading the folder reads too")
+        emit(f"note: {out} also holds {len(others)} other .pt file(s), which loading the folder reads too")
     elif report is not None and not report["valid"]:
         print("error: the written clips do not validate:", report["invalid"], file=sys.stderr)
         return 1

@@ -4,20 +4,30 @@
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
+
+from dreamwarp.commands._args import (
+    absolute,
+    assets_near,
+    check_in_path,
+    check_out_dir,
+    device,
+    emit,
+    positive_float,
+    positive_int,
+)
+from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a teacher checkpoint: success, time, E_r, E_o (paper layout)")
-    p.add_argument("checkpoint", help="model_<iteration>.pt of a train-teacher run (config.json beside it)")
+    p.add_argument("checkpoint", help="model_<iteration>.pt of a train-teacher run (config.json beside it), or the run folder (its newest)")
     p.add_argument("--data", default=None, help="clips to evaluate on (default: the run's data)")
     p.add_argument("--assets", default=None)
     p.add_argument("--object", dest="object_name", default=None)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--mass-scale", type=float, default=1.0, help="object mass x K (stress test: 2, 5)")
-    p.add_argument("--repeats", type=int, default=1, help="runs per clip; the best is kept")
+    p.add_argument("--device", default="cpu", type=device)
+    p.add_argument("--mass-scale", type=positive_float, default=1.0, help="object mass x K (stress test: 2, 5)")
+    p.add_argument("--repeats", type=positive_int, default=1, help="runs per clip; the best is kept")
     p.add_argument("--out", default=None, help="folder for per-clip CSV and summary JSON (default: beside the checkpoint)")
     p.add_argument("--segments", choices=("whole", "still"), default=None,
                    help="evaluate on whole clips or their still phases (default: as the run was trained)")
@@ -26,25 +36,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dreamwarp.data.clip import ClipError
     from dreamwarp.eval.evaluate import evaluate_checkpoint
     from dreamwarp.eval.tables import format_table, write_clip_csv, write_json
 
-    try:
-        rep = evaluate_checkpoint(args.checkpoint, data=args.data, assets=args.assets, device=args.device,
-                                  mass_scale=args.mass_scale, repeats=args.repeats, object_name=args.object_name,
-                                  segments=args.segments)
-    except (ClipError, FileNotFoundError, KeyError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    out = Path(args.out) if args.out else Path(args.checkpoint).parent / f"eval_{Path(args.checkpoint).stem}_mass{args.mass_scale:g}"
+    ckpt = resolve_policy_checkpoint(args.checkpoint)
+    out = Path(args.out) if args.out else ckpt.parent / f"eval_{ckpt.stem}_mass{args.mass_scale:g}"
+    check_out_dir(out)  # before the evaluation runs, not after
+    if args.data is not None:
+        check_in_path(args.data, "--data")
+    rep = evaluate_checkpoint(str(ckpt), data=absolute(args.data), assets=assets_near(args.assets, args.data), device=args.device, mass_scale=args.mass_scale,
+                              repeats=args.repeats, object_name=args.object_name, segments=args.segments)
     out.mkdir(parents=True, exist_ok=True)
     write_clip_csv(rep.results, out / "clips.csv")
-    meta = {"checkpoint": str(args.checkpoint), "mass_scale": args.mass_scale, "repeats": args.repeats, "env_steps": rep.env_steps}
+    meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": args.repeats, "env_steps": rep.env_steps}
     summary = write_json(rep.rows, rep.results, out / "summary.json", meta)
     if args.json:
-        print(summary.read_text())
+        emit(summary.read_text().rstrip("\n"))
     else:
-        print(format_table(rep.rows, title=f"{args.checkpoint} (object mass x{args.mass_scale:g})"))
-        print(f"per-clip results: {out / 'clips.csv'}")
+        emit(format_table(rep.rows, title=f"{ckpt} (object mass x{args.mass_scale:g})"))
+        emit(f"per-clip results: {out / 'clips.csv'}")
     return 0

@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 from dreamwarp.assets.fitting import FK_VARIANTS, SubjectSkeletons, fk_errors
-from dreamwarp.data.clip import ClipError
+from dreamwarp.commands._args import emit
 from dreamwarp.data.dataset import load_clips
 
 
@@ -25,19 +24,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_fk_error(args: argparse.Namespace) -> int:
-    try:
-        clips = load_clips(args.path).clips
-    except ClipError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    clips = load_clips(args.path).clips  # a bad path or clip: one error line (the CLI)
     skeletons = SubjectSkeletons.fit(clips)
     rows = [{"clip": c.name, **fk_errors(c, skeletons.for_subject(c.subject))} for c in clips]
     mean = {v: sum(r[v] for r in rows) / len(rows) for v in FK_VARIANTS}
     if args.json:
-        print(json.dumps({"clips": rows, "mean": mean, "unit": "cm"}, indent=2))
+        emit(json.dumps({"clips": rows, "mean": mean, "unit": "cm"}, indent=2))
         return 0
     width = max(len(r["clip"]) for r in rows + [{"clip": "mean"}])
-    print(f"{'clip':<{width}}  " + "  ".join(f"{v:>20}" for v in FK_VARIANTS) + "   (mean key-body error, cm)")
+    emit(f"{'clip':<{width}}  " + "  ".join(f"{v:>20}" for v in FK_VARIANTS) + "   (mean key-body error, cm)")
     for r in rows + [{"clip": "mean", **mean}]:
-        print(f"{r['clip']:<{width}}  " + "  ".join(f"{r[v]:>20.3f}" for v in FK_VARIANTS))
+        emit(f"{r['clip']:<{width}}  " + "  ".join(f"{r[v]:>20.3f}" for v in FK_VARIANTS))
     return 0

@@ -15,6 +15,18 @@ import dataclasses
 import json
 import sys
 
+from dreamwarp.commands._args import (
+    absolute,
+    assets_near,
+    check_in_path,
+    check_out_dir,
+    device,
+    emit,
+    nonneg_float,
+    positive_int,
+)
+from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("record-rollouts", help="record a teacher's rollouts (images, proprio, privileged targets) for train-wm",
@@ -22,17 +34,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("checkpoint", nargs="?", default=None,
                    help="model_<it>.pt of a train-teacher run (config.json beside it); omitted: zero actions + noise")
     p.add_argument("--out", required=True, help="rollout directory to write (dreamwarp.learn.rollout_file format)")
-    p.add_argument("--steps", type=int, required=True, help="rows per env: the reset plus K - 1 control steps")
-    p.add_argument("--num-envs", type=int, default=8)
-    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
+    p.add_argument("--steps", type=positive_int, required=True, help="rows per env: the reset plus K - 1 control steps")
+    p.add_argument("--num-envs", type=positive_int, default=8)
+    p.add_argument("--device", default="cpu", type=device, help="cpu, cuda, cuda:1, ...")
     p.add_argument("--data", default=None, help="clip file or folder (default: the teacher's data / the embedded clips)")
     p.add_argument("--assets", default=None, help="object assets folder (default: the teacher's)")
     p.add_argument("--object", dest="object_name", default=None, help="object (default: the teacher's / the data's only one)")
-    p.add_argument("--noise", type=float, default=None, help="std of Gaussian action noise (default: the teacher's sigma 0.055)")
+    p.add_argument("--noise", type=nonneg_float, default=None, help="std of Gaussian action noise (default: the teacher's sigma 0.055)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rollout-length", type=int, default=None,
                    help="episode cap in control steps (default: InterMimic's 300; shorter gives more episode starts)")
-    p.add_argument("--chunk-steps", type=int, default=64, help="steps per chunk file")
+    p.add_argument("--chunk-steps", type=positive_int, default=64, help="steps per chunk file")
     p.add_argument("--overwrite", action="store_true", help="replace a rollout already in --out")
     p.set_defaults(func=run)
 
@@ -43,6 +55,10 @@ def run(args: argparse.Namespace) -> int:
     from dreamwarp.learn.rollout_file import RolloutFormatError
     from dreamwarp.tasks.terminations import TerminationConfig
 
+    ckpt = None if args.checkpoint is None else str(resolve_policy_checkpoint(args.checkpoint))
+    check_out_dir(args.out)
+    if args.data is not None:
+        check_in_path(args.data, "--data")
     terms = None
     if args.rollout_length is not None:
         if args.rollout_length < 2:
@@ -50,12 +66,12 @@ def run(args: argparse.Namespace) -> int:
             return 2
         terms = dataclasses.replace(TerminationConfig(), rollout_length=args.rollout_length)
     try:
-        summary = record_teacher_rollouts(args.checkpoint, args.out, steps=args.steps, num_envs=args.num_envs,
-                                          device=args.device, data=args.data, object_name=args.object_name, seed=args.seed,
-                                          action_noise=args.noise, assets=args.assets, terminations=terms,
+        summary = record_teacher_rollouts(ckpt, args.out, steps=args.steps, num_envs=args.num_envs,
+                                          device=args.device, data=absolute(args.data), object_name=args.object_name, seed=args.seed,
+                                          action_noise=args.noise, assets=assets_near(args.assets, args.data), terminations=terms,
                                           chunk_steps=args.chunk_steps, overwrite=args.overwrite)
     except (ClipError, FileNotFoundError, RolloutFormatError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(json.dumps(summary))
+    emit(json.dumps(summary))
     return 0

@@ -4,17 +4,34 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
-import sys
 import time
 from pathlib import Path
 
-from dreamwarp.assets.objects import AssetError, ObjectAsset, get_object, resolve_assets_dir
-from dreamwarp.data.clip import ClipError
+from dreamwarp.assets.objects import (
+    AssetError,
+    ObjectAsset,
+    get_object,
+    resolve_assets_dir,
+)
+from dreamwarp.commands._args import atomic_output, check_out_file, emit, positive_int
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.viz.replay import LAYOUTS, ReplayConfig, replay_blueprint, replay_clips, select_clips
-from dreamwarp.viz.rerun_log import DEFAULT_GRPC_URL, ViewerUnavailable, close_recording, open_recording
+from dreamwarp.errors import UserError
+from dreamwarp.viz.replay import (
+    LAYOUTS,
+    ReplayConfig,
+    replay_blueprint,
+    replay_clips,
+    select_clips,
+)
+from dreamwarp.viz.rerun_log import (
+    DEFAULT_GRPC_URL,
+    ViewerUnavailable,
+    close_recording,
+    open_recording,
+)
 
 log = logging.getLogger(__name__)
 DEFAULT_OUT = "replay.rrd"
@@ -33,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help=f"stream to a running viewer (default {DEFAULT_GRPC_URL})")
     live.add_argument("--serve", action="store_true", help="serve a web viewer (gRPC :9876, web :9090) until Ctrl-C")
     p.add_argument("--clip", action="append", default=None, metavar="NAME", help="replay only this clip (repeatable)")
-    p.add_argument("--max-clips", type=int, default=None, metavar="K", help="at most K clips")
+    p.add_argument("--max-clips", type=positive_int, default=None, metavar="K", help="at most K clips")
     p.add_argument("--assets", default=None, metavar="DIR", help="object assets folder (holding objects/<name>/)")
     p.add_argument("--layout", choices=LAYOUTS, default="sequence",
                    help="sequence: clips one after another on the timeline; grid: all at once, side by side")
@@ -56,40 +73,39 @@ def load_objects(names: list[str], assets: str | None, near: str | None) -> dict
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        clipset = load_clips(args.path, skip_invalid=args.skip_invalid)
-        clips = select_clips(clipset.clips, args.clip, args.max_clips)
-    except (ClipError, ValueError) as e:
-        print(f"dreamwarp replay: {e}", file=sys.stderr)
-        return 2
-    objects = load_objects(sorted({c.object_name for c in clips}), args.assets, args.path)
     out = args.out
     if out is None and not (args.spawn or args.connect or args.serve):
         out = DEFAULT_OUT
-    try:
-        rec = open_recording("dreamwarp_replay", out=out, spawn=args.spawn, connect=args.connect, serve=args.serve,
-                             blueprint=replay_blueprint(clips[0].fps))
-    except ViewerUnavailable as e:
-        print(f"dreamwarp replay: {e}", file=sys.stderr)
-        return 2
-    t0 = time.perf_counter()
-    summary = replay_clips(rec, clips, objects, ReplayConfig(layout=args.layout, fk=args.fk))
-    rec.flush()
-    dt = time.perf_counter() - t0
-    if args.serve:
-        from rerun import serve_web_viewer
-
-        serve_web_viewer(open_browser=False, connect_to=DEFAULT_GRPC_URL)
-        print(f"serving: open http://localhost:9090/?url={DEFAULT_GRPC_URL} (or `rerun --connect {DEFAULT_GRPC_URL}`); Ctrl-C stops")
+    if out is not None:
+        check_out_file(out, (".rrd",))
+    clipset = load_clips(args.path, skip_invalid=args.skip_invalid)
+    clips = select_clips(clipset.clips, args.clip, args.max_clips)
+    objects = load_objects(sorted({c.object_name for c in clips}), args.assets, args.path)
+    with contextlib.ExitStack() as stack:
+        target = stack.enter_context(atomic_output(out)) if out is not None else None  # renamed to --out when complete
         try:
-            while True:
-                time.sleep(1.0)
-        except KeyboardInterrupt:
-            pass
-    close_recording(rec)
+            rec = open_recording("dreamwarp_replay", out=None if target is None else str(target), spawn=args.spawn,
+                                 connect=args.connect, serve=args.serve, blueprint=replay_blueprint(clips[0].fps))
+        except ViewerUnavailable as e:
+            raise UserError(f"dreamwarp replay: {e}") from e
+        t0 = time.perf_counter()
+        summary = replay_clips(rec, clips, objects, ReplayConfig(layout=args.layout, fk=args.fk))
+        rec.flush()
+        dt = time.perf_counter() - t0
+        if args.serve:
+            from rerun import serve_web_viewer
+
+            serve_web_viewer(open_browser=False, connect_to=DEFAULT_GRPC_URL)
+            emit(f"serving: open http://localhost:9090/?url={DEFAULT_GRPC_URL} (or `rerun --connect {DEFAULT_GRPC_URL}`); Ctrl-C stops")
+            try:
+                while True:
+                    time.sleep(1.0)
+            except KeyboardInterrupt:
+                pass
+        close_recording(rec)
     msg = f"replayed {len(summary.clips)} clip(s), {summary.clip_frames} frames ({summary.total_frames} on the timeline) in {dt:.2f} s"
     if out is not None:
         size = os.path.getsize(out)
         msg += f"; wrote {Path(out)} ({size / 1e6:.2f} MB, {size / max(summary.clip_frames, 1) / 1e3:.1f} kB/frame)"
-    print(msg)
+    emit(msg)
     return 0

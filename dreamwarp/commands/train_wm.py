@@ -20,11 +20,26 @@ from pathlib import Path
 
 import torch
 
+from dreamwarp.commands._args import (
+    check_in_path,
+    check_out_dir,
+    device,
+    nonneg_int,
+    positive_float,
+    positive_int,
+)
+from dreamwarp.errors import UserError
 from dreamwarp.eval.wm_quality import evaluate_world_model
 from dreamwarp.learn.rollout_file import RolloutReader
 from dreamwarp.learn.sequence_replay import SequenceReplay
-from dreamwarp.learn.wm_checkpoint import (CHECKPOINT_NAME, CONFIG_NAME, atomic_torch_save, rng_state, set_rng_state,
-                                           write_config)
+from dreamwarp.learn.wm_checkpoint import (
+    CHECKPOINT_NAME,
+    CONFIG_NAME,
+    atomic_torch_save,
+    rng_state,
+    set_rng_state,
+    write_config,
+)
 from dreamwarp.learn.wm_trainer import WMTrainer
 from dreamwarp.models.wm_batch import fields_for
 from dreamwarp.models.wm_config import PRESETS, WorldModelConfig, preset
@@ -33,22 +48,33 @@ from dreamwarp.models.world_model import WorldModel
 log = logging.getLogger(__name__)
 
 
+def _saved_config(out: Path) -> WorldModelConfig:
+    """The run's config.json, with one clear error when it is missing or malformed."""
+    path = out / CONFIG_NAME
+    try:
+        return WorldModelConfig.from_json(path)
+    except FileNotFoundError as e:
+        raise UserError(f"{path}: missing (the run's config)") from e
+    except (ValueError, TypeError, KeyError) as e:
+        raise UserError(f"{path}: not a world-model config ({type(e).__name__}: {e})") from e
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train-wm", help="train the world model offline from recorded rollouts",
                        description=__doc__.splitlines()[0])
     p.add_argument("--rollouts", required=True, help="rollout directory (dreamwarp.learn.rollout_file format)")
     p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="world-model preset (default: default)")
     p.add_argument("--out", required=True, help="run directory (config.json, checkpoint.pt, metrics.jsonl)")
-    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
-    p.add_argument("--steps", type=int, default=10000, help="total gradient steps of the run")
+    p.add_argument("--device", default="cpu", type=device, help="cpu, cuda, cuda:1, ...")
+    p.add_argument("--steps", type=positive_int, default=10000, help="total gradient steps of the run")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--holdout-envs", type=int, default=0, help="leave the last K envs out of training; evaluate on them")
-    p.add_argument("--save-every", type=int, default=1000)
-    p.add_argument("--log-every", type=int, default=100)
-    p.add_argument("--lr", type=float, default=None, help="override optim.lr")
+    p.add_argument("--holdout-envs", type=nonneg_int, default=0, help="leave the last K envs out of training; evaluate on them")
+    p.add_argument("--save-every", type=positive_int, default=1000)
+    p.add_argument("--log-every", type=positive_int, default=100)
+    p.add_argument("--lr", type=positive_float, default=None, help="override optim.lr")
     p.add_argument("--compile", action="store_true", help="torch.compile the loss")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads (default: torch's choice)")
     p.set_defaults(func=run)
 
 
@@ -79,38 +105,33 @@ def run(args: argparse.Namespace) -> int:
     device = torch.device(args.device)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    out = Path(args.out)
+    out = check_out_dir(args.out)
+    check_in_path(args.rollouts, "--rollouts", kind="dir")
     reader = RolloutReader(args.rollouts)
     ckpt_path = out / CHECKPOINT_NAME
     if args.resume:
         if not ckpt_path.is_file():
-            log.error("%s: nothing to resume (no %s)", out, CHECKPOINT_NAME)
-            return 2
-        cfg = WorldModelConfig.from_json(out / CONFIG_NAME)
+            raise UserError(f"--resume: {out} holds no {CHECKPOINT_NAME} to resume from")
+        cfg = _saved_config(out)
         if args.preset is not None and args.preset != cfg.preset:
-            log.error("--preset %s differs from the run's preset %s", args.preset, cfg.preset)
-            return 2
-        try:
-            check_compatible(cfg, reader)
-        except ValueError as e:
-            log.error("%s", e)
-            return 2
+            raise UserError(f"--preset {args.preset} differs from the run's preset {cfg.preset}")
+        check_compatible(cfg, reader)
     else:
-        if ckpt_path.exists():
-            log.error("%s already holds a run; pass --resume or choose another --out", out)
-            return 2
+        if ckpt_path.exists() or (out / CONFIG_NAME).exists():
+            raise UserError(f"--out {out} already holds a run; pass --resume or choose another --out")
         cfg = resolve_config(args.preset or "default", reader, args.compile, args.lr)
+        if not 0 <= args.holdout_envs < reader.num_envs:  # checked before the run folder is made
+            raise UserError(f"--holdout-envs {args.holdout_envs} must be in [0, {reader.num_envs}) "
+                            f"(the rollouts hold {reader.num_envs} envs)")
         out.mkdir(parents=True, exist_ok=True)
         write_config(cfg, out)
         (out / "run.json").write_text(json.dumps(vars(args) | {"func": None}, indent=2, default=str) + "\n")
 
     N, holdout = reader.num_envs, args.holdout_envs
     if not 0 <= holdout < N:
-        log.error("--holdout-envs %d must be in [0, %d) (the rollouts hold %d envs)", holdout, N, N)
-        return 2
+        raise UserError(f"--holdout-envs {holdout} must be in [0, {N}) (the rollouts hold {N} envs)")
     if reader.steps < cfg.replay.length:
-        log.error("%s: %d steps per env < sequence length %d", reader.dir, reader.steps, cfg.replay.length)
-        return 2
+        raise UserError(f"{reader.dir}: {reader.steps} steps per env < sequence length {cfg.replay.length}")
     run_info = {"seed": args.seed, "holdout_envs": holdout}  # what decides the batches: must match on resume
     torch.manual_seed(args.seed)
     data = reader.load("cpu", slice(0, N - holdout))
@@ -120,10 +141,12 @@ def run(args: argparse.Namespace) -> int:
     trainer = WMTrainer(model, compile=cfg.compile or args.compile)
     step = 0
     if args.resume:
-        ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        try:
+            ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        except Exception as e:  # a truncated or foreign file: name it instead of a torch traceback
+            raise UserError(f"{ckpt_path}: unreadable checkpoint ({type(e).__name__}: {str(e).strip()[:160]})") from e
         if ckpt["run"] != run_info:
-            log.error("--resume needs the run's --seed and --holdout-envs: saved %s, given %s", ckpt["run"], run_info)
-            return 2
+            raise UserError(f"--resume needs the run's --seed and --holdout-envs: saved {ckpt['run']}, given {run_info}")
         trainer.load_state_dict(ckpt["trainer"])
         replay.generator.set_state(ckpt["replay_generator"])
         set_rng_state(ckpt["rng"], device)

@@ -1,0 +1,60 @@
+# SPDX-License-Identifier: MIT
+"""Which checkpoint a command was given: a policy run's ``model_<it>.pt`` (or its run folder), checked
+before anything is built, with one clear error for a world-model run, a folder without checkpoints or
+a malformed ``config.json``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from dreamwarp.errors import UserError
+from dreamwarp.learn.checkpoint import latest_checkpoint
+
+CONFIG_NAME = "config.json"
+
+
+def read_run_config(path: Path) -> dict[str, Any]:
+    """A run's ``config.json`` as a dict; a clear error naming the file when it is missing or malformed."""
+    if not path.is_file():
+        raise UserError(f"{path}: missing (a run folder holds the config.json its checkpoints were trained with)")
+    try:
+        cfg = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise UserError(f"{path}: malformed JSON ({e})") from e
+    if not isinstance(cfg, dict):
+        raise UserError(f"{path}: expected a JSON object of run settings, found {type(cfg).__name__}")
+    return cfg
+
+
+def run_kind(cfg: dict[str, Any]) -> str:
+    """"policy" (teacher / generalist / student runs: PPO settings) or "world-model" (train-wm runs)."""
+    if "ppo" in cfg:
+        return "policy"
+    if "rssm" in cfg or "encoder" in cfg:
+        return "world-model"
+    return "unknown"
+
+
+def resolve_policy_checkpoint(path: str | Path, what: str = "checkpoint") -> Path:
+    """``model_<it>.pt`` of a policy run, or the newest one of a run folder; the run's config.json must read."""
+    p = Path(path)
+    if not p.exists():
+        raise UserError(f"{what} {p}: no such file or folder")
+    run = p if p.is_dir() else p.parent
+    cfg_file = run / CONFIG_NAME
+    kind = run_kind(read_run_config(cfg_file)) if cfg_file.is_file() else None
+    if kind == "world-model":
+        raise UserError(f"{what} {p}: is a world-model run (train-wm); this command takes a policy checkpoint "
+                        "model_<iteration>.pt of train-teacher / train-generalist (or its run folder)")
+    if p.is_dir():
+        found = latest_checkpoint(p)
+        if found is None:
+            raise UserError(f"{what} {p}: folder holds no model_<iteration>.pt checkpoint")
+        p = found
+    if kind is None:
+        raise UserError(f"{what} {p}: no {CONFIG_NAME} beside it (a policy checkpoint needs its run's config.json)")
+    if kind != "policy":
+        raise UserError(f"{what} {p}: {cfg_file} is not the config of a policy run (no PPO settings)")
+    return p

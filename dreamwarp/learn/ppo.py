@@ -6,7 +6,9 @@ with the clipped surrogate (clip 0.2), an unclipped squared value error (clip_va
 soft action bound sum((max(mu - 1, 0))^2 + (min(mu + 1, 0))^2). Advantages are normalised over the
 whole batch. No gradient clipping (truncate_grads false). Timeouts are bootstrapped: for truncated
 envs gamma * V(final observation) is added to the reward (rsl_rl style; rl_games multiplies the
-next value by 1 - terminated, the same thing); terminated envs are not bootstrapped.
+next value by 1 - terminated, the same thing); terminated envs are not bootstrapped. Both the
+bootstrap and GAE select with ``torch.where`` rather than multiplying by a 0/1 mask, so a non-finite
+terminal observation of an ended env cannot turn the batch into NaN (NaN x 0 = NaN).
 
 The algorithm reads its observations from the env's observation dict by group name
 (``PPOConfig.actor_group``, the teacher reads "teacher"; ``critic_group`` None = same as actor).
@@ -111,7 +113,13 @@ class PPO:
     def bootstrap_reward(
         self, reward: torch.Tensor, truncated: torch.Tensor, info: Mapping[str, Any]
     ) -> torch.Tensor:
-        """reward + gamma * V(final obs) where truncated (the env's terminal observation in info['final_obs'])."""
+        """reward + gamma * V(final obs) where truncated (the env's terminal observation in info['final_obs']).
+
+        A select, not a product: the terminal observation of a failed (terminated) env may hold
+        non-finite values, and ``gamma * V * 0`` would still be NaN and poison the whole batch through
+        the advantage normalisation. Final observations are also sanitised (non-finite -> 0) before
+        the critic sees them.
+        """
         if not self.cfg.bootstrap_truncated:
             return reward
         final = info.get("final_obs")
@@ -123,8 +131,9 @@ class PPO:
                 f"info['final_obs'][{self.cfg.actor_group!r}] has {a_final.shape[0]} rows for {reward.shape[0]} envs; "
                 "it must be full-size [N, D] (rows of ended envs hold their terminal observation)"
             )
-        v = self.policy.value(a_final, self.critic_obs(final))
-        return reward + self.cfg.gamma * v * truncated.to(v.dtype)
+        c_final = self.critic_obs(final)
+        v = self.policy.value(_finite(a_final), None if c_final is None else _finite(c_final))
+        return torch.where(truncated.to(torch.bool), reward + self.cfg.gamma * v.to(reward.dtype), reward)
 
     @torch.no_grad()
     def process_env_step(
@@ -214,6 +223,11 @@ class PPO:
 
     def eval_mode(self) -> None:
         self.policy.eval()
+
+
+def _finite(x: torch.Tensor) -> torch.Tensor:
+    """x with NaN and +-Inf replaced by 0 (terminal observations only feed a value that a select may drop)."""
+    return torch.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
 
 
 def _group(obs: Mapping[str, torch.Tensor], name: str) -> torch.Tensor:

@@ -74,13 +74,14 @@ class RolloutStorage:
         """GAE: delta_t = r_t + gamma V_{t+1} (1 - d_t) - V_t, A_t = delta_t + gamma lam (1 - d_t) A_{t+1}."""
         if self.step != self.horizon:
             raise RuntimeError(f"compute_returns needs a full buffer, have {self.step}/{self.horizon} steps")
-        values, rewards = self.data["values"], self.data["rewards"]
-        not_done = (~self.data["dones"]).to(values.dtype)
+        values, rewards, dones = self.data["values"], self.data["rewards"], self.data["dones"]
         adv = torch.zeros_like(last_values)
+        zero = torch.zeros_like(last_values)
         for t in reversed(range(self.horizon)):
             next_v = last_values if t == self.horizon - 1 else values[t + 1]
-            delta = rewards[t] + gamma * next_v * not_done[t] - values[t]
-            adv = delta + gamma * lam * not_done[t] * adv
+            # selects, not products with (1 - d_t): a non-finite value past an episode end must not leak in
+            delta = rewards[t] + torch.where(dones[t], zero, gamma * next_v) - values[t]
+            adv = delta + torch.where(dones[t], zero, gamma * lam * adv)
             self.data["advantages"][t] = adv
         self.data["returns"].copy_(self.data["advantages"] + values)
 

@@ -145,3 +145,23 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+@pytest.fixture(autouse=True)
+def _restore_global_state():
+    """Every test starts from the same process-wide state and leaves it as it found it: torch's thread
+    count, default dtype and grad mode, and the torch / numpy / random global generators (a test that
+    seeds them, or sets one thread, cannot change what later tests see)."""
+    import random
+
+    import numpy as np
+
+    threads, dtype, grad = torch.get_num_threads(), torch.get_default_dtype(), torch.is_grad_enabled()
+    rng, np_rng, py_rng = torch.get_rng_state(), np.random.get_state(), random.getstate()
+    yield
+    torch.set_num_threads(threads)
+    torch.set_default_dtype(dtype)
+    torch.set_grad_enabled(grad)
+    torch.set_rng_state(rng)
+    np.random.set_state(np_rng)
+    random.setstate(py_rng)

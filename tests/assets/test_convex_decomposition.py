@@ -1,10 +1,9 @@
 # SPDX-License-Identifier: MIT
-"""CoACD wrapper: hulls are convex, cover an L-shaped solid, and a second call is a cache hit."""
+"""CoACD wrapper: hulls are convex, cover an L-shaped solid, and a second call is a cache hit (CoACD does not run)."""
 
 from __future__ import annotations
 
-import time
-
+import coacd
 import numpy as np
 import pytest
 import trimesh
@@ -46,14 +45,27 @@ def decomposed(tmp_path_factory):
     assert mesh.is_watertight and abs(mesh.volume - 0.012) < 1e-9
     cache = tmp_path_factory.mktemp("coacd")
     params = CoacdParams(threshold=0.05, max_convex_hull=4, seed=0)
-    t0 = time.perf_counter()
     hulls = convex_decomposition(mesh, params, cache)
-    first = time.perf_counter() - t0
-    return mesh, params, cache, hulls, first
+    return mesh, params, cache, hulls
+
+
+def _count_coacd_runs(monkeypatch, fail: bool = False) -> list[int]:
+    """Spy on coacd.run_coacd: the returned list grows by one per call (``fail``: the call raises)."""
+    calls: list[int] = []
+    real = coacd.run_coacd
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        if fail:
+            raise AssertionError("CoACD ran although the cache holds the decomposition")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(coacd, "run_coacd", spy)
+    return calls
 
 
 def test_hulls_are_convex_and_cover_the_solid(decomposed):
-    mesh, _, _, hulls, _ = decomposed
+    mesh, _, _, hulls = decomposed
     assert 2 <= len(hulls) <= 4  # an L needs at least two convex pieces
     for h in hulls:
         assert h.is_watertight
@@ -72,14 +84,13 @@ def test_hulls_are_convex_and_cover_the_solid(decomposed):
     assert 0.9 * mesh.volume < total < 1.2 * mesh.volume
 
 
-def test_second_call_reads_the_cache(decomposed):
-    mesh, params, cache, hulls, first = decomposed
+def test_second_call_reads_the_cache(decomposed, monkeypatch):
+    mesh, params, cache, hulls = decomposed
     files = list(cache.glob("*.npz"))
     assert [f.stem for f in files] == [cache_key(mesh, params)]
-    t0 = time.perf_counter()
+    calls = _count_coacd_runs(monkeypatch, fail=True)
     again = convex_decomposition(mesh, params, cache)
-    hit = time.perf_counter() - t0
-    assert hit < 0.1 and hit < first / 5
+    assert calls == []
     assert len(again) == len(hulls)
     for a, b in zip(again, hulls):
         np.testing.assert_array_equal(a.vertices, b.vertices)
@@ -94,11 +105,15 @@ def test_key_depends_on_mesh_and_parameters():
     assert k != cache_key(l_prism(0.11), CoacdParams())
 
 
-def test_corrupt_cache_file_is_recomputed(tmp_path, decomposed):
-    mesh, params, _, hulls, _ = decomposed
-    (tmp_path / f"{cache_key(mesh, params)}.npz").write_bytes(b"not an npz")
+def test_corrupt_cache_file_is_recomputed(tmp_path, decomposed, monkeypatch):
+    mesh, params, _, hulls = decomposed
+    bad = tmp_path / f"{cache_key(mesh, params)}.npz"
+    bad.write_bytes(b"not an npz")
+    calls = _count_coacd_runs(monkeypatch)
     again = convex_decomposition(mesh, params, tmp_path)
-    assert len(again) == len(hulls)
+    assert calls == [1] and len(again) == len(hulls)
+    convex_decomposition(mesh, params, tmp_path)  # the recomputed result replaced the corrupt file
+    assert calls == [1]
 
 
 def test_bad_input_and_cache_dir(monkeypatch, tmp_path):

@@ -71,8 +71,7 @@ def test_teacher_ensemble_picks_each_envs_teacher_with_its_normalizer(tmp_path):
     assert torch.allclose(again(obs, index), mu)
 
 
-def test_student_matches_two_specialist_teachers():
-    torch.set_num_threads(1)
+def test_student_matches_two_specialist_teachers(one_torch_thread):
     seed_everything(0)
     env = PointMassEnv(64, seed=0, num_specialists=2)
     student = ActorCritic(8, 2, ActorCriticConfig(actor_hidden=(64, 64), critic_hidden=(16,), activation="elu"))

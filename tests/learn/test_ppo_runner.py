@@ -27,8 +27,7 @@ def _runner(log_dir=None, seed=0, save_interval=500, num_envs=64):
     return OnPolicyRunner(env, ppo, cfg, log_dir=log_dir, run_config={"ppo": PPO_CFG, "net": NET, "runner": cfg})
 
 
-def test_ppo_learns_point_mass_reaching(tmp_path):
-    torch.set_num_threads(1)
+def test_ppo_learns_point_mass_reaching(tmp_path, one_torch_thread):
     runner = _runner(tmp_path / "run", save_interval=20)
     hist = runner.learn(30)  # about 4 s on one CPU thread
     first = sum(h["reward/mean_step"] for h in hist[:4]) / 4
@@ -46,8 +45,7 @@ def test_ppo_learns_point_mass_reaching(tmp_path):
     assert not any(p.suffix == ".tmp" for p in run.iterdir())
 
 
-def test_resume_is_bitwise_identical(tmp_path):
-    torch.set_num_threads(1)
+def test_resume_is_bitwise_identical(tmp_path, one_torch_thread):
     straight = _runner(num_envs=16)
     straight.learn(6)
 
@@ -70,8 +68,7 @@ def test_resume_is_bitwise_identical(tmp_path):
     assert not torch.equal(other.alg.policy.actor[0].weight, straight.alg.policy.actor[0].weight)
 
 
-def test_time_limit_stops_and_saves(tmp_path):
-    torch.set_num_threads(1)
+def test_time_limit_stops_and_saves(tmp_path, one_torch_thread):
     seed_everything(0)
     env = PointMassEnv(16, seed=0)
     ppo = PPO(ActorCritic(6, 2, NET), PPO_CFG, 16)

@@ -4,7 +4,7 @@
 Input: a :class:`newton.Contacts` buffer (``rigid_contact_count``, ``rigid_contact_shape0/1``) and the
 solver's ``contact_f`` observable (``solver.observables(contacts=..., kinds={"contact_f"})``; a
 spatial vector per contact whose linear part is the force [N] on ``shape0``, the force on
-``shape1`` being its negative; NEWTON.md §4). Each contact is mapped through a per-shape table
+``shape1`` being its negative; docs/simulator.md#contacts). Each contact is mapped through a per-shape table
 built once from ``model.shape_body`` to (world, category, body index), and its force is added with
 atomics to:
 
@@ -16,7 +16,7 @@ atomics to:
 
 Magnitudes (``*_norm``) and flags (float 0/1) follow. The flag rule is InterMimic's
 ``any(|F| > 0.1, dim=-1)`` over the three components of the net force vector
-(REFERENCE.md A.3 "> 0.1 N"; `ContactFeatureConfig.threshold`), not a test on the norm.
+(InterMimic "> 0.1 N", docs/task.md#contacts; `ContactFeatureConfig.threshold`), not a test on the norm.
 
 Near/speculative pairs in the buffer have zero force and so add nothing. The launch covers
 ``rigid_contact_max`` rows and reads the count on the device (no host sync; graph-capturable),
@@ -47,7 +47,7 @@ CAT_OBJECT = wp.constant(2)
 
 @dataclass(frozen=True)
 class ContactFeatureConfig:
-    threshold: float = 0.1  # REFERENCE.md A.3 / J.6: contact when any |net force component| > 0.1 N
+    threshold: float = 0.1  # docs/task.md#contacts: contact when any |net force component| > 0.1 N
 
 
 @wp.func

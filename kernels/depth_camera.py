@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """Batched depth + segmentation camera on a humanoid body, by ray casting a Newton scene.
 
-DreamMimic's camera (REFERENCE.md G.5): an Isaac Gym camera sensor on the **Pelvis**, local offset
+DreamMimic's camera (docs/task.md#image): an Isaac Gym camera sensor on the **Pelvis**, local offset
 (0.1, 0, 0) m + U(+-0.01) per axis, pitch U(+-0.087) rad per world (drawn once per world and
 stored: :meth:`DepthCamera.resample_jitter`), looking along the body's local +x with +z up,
 80 x 60 pixels (W x H), 110 deg horizontal field of view, square pixels (focal length
@@ -55,7 +55,7 @@ from .contact_features import CAT_HUMANOID, CAT_OBJECT, shape_table
 from .image_resize import ImageReducer
 from .ray_shapes import SUPPORTED_TYPES, origin_inside, ray_shape
 
-SEG_GROUND = wp.constant(0)  # REFERENCE.md G.5 segmentation ids (a miss is 0 too: Gym's background)
+SEG_GROUND = wp.constant(0)  # docs/task.md#image segmentation ids (a miss is 0 too: Gym's background)
 SEG_HUMANOID = wp.constant(1)
 SEG_OBJECT = wp.constant(2)  # + object-type index
 
@@ -65,7 +65,7 @@ _FLAG_COLLIDE_SHAPES = 2
 
 @dataclass(frozen=True)
 class DepthCameraConfig:
-    """Camera constants; defaults are DreamMimic's (REFERENCE.md G.5)."""
+    """Camera constants; defaults are DreamMimic's (docs/task.md#image)."""
 
     width: int = 80  # G.5: 80 x 60 (W x H)
     height: int = 60

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """DreamMimic's depth post-processing and the 80 x 60 -> 32 x 32 resize, on the device.
 
-Depth (REFERENCE.md G.5) on the view-axis distance z: ``0 if z < near else min(z, far) / far``
+Depth (docs/task.md#image) on the view-axis distance z: ``0 if z < near else min(z, far) / far``
 (Gym's "clamp below at -2, values > -0.15 -> 0, negate, divide by 2" on its negative depth).
 
 Resize: torchvision ``Resize`` on a tensor is ``F.interpolate(mode="bilinear",
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-SEG_OBJECT = wp.constant(2)  # REFERENCE.md G.5: object segments are 2 + object-type index
+SEG_OBJECT = wp.constant(2)  # docs/task.md#image: object segments are 2 + object-type index
 
 
 def aa_bilinear_taps(in_size: int, out_size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,12 +1,12 @@
 # SPDX-License-Identifier: MIT
 """Interaction graph (IG) between the humanoid and the object point cloud, as Warp kernels.
 
-Two quantities (REFERENCE.md A.3 "ig", D.3 r_ig, D.4 IG termination):
+Two quantities (docs/task.md#interaction-graph; r_ig: #reward; IG termination: #terminations):
 
 * ``nearest``: for each of the B bodies, ``ig_b = body_b - p*`` where ``p*`` is the object surface
   point nearest to the body (InterMimic's ``compute_sdf(body_pos, obj_points)``, which returns
-  ``points1 - points2``: the vector points *from* the nearest object point *to* the body, although
-  REFERENCE.md A.3 words it the other way round), in the world frame and rotated into the root's
+  ``points1 - points2``: the vector points *from* the nearest object point *to* the body, as
+  docs/task.md#interaction-graph says), in the world frame and rotated into the root's
   heading frame (yaw-only inverse of the root rotation, :func:`dreamwarp.rotations.heading_quat_inverse`).
 * ``reward_terms``: over the K key bodies x P object points, ``ig_kn = key_k - objpt_n`` for the
   simulation and the reference state; weights ``w1 = 1/clamp(|ig|^2, 0.01)`` normalised over (k, n),
@@ -45,8 +45,8 @@ from ._warp_io import as_wp, torch_stream, warp_device_of
 class InteractionGraphConfig:
     """Constants of the IG reward and termination, and kernel launch sizes."""
 
-    weight_clamp: float = 0.01  # REFERENCE.md D.3: w = 1 / clamp(|ig|^2, min=0.01)
-    ratio_clamp: float = 0.5  # REFERENCE.md D.4: |ig - ig_ref| / clamp(|ig_ref|, min=0.5)
+    weight_clamp: float = 0.01  # docs/task.md#reward: w = 1 / clamp(|ig|^2, min=0.01)
+    ratio_clamp: float = 0.5  # docs/task.md#terminations: |ig - ig_ref| / clamp(|ig_ref|, min=0.5)
     block_dim: int = 256  # threads per world in the reduction kernel (GPU; Warp uses 1 on CPU)
     max_debug_bytes: int = 256 * 1024 * 1024  # pair_vectors refuses to allocate more than this
 

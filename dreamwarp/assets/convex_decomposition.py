@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """Convex decomposition of object meshes with CoACD, cached on disk.
 
-Whole-mesh CoACD of an OMOMO scan takes 30-60 s (NEWTON.md §1: largebox 16 hulls in 33-53 s), so
+Whole-mesh CoACD of an OMOMO scan takes 30-60 s (docs/simulator.md#usd-scenes; largebox: 16 hulls in 33-53 s), so
 results are stored as ``.npz`` under a cache folder (``$DREAMWARP_CACHE/coacd``, default
 ``~/.cache/dreamwarp/coacd``), keyed by a SHA-256 of the mesh's vertex and face bytes, the
 parameters and the coacd version. A second call with the same mesh and parameters only reads the
@@ -30,8 +30,8 @@ class CoacdParams:
     """Arguments of ``coacd.run_coacd`` (defaults are coacd's, except where noted)."""
 
     threshold: float = 0.05  # concavity threshold (coacd default); lower = more, tighter hulls
-    max_convex_hull: int = 64  # REFERENCE.md C: Isaac Gym's V-HACD used at most 64 hulls
-    max_ch_vertex: int = 64  # REFERENCE.md C: 64 vertices per hull (V-HACD setting)
+    max_convex_hull: int = 64  # docs/task.md#objects: Isaac Gym's V-HACD used at most 64 hulls
+    max_ch_vertex: int = 64  # docs/task.md#objects: 64 vertices per hull (V-HACD setting)
     preprocess_mode: str = "auto"  # remesh non-manifold input (OMOMO scans are not watertight)
     preprocess_resolution: int = 50
     resolution: int = 2000

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Subject fitting: the data's skeleton is subject-specific (REFERENCE.md A.5, J.3).
+"""Subject fitting: the data's skeleton is subject-specific (docs/task.md#humanoid).
 
 Bone offsets are recovered from a clip's own body positions and rotations,
 ``offset_b = mean_t R(q_parent(t))^T (p_b(t) - p_parent(t))``, so that forward kinematics of the
@@ -7,7 +7,7 @@ fitted humanoid with the converted joint coordinates reproduces the clip's body 
 
 A rigid bone has the same local offset in every frame (measured spread ~1e-7 m on OMOMO). Bones
 whose local offset spreads by more than ``MAX_BONE_SPREAD`` are unreliable data (the index-finger
-bodies of the original OMOMO release, REFERENCE.md A.4: spreads of 1-34 cm) and keep the generic
+bodies of the original OMOMO release, docs/task.md#clip-format: spreads of 1-34 cm) and keep the generic
 skeleton's offset; this is logged.
 """
 
@@ -87,7 +87,7 @@ class SubjectSkeletons:
 
 
 def key_body_error(body_pos: torch.Tensor, ref_pos: torch.Tensor) -> torch.Tensor:
-    """Mean key-body (21 bodies, REFERENCE.md B.4) position error per frame, [T, 52, 3] x2 -> [T] (m)."""
+    """Mean key-body (21 bodies, docs/task.md#humanoid) position error per frame, [T, 52, 3] x2 -> [T] (m)."""
     ids = torch.tensor(KEY_BODY_IDS, device=body_pos.device)
     return (body_pos[:, ids] - ref_pos[:, ids]).norm(dim=-1).mean(-1)
 

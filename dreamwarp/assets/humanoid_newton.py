@@ -11,13 +11,13 @@ Layout inside the builder (``info`` gives the start indices):
   composes them as intrinsic x-y-z, R = Rx(a) Ry(b) Rz(c) (``compute_3d_rotational_dofs``), which
   is :func:`dreamwarp.rotations.quat_from_euler_xyz` (checked by the FK test), so the 153 hinge
   coordinates follow :data:`dreamwarp.assets.smplx.DOF_NAMES`, the clip's column order;
-* PD position drives with ``target_ke/kd = kp/kd`` (REFERENCE.md B.2, J.4: MJCF stiffness/damping
+* PD position drives with ``target_ke/kd = kp/kd`` (docs/simulator.md#pitfalls: MJCF stiffness/damping
   are Isaac Gym drive gains), ``JointTargetMode.POSITION`` and no passive stiffness or damping;
   limits from the table's ranges; armature 0.02 (omomo.xml);
 * one shape per body from the table's geom (capsule, sphere, box) with the table's density, so
-  the masses are the MJCF's (74.07 kg); shape margin 0 (NEWTON.md §1).
+  the masses are the MJCF's (74.07 kg); shape margin 0 (docs/simulator.md#model).
 
-Self-collision is off (REFERENCE.md B.2: col_filter 1) by giving every humanoid shape the
+Self-collision is off (InterMimic col_filter 1, docs/task.md#humanoid) by giving every humanoid shape the
 negative collision group ``-1``: Newton's rule is that a negative group collides with everything
 except the same negative group, so the humanoid still touches the ground and the object (groups
 >= 1), and no 1,377 filter pairs per world are needed (what ``add_mjcf`` generates instead).

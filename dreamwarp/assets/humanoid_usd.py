@@ -5,7 +5,7 @@
 Layout under the humanoid prim (default ``/humanoid``)::
 
     /humanoid                 Xform, PhysicsArticulationRootAPI, NewtonArticulationRootAPI
-                              (newton:selfCollisionEnabled = false: REFERENCE.md B.2 col_filter)
+                              (newton:selfCollisionEnabled = false: InterMimic col_filter, docs/task.md#humanoid)
     /humanoid/<Body>          Xform, PhysicsRigidBodyAPI, at its rest (T-pose) position, no rotation
     /humanoid/<Body>/collider Capsule / Sphere / Cube, PhysicsCollisionAPI, PhysicsMassAPI density
     /humanoid/joints/J<bb>_<Body>
@@ -131,7 +131,7 @@ def schema_attr(prim, name: str, type_name, value, *, uniform: bool = False):
 
 
 def contact_offsets(prim, gap: float | None = None, margin: float = 0.0) -> None:
-    """NewtonCollisionAPI on a collider: margin (0, as add_humanoid: NEWTON.md §1) and, if given, the
+    """NewtonCollisionAPI on a collider: margin (0, as add_humanoid: docs/simulator.md#model) and, if given, the
     contact gap (detection distance beyond the surface, m; unset = the builder's rigid_gap)."""
     from pxr import Sdf
 

@@ -3,7 +3,7 @@
 
 Three representations of a joint's local (parent -> child) rotation appear in this project:
 
-* the clip's DoF columns: a rotation vector (exp-map) per joint, [..., 51, 3] (REFERENCE.md A.2);
+* the clip's DoF columns: a rotation vector (exp-map) per joint, [..., 51, 3] (docs/task.md#clip-format);
 * the humanoid's joint coordinates: three hinge angles about x, y, z composing as
   R = Rx(a) Ry(b) Rz(c) (intrinsic x-y-z Euler angles; what Newton's D6 and MuJoCo's hinge chain
   do), [..., 153];

@@ -1,14 +1,14 @@
 # SPDX-License-Identifier: MIT
 """Objects the humanoid interacts with: meshes, proxies, procedural primitives, surface points.
 
-Real OMOMO objects (REFERENCE.md C) come from an assets folder laid out as
+Real OMOMO objects (docs/task.md#objects) come from an assets folder laid out as
 ``<assets>/objects/<name>/{<name>.obj, sample_points.npy}``; meshes are Y-up and centred at their
 vertex mean, the frame the clip's object pose refers to. smallbox and suitcase have no mesh: their
 proxy is the convex hull of ``sample_points.npy``. The procedural objects of the embedded default
 data ("box", "chair") are unions of boxes defined here, z-up, centred at their bounding-box centre.
 
 The point cloud used by the interaction graph, the object reward and the metrics is 1024 surface
-points (REFERENCE.md C: ``sample_surface_even(mesh, 1024, seed=2024)``, padded by repetition).
+points (InterMimic, docs/task.md#objects: ``sample_surface_even(mesh, 1024, seed=2024)``, padded by repetition).
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-NUM_SURFACE_POINTS = 1024  # REFERENCE.md C: InterMimic samples 1024 points
-SURFACE_SEED = 2024  # REFERENCE.md C: sample_surface_even(..., seed=2024)
-DEFAULT_DENSITY = 200.0  # REFERENCE.md C/D.1: objectDensity 200 in omomo_train
+NUM_SURFACE_POINTS = 1024  # docs/task.md#objects: InterMimic samples 1024 points
+SURFACE_SEED = 2024  # InterMimic sample_surface_even(..., seed=2024), docs/task.md#objects
+DEFAULT_DENSITY = 200.0  # docs/task.md#objects: InterMimic objectDensity 200 in omomo_train
 REAL_OBJECTS = ("largebox", "largetable", "plasticbox", "smallbox", "suitcase", "woodchair")
 
 
@@ -189,7 +189,7 @@ def _load_real_cached(name: str, root: str) -> ObjectAsset:
             raise AssetError(f"{obj}: unreadable mesh ({type(e).__name__}: {e})") from e
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
             raise AssetError(f"{obj}: holds no triangles")
-        mesh.apply_translation(-mesh.vertices.mean(axis=0))  # REFERENCE.md C: centred at the vertex mean
+        mesh.apply_translation(-mesh.vertices.mean(axis=0))  # docs/task.md#objects: centred at the vertex mean
         return ObjectAsset(name, mesh, surface_points(mesh), None, DEFAULT_DENSITY, "mesh", str(obj))
     if npy.is_file():
         try:

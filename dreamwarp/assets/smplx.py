@@ -1,13 +1,13 @@
 # SPDX-License-Identifier: MIT
 """The project's SMPL-X humanoid: a readable table of its 52 bodies.
 
-Source: InterMimic's ``smplx/omomo.xml`` (adapted from PHC), REFERENCE.md B. Each row gives a body,
+Source: InterMimic's ``smplx/omomo.xml`` (adapted from PHC), docs/task.md#humanoid. Each row gives a body,
 its parent, the offset of its joint in the parent frame (m, T-pose: +x forward, +y left, z up),
 its single collision geom, the geom density (kg/m^3), the PD gains of its three hinges and their
 ranges (degrees). The root (Pelvis) has a free joint; every other body has three hinges about its
 local x, y, z axes, composing as R = Rx(a) Ry(b) Rz(c), so there are 51 x 3 = 153 DoF whose order
 is body-major, axis-minor: DoF ``(b - 1) * 3 + axis`` for body b >= 1, the clip's column order.
-No self-collision between the humanoid's own geoms (REFERENCE.md B.2 col_filter).
+No self-collision between the humanoid's own geoms (InterMimic col_filter, docs/task.md#humanoid).
 """
 
 from __future__ import annotations
@@ -148,7 +148,7 @@ NUM_DOFS = 3 * NUM_JOINTS  # 153
 PARENTS: tuple[int, ...] = tuple(-1 if b.parent is None else BODY_NAMES.index(b.parent) for b in SMPLX_BODIES)
 DOF_NAMES: tuple[str, ...] = tuple(f"{b.name}_{ax}" for b in SMPLX_BODIES[1:] for ax in HINGE_AXES)
 
-# REFERENCE.md B.4: key bodies (21, Pelvis excluded) and contact bodies (key bodies + 10 fingertips)
+# docs/task.md#humanoid (InterMimic keyBodies, contactBodies): key bodies (21, Pelvis excluded) and contact bodies (key bodies + 10 fingertips)
 KEY_BODY_NAMES: tuple[str, ...] = (
     "L_Hip", "L_Knee", "L_Ankle", "L_Toe", "R_Hip", "R_Knee", "R_Ankle", "R_Toe",
     "Torso", "Spine", "Chest", "Neck", "Head",
@@ -162,7 +162,7 @@ KEY_BODY_IDS: tuple[int, ...] = tuple(BODY_NAMES.index(n) for n in KEY_BODY_NAME
 CONTACT_BODY_IDS: tuple[int, ...] = tuple(BODY_NAMES.index(n) for n in CONTACT_BODY_NAMES)
 LEFT_HAND_IDS: tuple[int, ...] = tuple(range(17, 33))  # L_Wrist + 15 finger bodies
 RIGHT_HAND_IDS: tuple[int, ...] = tuple(range(36, 52))  # R_Wrist + 15 finger bodies
-# REFERENCE.md D.2 item 8: the 22 "no-hand" bodies 0-17, 33-36
+# docs/task.md#teacher-observation item 8: the 22 "no-hand" bodies 0-17, 33-36
 NO_HAND_BODY_IDS: tuple[int, ...] = tuple(range(0, 18)) + tuple(range(33, 37))
 
 

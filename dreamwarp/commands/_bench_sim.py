@@ -12,7 +12,7 @@ solver) timed one by one, plus the mean contacts and constraint rows per world.
 
 ``bench pd-replay``: the physics floor without a policy. Every clip starts at its first frame
 (reference state with finite-difference velocities) and the PD targets follow the clip's joint
-values frame by frame; reported per clip: frames with the root above 0.3 m (REFERENCE.md D.4),
+values frame by frame; reported per clip: frames with the root above 0.3 m (docs/task.md#terminations),
 frames before the first termination of D.4's kinematic kind (root < 0.3 m or mean key-body error
 > 0.5 m), and the mean key-body and object position errors. Worlds are batched by (object,
 subject); they use the generic XML skeleton, as InterMimic simulates (``--skeleton fitted``: the
@@ -38,8 +38,8 @@ from dreamwarp.commands._args import device, emit, positive_int
 
 log = logging.getLogger(__name__)
 
-ROOT_FAIL_HEIGHT = 0.3  # REFERENCE.md D.4: _build_termination_heights hard-codes 0.3 m
-KEY_BODY_FAIL = 0.5  # REFERENCE.md D.4: mean key-body position error > 0.5 m terminates
+ROOT_FAIL_HEIGHT = 0.3  # InterMimic _build_termination_heights hard-codes 0.3 m (docs/task.md#terminations)
+KEY_BODY_FAIL = 0.5  # docs/task.md#terminations: mean key-body position error > 0.5 m terminates
 
 
 def register_bench(sub: argparse._SubParsersAction) -> None:

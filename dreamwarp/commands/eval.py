@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp eval CHECKPOINT``: Succ / Time / E_r / E_o per clip, per object and overall (REFERENCE.md F)."""
+"""``dreamwarp eval CHECKPOINT``: Succ / Time / E_r / E_o per clip, per object and overall (docs/task.md#evaluation)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp train-generalist``: distil specialist teachers (one per object) into one (REFERENCE.md E.1)."""
+"""``dreamwarp train-generalist``: distil specialist teachers (one per object) into one (docs/training.md#generalist-distillation)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp train-teacher``: PPO teacher on HoiEnv (REFERENCE.md D), resumable."""
+"""``dreamwarp train-teacher``: PPO teacher on HoiEnv (docs/training.md), resumable."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """HOI clips in the InterAct/InterMimic ``.pt`` format: layout, typed clip object, validation.
 
-A file holds one float32 tensor [T, 591] at 30 fps (REFERENCE.md A.1, A.2). Columns:
+A file holds one float32 tensor [T, 591] at 30 fps (docs/task.md#clip-format). Columns:
 
 ====== ===== ==================================================================
 cols   size  content
@@ -31,7 +31,7 @@ import torch
 
 from dreamwarp.assets.smplx import NUM_BODIES, NUM_DOFS
 
-FPS = 30.0  # REFERENCE.md A.1: fps_data = 30
+FPS = 30.0  # InterMimic fps_data = 30 (docs/task.md#clip-format)
 NUM_COLUMNS = 591
 ROOT_POS = slice(0, 3)
 ROOT_QUAT = slice(3, 7)

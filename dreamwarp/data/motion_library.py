@@ -3,7 +3,7 @@
 
 ``MotionLibrary.reference(clip_ids [N], frames [N], offsets=(1, 16))`` returns a
 :class:`Reference` whose tensors are shaped [N, K, ...] for K offsets, frames clamped to each
-clip's last frame. Velocities are finite differences at the clip rate (REFERENCE.md A.3):
+clip's last frame. Velocities are finite differences at the clip rate (docs/task.md#motion-library):
 ``v[t] = (x[t] - x[t-1]) * fps`` with ``v[0] = 0`` (or ``v[0] = v[1]``, the reference code's
 ``initVel``); angular velocities use the relative rotation ``log(q[t] q[t-1]^-1) * fps`` in the
 world frame (the reference differences per-body exp-maps, which is wrong across large rotations).

@@ -8,7 +8,7 @@ or a contact on a surface (point, outward normal, finger direction), blended by 
 lowers the pelvis where a leg could not reach its foot, solves legs and arms with analytic two-link
 IK, and runs :func:`dreamwarp.assets.kinematics.forward_kinematics` on the generic skeleton, so body
 poses and joint rotations are mutually exact. Feet are flat: their soles lie on the floor in stance.
-Fingers keep their rest pose (OMOMO's hand DoFs are all zero, REFERENCE.md A.4); a hand's contact
+Fingers keep their rest pose (OMOMO's hand DoFs are all zero, docs/task.md#clip-format); a hand's contact
 frame is the plane touching the palm heel and the fingertips (:func:`hand_frame`). The forearm's
 twist is shared between elbow and wrist.
 """
@@ -36,7 +36,7 @@ from dreamwarp.data.synth_motion import (
 )
 from dreamwarp.rotations import quat_apply, quat_conjugate, quat_from_axis_angle, quat_mul, quat_normalize
 
-FPS = 30.0  # REFERENCE.md A.1
+FPS = 30.0  # docs/task.md#clip-format
 LEG_REACH = 0.995  # hip-ankle distance at most this fraction of the leg's reach (knee bent >= ~11 deg)
 PALM_GAP = 0.003  # m between a hand's contact plane and the surface it touches
 APPROACH = 0.06  # m a reaching hand bulges out along the surface normal halfway through the reach

@@ -1,12 +1,12 @@
 # SPDX-License-Identifier: MIT
 """Body-object distances and contact labels of the synthetic clips, computed from the geometry.
 
-Each humanoid geom (REFERENCE.md B.3, :data:`dreamwarp.assets.smplx.SMPLX_BODIES`) is represented
+Each humanoid geom (docs/task.md#humanoid, :data:`dreamwarp.assets.smplx.SMPLX_BODIES`) is represented
 by sample points with a radius (capsule: points on its segment; sphere: its centre; box: a grid on
 its faces, radius 0); the distance of a body to a procedural object (a union of boxes) is the
 smallest signed box distance of its samples minus their radius (negative = penetration).
 
-Labels follow the semantics measured on OMOMO (REFERENCE.md A.2): 1 = touching the object, -1 =
+Labels follow the semantics measured on OMOMO (docs/task.md#clip-format): 1 = touching the object, -1 =
 must not touch, 0 = unconstrained. Arm bodies (forearm, wrist, fingers) are 1 within
 :data:`CONTACT_DISTANCE` of the object, 0 while another body of the same arm touches it, and -1
 otherwise (OMOMO hands are -1 in 95% of the frames without object contact); feet are always 0

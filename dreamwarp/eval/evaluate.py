@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Evaluation of a teacher checkpoint exactly as REFERENCE.md F.
+"""Evaluation of a teacher checkpoint exactly as docs/task.md#evaluation.
 
 Every clip starts at its first frame (stateInit Start), actions are the policy's deterministic mean,
 each clip runs ``repeats`` times and keeps its best run (most execution steps, ties to the smaller
@@ -20,7 +20,7 @@ from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, make_env, se
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 
-EVAL_ROLLOUT_LENGTH = 1000  # REFERENCE.md F: test configs use rolloutLength / episodeLength 1000
+EVAL_ROLLOUT_LENGTH = 1000  # InterMimic test configs use rolloutLength / episodeLength 1000 (docs/task.md#evaluation)
 
 
 @dataclass

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Evaluation metrics exactly as InterMimic / DreamMimic compute them (REFERENCE.md F).
+"""Evaluation metrics exactly as InterMimic / DreamMimic compute them (docs/task.md#evaluation).
 
 Per step (meters): ``human_error`` = mean over the 21 key bodies of |p_ref - p_sim|;
 ``object_error`` = mean over the transformed object surface points of |x_sim - x_ref|.
@@ -9,7 +9,7 @@ reset), ties -> the smaller human + object error; that run's errors are the mean
 terminating step is excluded). Success: InterMimic best steps >= L - 1; DreamMimic
 >= min(L - 1, rollout_length - 1) (dm_ref_eval inherits rolloutLength 300).
 Reported: Succ (%) = successes / evaluated clips, Time = mean best steps, E_r and E_o = means over
-evaluated clips in cm; per object and overall (MISSION.md "Succ / Time / E_r / E_o").
+evaluated clips in cm; per object and overall (the DreamMimic paper's "Succ / Time / E_r / E_o").
 
 :class:`EvalTracker` accumulates per-env errors for N envs on the device and folds finished
 episodes into per-clip bests with no host syncs; only :meth:`EvalTracker.results` reads back.

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Evaluation tables in the paper's layout ("Succ / Time / E_r / E_o", MISSION.md) and CSV/JSON files."""
+"""Evaluation tables in the paper's layout ("Succ / Time / E_r / E_o", docs/task.md#evaluation) and CSV/JSON files."""
 
 from __future__ import annotations
 

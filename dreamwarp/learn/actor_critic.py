@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Separate actor and critic MLPs with a fixed Gaussian std (REFERENCE.md D.7, the ``intermimic``
+"""Separate actor and critic MLPs with a fixed Gaussian std (docs/training.md#actor-critic; InterMimic's ``intermimic``
 network builder with ``separate: True``).
 
 Actor: normalised obs -> MLP [1024, 1024, 512] ReLU -> linear mu (action dim).

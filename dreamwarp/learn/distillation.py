@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Consolidating specialist teachers into one generalist by DAgger-style distillation (REFERENCE.md E.1).
+"""Consolidating specialist teachers into one generalist by DAgger-style distillation (docs/training.md#generalist-distillation).
 
 Each env is supervised by the specialist named by its per-env index (InterMimic: the clip's
 subject). All teachers run batched with ``torch.func.vmap`` over stacked parameters, each with its

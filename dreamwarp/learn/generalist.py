@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Specialist teachers -> one generalist teacher (REFERENCE.md E.1), on HoiEnv.
+"""Specialist teachers -> one generalist teacher (docs/training.md#generalist-distillation), on HoiEnv.
 
 Each specialist was trained by ``train-teacher`` on one object (or subject). The generalist sees
 every specialist's object at once through :class:`~dreamwarp.tasks.multi_object_env.MultiObjectEnv`

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""PPO as InterMimic trains its teachers (rl_games-derived; REFERENCE.md D.7).
+"""PPO as InterMimic trains its teachers (rl_games-derived; docs/training.md#ppo).
 
 Loss per minibatch: L = L_actor + critic_coef * L_critic + bounds_coef * L_bound - entropy_coef * H
 with the clipped surrogate (clip 0.2), an unclipped squared value error (clip_value false), and a

@@ -6,7 +6,7 @@ record follows :mod:`dreamwarp.models.wm_batch` (Dreamer's arrival order: o_t wi
 reward r_{t-1} that led to it):
 
 =========== =====================================================================================================
-prop        concat(proprio [1041], goal [154]) = [1195] (the world model's default prop_dim, REFERENCE.md E.2)
+prop        concat(proprio [1041], goal [154]) = [1195] (the world model's default prop_dim, docs/task.md#student-observation)
 image       obs["image"] [2, 32, 32] (depth, object mask) in [0, 1], stored as uint8 (x 255)
 prev_action the action the env executed (clamped to [-1, 1]) before o_t; 0 where is_first
 reward      the env's reward of that step; 0 where is_first

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""On-device rollout buffer of one PPO iteration and GAE (REFERENCE.md D.7: gamma 0.99, lambda 0.95).
+"""On-device rollout buffer of one PPO iteration and GAE (docs/training.md#ppo: gamma 0.99, lambda 0.95).
 
 Tensors are [H, N, ...] (horizon x envs). ``dones`` marks steps after which the episode ended
 (terminated or truncated); truncations are bootstrapped by the caller, which adds

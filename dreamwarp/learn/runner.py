@@ -84,7 +84,7 @@ class RunnerConfig:
     num_iterations: int = 100_000  # max_epochs
     save_interval: int = 500  # save_frequency
     seed: int = 0
-    clip_actions: float | None = 1.0  # actions clamped to +-1 before the env (REFERENCE.md B.5, D.2)
+    clip_actions: float | None = 1.0  # actions clamped to +-1 before the env (docs/task.md#actions)
     progress_bar: bool = True
     tensorboard: bool = True
     deterministic: bool = False  # torch.use_deterministic_algorithms

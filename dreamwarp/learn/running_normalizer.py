@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Running observation normaliser (rl_games ``RunningMeanStd``; REFERENCE.md D.7 normalize_input).
+"""Running observation normaliser (rl_games ``RunningMeanStd``, InterMimic normalize_input; docs/training.md#actor-critic).
 
 y = clamp((x - mean) / sqrt(var + eps), -clip, clip) with eps 1e-5 and clip 5. Statistics are
 merged with the parallel (Chan et al.) update of a batch's mean and variance; they live in

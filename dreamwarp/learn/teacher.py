@@ -55,7 +55,7 @@ class TeacherRunConfig:
     object_mass_scale: float = 1.0
     compile: bool = False  # torch.compile the env's task terms (same numbers, fewer GPU kernel launches)
     time_limit_s: float | None = None  # stop and save after the iteration that passes this wall time
-    action_mode: str = "absolute"  # HoiEnvConfig.action_mode: "absolute" (REFERENCE.md B.5) or "residual"
+    action_mode: str = "absolute"  # HoiEnvConfig.action_mode: "absolute" (docs/task.md#actions) or "residual"
     residual_scale: float = 1.0  # HoiEnvConfig.residual_scale
     # "whole": the clips as they are; "still": only their still phases (dreamwarp.data.segments: the root
     # moves < still_max_speed m/s for >= still_min_frames frames), a posture-and-contact curriculum stage

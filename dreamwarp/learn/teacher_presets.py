@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """Named teacher training presets: environment size, PPO and network settings.
 
-``gpu`` is the InterMimic teacher (REFERENCE.md D.1, D.7: 4096 envs, horizon 32, minibatch 16384,
+``gpu`` is the InterMimic teacher (docs/training.md#presets: 4096 envs, horizon 32, minibatch 16384,
 6 mini-epochs, lr 2e-5, [1024, 1024, 512] MLPs, fixed log-std -2.9). ``gpu-1k`` is the same recipe
 at 1024 envs (DreamMimic's env count, E.2). ``tiny`` runs on a laptop CPU in minutes on the embedded
 default data: 32 envs, small networks, minibatches of 256, lr 3e-4 and the actor's last layer

@@ -18,7 +18,7 @@ from dreamwarp.models.normalization import RunningNormalizer
 from dreamwarp.models.wm_config import WorldModelConfig
 
 REGRESSION_HEADS = ("reward", "privileged", "obj_state")
-HEAD_ORDER = ("reward", "privileged", "contact", "obj_state")  # order inside phi (MISSION.md: r, x_priv, c, x_obj)
+HEAD_ORDER = ("reward", "privileged", "contact", "obj_state")  # order inside phi (DreamMimic paper: r, x_priv, c, x_obj; docs/world_model.md#student-feature)
 
 
 def head_targets(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Multi-step latent distillation (REFERENCE.md G.4): compare prior rollouts of the frozen RSSM under the
+"""Multi-step latent distillation (docs/world_model.md#latent-distillation): compare prior rollouts of the frozen RSSM under the
 student's and the teacher's mean action.
 
     L_lat = coef * (1/H) * sum_h [ MSE(h_S,h, h_T,h) + lambda_stoch * MSE(s_S,h, s_T,h) ]

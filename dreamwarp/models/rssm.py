@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Recurrent state-space model (DreamerV3 v1 / NM512 recipe at DreamMimic's sizes, REFERENCE.md G.1).
+"""Recurrent state-space model (DreamerV3 v1 / NM512 recipe at DreamMimic's sizes, docs/world_model.md#rssm).
 
 Shapes: B batch (envs or sequences), T time, D deter, S categoricals, C classes, E embed, A action.
 Sequences are time-major: [T, B, ...]. ``prev_action[t]`` is a_{t-1}, the action that led to observation t.

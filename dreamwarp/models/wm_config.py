@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: MIT
 """World-model configuration: dataclasses with the source of every constant, named presets, JSON round trip.
 
-Sources: "G.x" = REFERENCE.md section G (DreamMimic ``dm_ref_train.yaml`` and its NM512 dreamerv3-torch code);
-"NM512" = the upstream NM512 ``configs.yaml`` values REFERENCE.md G.1 marks as *assumed* (DreamMimic's own
-``dreamer/configs.yaml`` is missing); "v1" = official DreamerV3 2023 (DREAMER.md 1a); "ours" = a dreamwarp choice.
+Sources: "G.x" = docs/world_model.md (DreamMimic ``dm_ref_train.yaml`` and its NM512 dreamerv3-torch code);
+"NM512" = the upstream NM512 ``configs.yaml`` values, marked *assumed* in docs/world_model.md (DreamMimic's own
+``dreamer/configs.yaml`` is missing); "v1" = official DreamerV3 2023 (danijar/dreamerv3 84ecf19); "ours" = a dreamwarp choice.
 
 Presets: ``default`` = DreamMimic's small world model (G.1-G.3), ``gpu`` = a larger one for many envs on a GPU,
 ``tiny`` = for tests (16x16 images, a few units).
@@ -27,9 +27,9 @@ class RSSMConfig:
     stoch: int = 32  # G.1 dyn_stoch: number of categoricals
     classes: int = 8  # G.1 dyn_discrete: classes per categorical
     unimix: float = 0.01  # NM512 unimix_ratio (assumed, G.1)
-    ln_eps: float = 1e-3  # NM512 LayerNorm eps (DREAMER.md 1c)
+    ln_eps: float = 1e-3  # NM512 LayerNorm eps (docs/world_model.md#rssm)
     action_clip: float | None = 1.0  # v1 action *= sg(1/max(1,|a|/clip)); None disables (ours: keep v1)
-    # Ablation switches (MISSION.md ablation rows)
+    # Ablation switches (the DreamMimic paper's ablation rows, docs/world_model.md#rssm)
     action_conditioning: bool = True  # False: "RSSM w/o action conditioning" (action input zeroed)
     recurrent: bool = True  # False: "RSSM w/o recurrent deter. state" (h_t = f(s_{t-1}, a_{t-1}), no h_{t-1})
 
@@ -67,7 +67,7 @@ class HeadsConfig:
     DreamMimic bounds every head with tanh (a quirk: world positions above 1 m cannot be fit, G.2); here the
     regression heads are linear outputs on normalised targets instead. The privileged head predicts the full
     170-D target [object state 13, IG 156, object contact 1]; DreamMimic truncates it to 164 (dropping the last
-    5 IG values and the contact flag, REFERENCE.md J.9), which is NOT replicated.
+    5 IG values and the contact flag, docs/world_model.md#deviations), which is NOT replicated.
     """
 
     units: int = 256  # G.1 units
@@ -80,7 +80,7 @@ class HeadsConfig:
     obj_state: bool = True  # G.2 object-state head (3 layers)
     obj_state_layers: int = 3  # G.2
     obj_state_dim: int = 13  # G.2: world-frame object pos 3, quat 4 (xyzw), lin vel 3, ang vel 3
-    ig_dim: int = 156  # G.2 / REFERENCE.md A.3: full-body interaction graph (52 bodies x 3)
+    ig_dim: int = 156  # G.2 / docs/task.md#interaction-graph: full-body interaction graph (52 bodies x 3)
     norm_min_std: float = 1e-2  # ours: std floor of the target normaliser, in target units (1 cm for positions)
     norm_max_count: float = 1e6  # ours: the normaliser's count saturates here, so old data is forgotten slowly
 
@@ -239,7 +239,7 @@ def _default() -> WorldModelConfig:
 
 
 def _gpu() -> WorldModelConfig:
-    # ours: DreamerV3 v1 "small" widths (DREAMER.md 1a: deter 512, units 512, cnn_depth 32) with 32 x 16 latents,
+    # ours: DreamerV3 v1 "small" widths (danijar/dreamerv3 84ecf19: deter 512, units 512, cnn_depth 32) with 32 x 16 latents,
     # for thousands of envs on one GPU; bigger batches of the same 16-step windows.
     return WorldModelConfig(
         preset="gpu",

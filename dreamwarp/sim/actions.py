@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Policy actions in [-1, 1] -> PD position targets of the 153 hinges (REFERENCE.md B.5).
+"""Policy actions in [-1, 1] -> PD position targets of the 153 hinges (docs/task.md#actions).
 
 target = offset + scale * clamp(a, -1, 1), per DoF in :data:`dreamwarp.assets.smplx.DOF_NAMES`
 order. offset = (hi + lo) / 2 and scale = (hi - lo) / 2 from the joint ranges, then the reference's
@@ -26,7 +26,7 @@ from dreamwarp.sim.config import ActionConfig
 def pd_action_offset_scale(
     cfg: ActionConfig | None = None, dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu"
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-DoF offset [153] and scale [153] of the PD action mapping (REFERENCE.md B.5)."""
+    """Per-DoF offset [153] and scale [153] of the PD action mapping (docs/task.md#actions)."""
     cfg = cfg or ActionConfig()
     lo, hi = dof_limits(torch.float64)
     offset = 0.5 * (hi + lo)

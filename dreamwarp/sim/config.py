@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: MIT
 """Simulator settings: one dataclass, every constant with its source.
 
-Sources: REFERENCE.md B (humanoid), C (objects), D.1 (simulation and control) and NEWTON.md
-(measured Newton 1.8 facts). Isaac Gym/PhysX numbers that have no MuJoCo counterpart are kept
-for the other solvers and marked as such.
+Sources: InterMimic's settings as docs/task.md states them (the codes B humanoid, C objects, D.1
+simulation and control in the comments: docs/task.md#section-codes) and docs/simulator.md (measured
+Newton 1.8 facts). Isaac Gym/PhysX numbers that have no MuJoCo counterpart are kept for the other
+solvers and marked as such.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ SOLVERS = ("mujoco_warp", "mujoco_cpu", "steel", "xpbd")
 
 @dataclass
 class ActionConfig:
-    """PD action mapping (REFERENCE.md B.5, ``_build_pd_action_offset_scale``): target = offset + scale * a.
+    """PD action mapping (docs/task.md#actions; InterMimic ``_build_pd_action_offset_scale``): target = offset + scale * a.
 
     The two quirks of the reference are on by default so that a policy's action distribution
     means what it meant in InterMimic.
@@ -34,24 +35,24 @@ class ActionConfig:
 class SimConfig:
     """Everything the simulator needs to know; saved as JSON next to checkpoints (``to_dict``)."""
 
-    device: str = "cpu"  # "cpu", "cuda:0", ...: reaches Newton, Warp and torch alike (DESIGN.md)
+    device: str = "cpu"  # "cpu", "cuda:0", ...: reaches Newton, Warp and torch alike (docs/conventions.md#device-rules)
     num_worlds: int = 1
-    solver: str = "mujoco_warp"  # DESIGN.md / NEWTON.md §0: MuJoCo-Warp default; alternatives in SOLVERS
+    solver: str = "mujoco_warp"  # docs/simulator.md#solvers: MuJoCo-Warp default; alternatives in SOLVERS
 
-    # timing (REFERENCE.md D.1)
+    # timing (InterMimic omomo_train; docs/simulator.md#timing)
     control_dt: float = 1.0 / 30.0  # D.1: sim dt 1/60 x controlFrequencyInv 2 -> policy at 30 Hz = data fps
     substeps: int = 4  # physics dt 1/120 = PhysX's 1/60 with 2 substeps (D.1 omomo_train); 4 per control step
     gravity: float = -9.81  # D.1
 
-    # MuJoCo-Warp (NEWTON.md §3, §11: capacities are per world and not read from MJCF <size>)
-    njmax: int = 400  # NEWTON.md §3: ~400 constraint rows per world keeps the box out of the floor
-    nconmax: int = 96  # NEWTON.md §3: ~96 contacts per world
+    # MuJoCo-Warp (docs/simulator.md#capacities: capacities are per world and not read from MJCF <size>)
+    njmax: int = 400  # docs/simulator.md#capacities: ~400 constraint rows per world keeps the box out of the floor
+    nconmax: int = 96  # docs/simulator.md#capacities: ~96 contacts per world
     iterations: int = 10  # Newton (solver) iterations; MuJoCo default 100 is for accuracy, RL uses ~10
     ls_iterations: int = 20  # line-search iterations (MuJoCo default 50)
     integrator: str = "implicitfast"  # Newton's SolverMuJoCo default; implicit in joint damping (PD kd)
     cone: str = "pyramidal"  # Newton's default friction cone
     impratio: float = 1.0  # MuJoCo default
-    steel_constraint_max: int = 256  # Steel rows per world: 96 (NEWTON.md §3) overflowed here with joint limits on (164 requested)
+    steel_constraint_max: int = 256  # Steel rows per world: 96 (docs/simulator.md#capacities) overflowed here with joint limits on (164 requested)
     steel_limit_gap: float = 0.1  # rad: only limits this close create Steel rows (306 rows if all were active)
 
     # contacts
@@ -72,11 +73,11 @@ class SimConfig:
     object_start_x: float = 1.0  # m in front of the pelvis
 
     # robustness and speed
-    capture_graph: bool = True  # CUDA graph of one control step on GPU (ignored on CPU: NEWTON.md §8)
+    capture_graph: bool = True  # CUDA graph of one control step on GPU (ignored on CPU: docs/simulator.md#cuda-graph)
     nan_guard: bool = True  # reset and count non-finite worlds after every control step
     nan_history: int = 4  # control steps of pre-step state kept per world for debugging
-    overflow_check: bool = True  # MuJoCo-Warp per-world capacity overflow bitmask (NEWTON.md §11)
-    contact_forces: bool = True  # export contacts + the contact_f observable (contact features, NEWTON.md §4)
+    overflow_check: bool = True  # MuJoCo-Warp per-world capacity overflow bitmask (docs/simulator.md#capacities)
+    contact_forces: bool = True  # export contacts + the contact_f observable (contact features, docs/simulator.md#contacts)
 
     actions: ActionConfig = field(default_factory=ActionConfig)
 

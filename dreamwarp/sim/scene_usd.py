@@ -4,7 +4,7 @@ stage, and load any such stage, checked first, into a Newton builder for one wor
 
 Authored layout (``/World`` is the default prim)::
 
-    /World/PhysicsScene        gravity -z 9.81 (REFERENCE.md D.1)
+    /World/PhysicsScene        gravity -z 9.81 (docs/conventions.md#frames)
     /World/PhysicsMaterials/{humanoid,object,ground}
     /World/ground              Plane collider, static (no rigid body)
     /World/humanoid            the articulation of :mod:`dreamwarp.assets.humanoid_usd`
@@ -15,14 +15,14 @@ Authored layout (``/World`` is the default prim)::
 
 Materials (the same numbers as :class:`dreamwarp.sim.config.SimConfig`, i.e. the direct builder
 path): humanoid friction 1.0 (omomo.xml gives none: MuJoCo's default), object friction 0.6 and
-restitution 0.05 (REFERENCE.md C, ``_build_target``), ground friction 0.9 static and dynamic and
-restitution 0.7 (REFERENCE.md D.1 omomo_train). Newton reads the dynamic friction; MuJoCo ignores
+restitution 0.05 (InterMimic ``_build_target``, docs/task.md#objects), ground friction 0.9 static and dynamic and
+restitution 0.7 (InterMimic omomo_train, docs/task.md#objects). Newton reads the dynamic friction; MuJoCo ignores
 restitution. Every collider has Newton contact margin 0 and gap ``SimConfig.contact_gap`` (0.02 m,
-REFERENCE.md D.1 contact_offset), as the direct path. Object mass is density (200, REFERENCE.md C) x the volume of its collision pieces,
+InterMimic's contact_offset, docs/simulator.md#contacts), as the direct path. Object mass is density (200, docs/task.md#objects) x the volume of its collision pieces,
 as Isaac Gym applied the density to the V-HACD pieces.
 
 :func:`load_scene` brings the ground back as :class:`GroundInfo` (not a builder shape), because
-the simulator adds one ground plane shared by all worlds after ``replicate`` (NEWTON.md §1c);
+the simulator adds one ground plane shared by all worlds after ``replicate`` (docs/simulator.md#model);
 static obstacles stay in the builder and are copied into every world.
 """
 

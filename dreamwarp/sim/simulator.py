@@ -4,11 +4,11 @@
 * Worlds come from ``ModelBuilder.replicate`` of one template (:func:`dreamwarp.sim.world.build_world`)
   and never collide with each other; one ground plane is shared (world -1). All worlds share one
   humanoid template: the generic skeleton or the fitted offsets of one subject, chosen at build.
-* ``step(actions)`` maps actions in [-1, 1] to PD position targets (REFERENCE.md B.5,
+* ``step(actions)`` maps actions in [-1, 1] to PD position targets (docs/task.md#actions,
   :mod:`dreamwarp.sim.actions`) written in place into ``control.joint_target_q`` (coordinate layout,
-  NEWTON.md §2), then runs one control step of ``substeps`` physics steps. On CUDA that control step
+  docs/simulator.md#pitfalls), then runs one control step of ``substeps`` physics steps. On CUDA that control step
   is captured once in a CUDA graph and replayed; on CPU the same code runs uncaptured (MuJoCo-Warp
-  cannot be captured on CPU, NEWTON.md §8).
+  cannot be captured on CPU, docs/simulator.md#cuda-graph).
 * ``reset(env_ids, state)`` writes the given worlds' generalized state, re-runs forward kinematics
   for those worlds only and clears the solver's per-world warm-start buffers; no host sync.
 * The NaN guard (:mod:`dreamwarp.sim.nan_guard`) repairs non-finite worlds after every step.
@@ -17,7 +17,7 @@
 
 Solvers (``SimConfig.solver``): "mujoco_warp" (default), "mujoco_cpu" (MuJoCo C, one world),
 "steel" (Newton's reduced-coordinate solver, stands the humanoid) and "xpbd" (maximal coordinates;
-constructs and steps, but NEWTON.md §3 measured the humanoid collapsing with it).
+constructs and steps, but the humanoid collapses with it, docs/simulator.md#solvers).
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ class Simulator:
         self._newton_contacts = cfg.solver in ("steel", "xpbd")
         self.pipeline = newton.CollisionPipeline(m) if self._newton_contacts else None
         if self.pipeline is None and cfg.contact_forces:
-            # MuJoCo detects contacts itself and exports them into this buffer with their forces (NEWTON.md §4)
+            # MuJoCo detects contacts itself and exports them into this buffer with their forces (docs/simulator.md#contacts)
             self._export_pipeline = newton.CollisionPipeline(m, rigid_contact_max=self.solver.get_max_contact_count())
             self.contacts = self._export_pipeline.contacts()
         else:

@@ -1,13 +1,13 @@
 # SPDX-License-Identifier: MIT
 """One world's content: the humanoid and one object, nothing else (the ground is added to the
-scene after ``replicate``, as a global shape shared by all worlds; NEWTON.md §1c).
+scene after ``replicate``, as a global shape shared by all worlds; docs/simulator.md#model).
 
 Per-world layout (identical in every world, :class:`WorldLayout`): bodies 0..51 humanoid, 52 the
 object; joints 0 humanoid free root, 1..51 D6, 52 object free joint; coordinates 0..6 root,
 7..159 hinges, 160..166 object; DoFs 0..5 root, 6..158 hinges, 159..164 object.
 
 The object collides through its ObjectAsset's pieces: boxes for procedural objects, otherwise its
-convex hull(s) (``ObjectAsset.collision_hulls``), mass = density x hull volume (REFERENCE.md C).
+convex hull(s) (``ObjectAsset.collision_hulls``), mass = density x hull volume (docs/task.md#objects).
 One object type per simulator: MuJoCo-Warp batches worlds of a single MjModel, so all worlds must
 have the same shapes.
 """

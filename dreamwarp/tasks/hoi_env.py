@@ -14,7 +14,7 @@ One env = one humanoid + one object tracking one clip of that object. Per contro
    [N, 154], ``privileged`` [N, 170] (E.2, G.2) and ``image`` [N, 2, 32, 32] when the camera is on.
 
 One object type per env instance (all worlds of a MuJoCo-Warp model share their shapes); train one
-specialist per object, or per subject with one env per object, and consolidate (REFERENCE.md E.1).
+specialist per object, or per subject with one env per object, and consolidate (docs/training.md#generalist-distillation).
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ class HoiEnvConfig:
     # fewer kernel launches; worth it on a GPU (see dreamwarp.tasks.compiled), off by default
     compile: bool = False
     compile_backend: str = "inductor"  # "aot_eager" traces without code generation (tests)
-    # "absolute": REFERENCE.md B.5, an action is a joint-angle target normalised by the joint range (zero
+    # "absolute": docs/task.md#actions, an action is a joint-angle target normalised by the joint range (zero
     # actions hold the zero pose). "residual" (not in the reference code): target = the clip's hinge angles
     # at the frame being stepped to + the B.5 scale x action, so zero actions are PD tracking of the clip
     action_mode: str = "absolute"

@@ -5,7 +5,7 @@ All worlds of one MuJoCo-Warp model share their shapes, so each object type gets
 (its own Newton model); this wrapper concatenates them along the env axis in the given order:
 rows ``[0, n_0)`` are object 0, ``[n_0, n_0 + n_1)`` object 1, ... Every observation dict also holds
 ``specialist`` [N] long, the object index of each row, which the distillation learner uses to pick
-each env's specialist teacher (REFERENCE.md E.1).
+each env's specialist teacher (docs/training.md#generalist-distillation).
 """
 
 from __future__ import annotations

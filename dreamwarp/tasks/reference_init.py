@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Reference state initialisation (RSI, REFERENCE.md D.5) and the physical-state buffer (PSI, D.6).
+"""Reference state initialisation (RSI) and the physical-state buffer (PSI), docs/task.md#initialisation.
 
 Everything runs on the device with no per-env Python loops and no host syncs:
 
@@ -26,7 +26,7 @@ import torch
 from dreamwarp.assets.smplx import NUM_DOFS
 from dreamwarp.tasks.state_types import BodyState
 
-# hoi_refs layout (REFERENCE.md A.3): 3 + 4 + 3 + 3 + 153 + 153 + 3 + 4 + 3 + 3 = 332
+# InterMimic hoi_refs layout (docs/task.md#initialisation): 3 + 4 + 3 + 3 + 153 + 153 + 3 + 4 + 3 + 3 = 332
 INIT_STATE_LAYOUT: tuple[tuple[str, int], ...] = (
     ("root_pos", 3),
     ("root_quat", 4),
@@ -45,7 +45,7 @@ START_MODES = ("start", "random", "hybrid")
 
 @dataclass(frozen=True)
 class ReferenceInitConfig:
-    """RSI/PSI settings; defaults = omomo_train.yaml (REFERENCE.md D.1, D.5, D.6)."""
+    """RSI/PSI settings; defaults = InterMimic omomo_train.yaml (docs/task.md#initialisation)."""
 
     mode: str = "hybrid"  # stateInit: Hybrid ("start" for evaluation)
     hybrid_init_prob: float = 0.1  # hybridInitProb

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The teacher reward (REFERENCE.md D.3): r = r_b * r_o * r_ig * r_cg, a product of exponentials.
+"""The teacher reward (docs/task.md#reward): r = r_b * r_o * r_ig * r_cg, a product of exponentials.
 
 Every factor is its own pure function returning [N]; :func:`compute_reward` multiplies them and
 returns the per-term breakdown. Errors compare the simulated state with the reference at the
@@ -38,7 +38,7 @@ from dreamwarp.tasks.state_types import BodyState
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Reward weights; defaults = omomo_train.yaml ``rewardWeights`` (REFERENCE.md D.3)."""
+    """Reward weights; defaults = omomo_train.yaml ``rewardWeights`` (docs/task.md#reward)."""
 
     p: float = 30.0  # key-body position
     r: float = 2.5  # body rotation (omomo_train_new: 1.5)

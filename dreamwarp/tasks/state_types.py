@@ -4,7 +4,7 @@
 :class:`BodyState` bundles one humanoid + object state per environment. The same type carries
 the simulated state and reference (clip) frames; ``contact`` means different things for the two
 (sim: 0/1 from a net contact force above 0.1 N against anything; reference: labels -1/0/1, see
-REFERENCE.md A.2).
+docs/task.md#contacts).
 
 Batch convention (chosen here, and matching ``dreamwarp.data.motion_library.Reference``): the
 leading dims are the *batch shape*. A sim state has batch shape ``[N]``; a reference at K frame

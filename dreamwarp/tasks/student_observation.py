@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Non-privileged observation groups (REFERENCE.md E.2) and the privileged targets (G.2).
+"""Non-privileged observation groups and the privileged targets (docs/task.md#student-observation).
 
 * ``proprio`` [N, 1041]: what DreamMimic's student keeps of the raw sim state once the privileged
   parts are removed (``removePrivilegedObs``): root pos 3 and quat 4 (world), DoF pos 153 and vel
@@ -26,14 +26,14 @@ from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import heading_quat_inverse, quat_apply, quat_mul
 from dreamwarp.tasks.state_types import BodyState
 
-PROPRIO_DIM = 3 + 4 + 153 + 153 + 156 + 208 + 156 + 156 + 52  # 1041, REFERENCE.md E.2
-GOAL_DIM_PER_HORIZON = 3 + 4 + 63 + 3 + 4  # 77, REFERENCE.md E.2
-PRIVILEGED_DIM = 13 + 156 + 1  # 170, REFERENCE.md G.2 (before the 164 truncation)
+PROPRIO_DIM = 3 + 4 + 153 + 153 + 156 + 208 + 156 + 156 + 52  # 1041, docs/task.md#student-observation
+GOAL_DIM_PER_HORIZON = 3 + 4 + 63 + 3 + 4  # 77, docs/task.md#student-observation
+PRIVILEGED_DIM = 13 + 156 + 1  # 170, docs/task.md#student-observation (DreamMimic truncates to 164)
 
 
 @dataclass(frozen=True)
 class StudentObsConfig:
-    """Student observation settings (REFERENCE.md E.2)."""
+    """Student observation settings (docs/task.md#student-observation)."""
 
     goal_offsets: tuple[int, ...] = (1, 16)  # studentRefGoal horizons
     goal_clamp: float = 10.0  # all goal values clamped to +-10

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The privileged teacher observation (REFERENCE.md D.2): 2 x 1599 = 3198 values.
+"""The privileged teacher observation (docs/task.md#teacher-observation): 2 x 1599 = 3198 values.
 
 ``teacher_observation(sim, ref, cfg)`` concatenates one *iteration* per reference offset
 (t+1, t+16): each iteration compares the current simulated state with the reference frame
@@ -70,7 +70,7 @@ from dreamwarp.tasks.state_types import BodyState
 class TeacherObsConfig:
     """Teacher observation settings; defaults reproduce InterMimic's omomo_train teacher."""
 
-    offsets: tuple[int, ...] = (1, 16)  # REFERENCE.md D.2: concat(iter(t+1), iter(t+16))
+    offsets: tuple[int, ...] = (1, 16)  # docs/task.md#teacher-observation: concat(iter(t+1), iter(t+16))
     key_body_ids: tuple[int, ...] = KEY_BODY_IDS  # B.4 keyBodies (21)
     contact_body_ids: tuple[int, ...] = CONTACT_BODY_IDS  # B.4 contactBodies (31)
     no_hand_body_ids: tuple[int, ...] = NO_HAND_BODY_IDS  # D.2 item 8: bodies 0-17, 33-36 (22)

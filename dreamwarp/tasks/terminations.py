@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Episode ends (REFERENCE.md D.4): failures (terminated, no bootstrap) vs timeouts (truncated).
+"""Episode ends (docs/task.md#terminations): failures (terminated, no bootstrap) vs timeouts (truncated).
 
 Failures, from InterMimic ``compute_humanoid_reset`` / ``compute_hoi_reset`` / ``_compute_reward``:
 
@@ -38,7 +38,7 @@ TIMEOUT_REASONS = ("clip_end", "rollout_end")
 
 @dataclass(frozen=True)
 class TerminationConfig:
-    """Thresholds; defaults from InterMimic (REFERENCE.md D.4, J.5)."""
+    """Thresholds; defaults from InterMimic (docs/task.md#terminations)."""
 
     termination_height: float = 0.3  # _build_termination_heights hard-codes 0.3 m (cfg 0.15 ignored)
     fall_min_progress: int = 1  # has_failed *= (progress_buf > 1)

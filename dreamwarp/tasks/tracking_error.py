@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Tracking errors shared by terminations (REFERENCE.md D.4) and evaluation metrics (F).
+"""Tracking errors shared by terminations (docs/task.md#terminations) and evaluation metrics (docs/task.md#evaluation).
 
 All distances are in meters. Key-body error is the mean Euclidean distance over the 21 key bodies
 (Pelvis excluded); object error is the mean distance over the object's surface points placed at

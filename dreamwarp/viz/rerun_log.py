@@ -6,7 +6,7 @@ Layout: a humanoid lives under ``<root>/<body>`` (52 entities named as in
 :data:`dreamwarp.assets.smplx.BODY_NAMES`). Each body entity holds its geom in the body frame
 (``Capsules3D``, ``Ellipsoids3D`` or ``Boxes3D``, logged once) and a per-frame ``Transform3D``
 (body -> world, xyzw quaternion). Contact labels colour the shapes: 1 (touching the object) green,
-0 (unconstrained) light grey, -1 (must not touch) muted red (REFERENCE.md A.2 label semantics).
+0 (unconstrained) light grey, -1 (must not touch) muted red (docs/task.md#clip-format label semantics).
 An object is one entity with a ``Mesh3D`` (object frame) and a per-frame ``Transform3D``; its
 albedo shows the object contact flag.
 
@@ -44,7 +44,7 @@ ArrayLike = np.ndarray | torch.Tensor | Sequence[float]
 
 @dataclass(frozen=True)
 class RerunStyle:
-    """Colours (RGBA 0-255) of the recordings; label meanings from REFERENCE.md A.2."""
+    """Colours (RGBA 0-255) of the recordings; label meanings from docs/task.md#clip-format."""
 
     contact_on: Rgba = (40, 200, 80, 255)  # label 1: the body touches the object
     contact_free: Rgba = (205, 205, 205, 255)  # label 0: unconstrained (e.g. feet on the ground)
@@ -163,7 +163,7 @@ def quat_z_to(direction: np.ndarray) -> tuple[float, float, float, float]:
 
 @functools.lru_cache(maxsize=1)
 def humanoid_shapes() -> tuple[BodyShape, ...]:
-    """The 52 SMPL-X bodies' geoms (REFERENCE.md B) as Rerun shapes, in body order."""
+    """The 52 SMPL-X bodies' geoms (docs/task.md#humanoid) as Rerun shapes, in body order."""
     shapes = []
     for b in SMPLX_BODIES:
         g = b.geom

@@ -1,33 +1,59 @@
 # SPDX-License-Identifier: MIT
-"""Atomic checkpoints, the resolved config beside them, and RNG capture for exact resumption.
+"""Atomic checkpoints, the resolved config beside them, run folders, and RNG capture for exact resumption.
 
 A checkpoint is one ``torch.save`` dict written to ``<name>.tmp`` in the target folder, flushed,
 fsynced and renamed over the target with ``os.replace`` (atomic on POSIX), so a crash leaves either
-the old file or the new one, never half of one. ``config.json`` (the resolved run config) is
-written the same way. :func:`rng_state` / :func:`set_rng_state` capture Python, NumPy and torch
-(CPU + every CUDA device) generators so ``--resume`` continues with the same random stream.
+the old file or the new one, never half of one (a kill mid-write leaves a stale ``.tmp``, removed by
+:func:`clean_stale_tmp` on the next start). ``config.json`` (the resolved run config) is written the
+same way, and every checkpoint carries the same config in its ``config`` entry. Reading checks the
+zip archive's CRCs before unpickling, so a truncated or bit-flipped file is a :class:`CheckpointError`
+naming the file, and :func:`load_latest_good` falls back from a corrupt newest checkpoint to the
+newest good one. :func:`prepare_run_folder` refuses to start a run in a folder that already holds one
+(``overwrite`` moves it aside to ``RUN.old-<UTC time>``) and to resume from a folder without a
+checkpoint. :func:`rng_state` / :func:`set_rng_state` capture Python, NumPy and torch (CPU + every
+CUDA device) generators so ``--resume`` continues with the same random stream.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import os
+import pickle
 import random
 import re
+import zipfile
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+log = logging.getLogger(__name__)
+
 CHECKPOINT_FORMAT = 1
 _NAME = re.compile(r"^model_(\d+)\.pt$")
+TMP_SUFFIX = ".tmp"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be used (truncated, corrupt, not a dreamwarp checkpoint, or not of
+    this run); the message names the file and what is wrong."""
+
+
+class RunExistsError(FileExistsError):
+    """The output folder already holds a run and neither resume nor overwrite was asked for."""
+
+
+class NoCheckpointError(FileNotFoundError):
+    """``--resume`` of a folder that holds no checkpoint."""
 
 
 def _atomic_write(path: Path, write) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(path.name + TMP_SUFFIX)
     try:
         with open(tmp, "wb") as f:
             write(f)
@@ -47,15 +73,72 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     return path
 
 
-def load_checkpoint(path: str | Path, map_location: str | torch.device | None = "cpu") -> dict[str, Any]:
-    """Read a checkpoint written by :func:`save_checkpoint`, with a clear error for other files."""
+def load_checkpoint(path: str | Path, map_location: str | torch.device | None = "cpu", *, verify: bool = True) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint`: a clear :class:`CheckpointError` naming the
+    file for a truncated, corrupt (zip CRC mismatch, checked first when ``verify``) or foreign file."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
-    state = torch.load(path, map_location=map_location, weights_only=False)
+    if verify:
+        try:
+            with zipfile.ZipFile(path) as z:
+                bad = z.testzip()
+        except (zipfile.BadZipFile, OSError, EOFError) as e:
+            raise CheckpointError(f"{path}: truncated or not a checkpoint ({_one_line(e)}; size {path.stat().st_size} bytes)") from e
+        if bad is not None:
+            raise CheckpointError(f"{path}: corrupt checkpoint (CRC mismatch in its entry {bad})")
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=False)
+    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, AttributeError, ImportError,
+            ValueError, KeyError, TypeError) as e:
+        raise CheckpointError(f"{path}: unreadable checkpoint ({type(e).__name__}: {_one_line(e)})") from e
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a dreamwarp checkpoint (format {CHECKPOINT_FORMAT})")
+        raise CheckpointError(f"{path} is not a dreamwarp checkpoint (format {CHECKPOINT_FORMAT})")
     return state
+
+
+def require_keys(state: dict[str, Any], path: str | Path, *keys: str) -> None:
+    """CheckpointError naming the file when a checkpoint lacks entries a loader needs."""
+    missing = [k for k in keys if k not in state]
+    if missing:
+        raise CheckpointError(f"{path}: checkpoint has no {', '.join(missing)} entr{'y' if len(missing) == 1 else 'ies'} "
+                              f"(has {', '.join(sorted(state))})")
+
+
+def load_latest_good(folder: str | Path, map_location: str | torch.device | None = "cpu",
+                     require: tuple[str, ...] = (), *, move_corrupt: bool = True) -> tuple[Path, dict[str, Any]] | None:
+    """The newest checkpoint of ``folder`` that reads (and has the ``require``d entries), with its state;
+    corrupt newer ones are skipped with a warning naming them and the fallback, and (``move_corrupt``)
+    renamed to ``<name>.corrupt``. None when the folder holds no checkpoint; CheckpointError when none
+    of them reads."""
+    found = checkpoints(folder)
+    errors = []
+    for path in reversed(found):
+        try:
+            state = load_checkpoint(path, map_location)
+            require_keys(state, path, *require)
+        except FileNotFoundError:  # renamed meanwhile by another rank's fallback
+            continue
+        except CheckpointError as e:
+            errors.append(str(e))
+            if move_corrupt:
+                aside = path.with_name(path.name + ".corrupt")
+                os.replace(path, aside)
+                log.warning("%s: moved aside to %s; falling back to the previous checkpoint", e, aside.name)
+            else:
+                log.warning("%s: falling back to the previous checkpoint", e)
+            continue
+        if errors:
+            log.warning("resuming from %s, the newest good checkpoint of %s", path.name, folder)
+        return path, state
+    if errors:
+        raise CheckpointError(f"no readable checkpoint in {folder}: " + "; ".join(errors))
+    return None
+
+
+def _one_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return text.splitlines()[0][:200] if text else type(e).__name__
 
 
 def config_to_dict(config: Any) -> Any:
@@ -89,13 +172,84 @@ def checkpoint_path(folder: str | Path, iteration: int) -> Path:
     return Path(folder) / f"model_{iteration:06d}.pt"
 
 
-def latest_checkpoint(folder: str | Path) -> Path | None:
-    """The ``model_<iteration>.pt`` with the highest iteration in ``folder`` (None if there is none)."""
+def checkpoints(folder: str | Path) -> list[Path]:
+    """Every ``model_<iteration>.pt`` of ``folder``, oldest iteration first (empty if none or no folder)."""
     folder = Path(folder)
     if not folder.is_dir():
+        return []
+    found = []
+    for p in folder.iterdir():
+        m = _NAME.match(p.name)
+        if m is not None:
+            found.append((int(m.group(1)), p))
+    return [p for _, p in sorted(found)]
+
+
+def latest_checkpoint(folder: str | Path) -> Path | None:
+    """The ``model_<iteration>.pt`` with the highest iteration in ``folder`` (None if there is none)."""
+    found = checkpoints(folder)
+    return found[-1] if found else None
+
+
+def clean_stale_tmp(folder: str | Path) -> list[Path]:
+    """Remove the ``*.tmp`` files an interrupted atomic write left in ``folder``; returns them."""
+    folder = Path(folder)
+    stale = sorted(p for p in folder.iterdir() if p.is_file() and p.name.endswith(TMP_SUFFIX)) if folder.is_dir() else []
+    for p in stale:
+        p.unlink()
+        log.info("removed %s, left by an interrupted save", p)
+    return stale
+
+
+def run_files(folder: str | Path) -> list[str]:
+    """Names of the files in ``folder`` that make it a run: config.json, checkpoints, TensorBoard events."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    return sorted(p.name for p in folder.iterdir()
+                  if p.name == "config.json" or _NAME.match(p.name) or p.name.startswith("events.out.tfevents"))
+
+
+def prepare_run_folder(out: str | Path, *, resume: bool = False, overwrite: bool = False, write: bool = True) -> Path | None:
+    """Check (and with ``write`` set up) the folder of a training run; returns where an old run was moved.
+
+    * ``resume``: the folder must hold a checkpoint (:class:`NoCheckpointError` otherwise);
+    * neither: a folder that already holds a run is refused (:class:`RunExistsError`);
+    * ``overwrite``: such a folder is renamed to a sibling ``<name>.old-<UTC time>`` first (logged).
+
+    Stale ``.tmp`` files of an interrupted save are removed. ``write=False`` only checks (ranks > 0).
+    """
+    out = Path(out)
+    if resume and overwrite:
+        raise ValueError("--resume continues the run in the folder, --overwrite moves it aside: pass one of them")
+    if out.exists() and not out.is_dir():
+        raise RunExistsError(f"{out}: exists and is a file, not a run folder")
+    if resume:
+        if not checkpoints(out):
+            why = "no such folder" if not out.exists() else f"it holds {', '.join(run_files(out)) or 'no run files'}"
+            raise NoCheckpointError(f"--resume: {out} has no model_*.pt checkpoint to resume from ({why})")
+        if write:
+            clean_stale_tmp(out)
         return None
-    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := _NAME.match(p.name))]
-    return max(found)[1] if found else None
+    found = run_files(out)
+    moved = None
+    if found:
+        if not overwrite:
+            shown = ", ".join(found[:4]) + (f" and {len(found) - 4} more" if len(found) > 4 else "")
+            raise RunExistsError(f"{out} already holds a run ({shown}): continue it with --resume, move it aside with "
+                                 "--overwrite, or choose another --out")
+        if write:
+            stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+            moved = out.with_name(f"{out.name}.old-{stamp}")
+            k = 1
+            while moved.exists():
+                moved, k = out.with_name(f"{out.name}.old-{stamp}-{k}"), k + 1
+            os.replace(out, moved)
+            log.warning("--overwrite: moved the old run %s aside to %s", out, moved)
+    if write:
+        out.mkdir(parents=True, exist_ok=True)
+        clean_stale_tmp(out)
+    return moved
 
 
 def rng_state() -> dict[str, Any]:

@@ -33,7 +33,7 @@ from torch import nn
 from torch.func import functional_call, stack_module_state, vmap
 
 from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.checkpoint import load_checkpoint
+from dreamwarp.learn.checkpoint import CheckpointError, load_checkpoint, require_keys
 from dreamwarp.learn.ppo import PPO, PPOConfig, bound_loss
 
 SCHEDULES = ("dagger", "intermimic")
@@ -130,7 +130,13 @@ class TeacherEnsemble(nn.Module):
         teachers = []
         for p in paths:
             t = ActorCritic(obs_dim, action_dim, cfg)
-            t.load_state_dict(load_checkpoint(p, map_location=device)["algorithm"]["policy"])
+            state = load_checkpoint(p, map_location=device)
+            require_keys(state, p, "algorithm")
+            try:
+                t.load_state_dict(state["algorithm"]["policy"])
+            except (KeyError, RuntimeError, TypeError) as e:
+                raise CheckpointError(f"{p}: its policy does not fit a teacher of {obs_dim} observations, {action_dim} "
+                                      f"actions and {cfg} ({type(e).__name__}: {str(e).strip().splitlines()[0][:200]})") from e
             teachers.append(t.to(device))
         return cls(teachers)
 

@@ -17,6 +17,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
+from dreamwarp.learn.checkpoint import prepare_run_folder
 from dreamwarp.learn.distillation import Distillation, DistillationConfig, TeacherEnsemble
 from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
 from dreamwarp.learn.teacher import load_teacher, make_env, make_policy
@@ -36,8 +37,11 @@ def train_generalist(
     save_interval: int = 500,
     learning_rate: float | None = None,
     mini_epochs: int | None = None,
+    overwrite: bool = False,
 ) -> OnPolicyRunner:
-    """Distil the specialist checkpoints into one policy in ``out``; ``num_envs`` is per object."""
+    """Distil the specialist checkpoints into one policy in ``out``; ``num_envs`` is per object. A folder that
+    already holds a run is refused (``overwrite`` moves it aside to ``<out>.old-<UTC time>``)."""
+    prepare_run_folder(out, overwrite=overwrite, write=False)  # refuse before the specialists load
     loaded = [load_teacher(p, device) for p in specialists]
     names = [cfg.object_name for _, cfg in loaded]
     if any(n is None for n in names) or len(set(names)) != len(names):
@@ -57,7 +61,8 @@ def train_generalist(
     dcfg = DistillationConfig(student_group="teacher", teacher_group="teacher", schedule=schedule, beta_start=beta_start,
                               beta_decay=beta_decay, ppo=ppo)
     alg = Distillation(student, TeacherEnsemble([p for p, _ in loaded]), dcfg, env.num_envs, env.device)
-    runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=iterations, save_interval=save_interval, seed=base.seed,
+    prepare_run_folder(out, overwrite=overwrite)
+    runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=iterations, save_interval=save_interval, seed=base.seed, save_every_s=run_cfg.save_every_s,
                                                    progress_bar=os.environ.get("CI") is None), log_dir=out, run_config=run_cfg)
     runner.learn(iterations)
     return runner

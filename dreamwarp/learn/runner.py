@@ -10,6 +10,12 @@ The environment is any vectorised env with this interface (:class:`VecEnv`):
   truncations); ``info["reward_terms"]`` (optional) maps term names to [N] values;
 * optional ``state_dict()`` / ``load_state_dict()`` so a resumed run continues bit for bit.
 
+Checkpoints: every ``save_interval`` iterations, at the end, when the time limit passes, at least every
+``save_every_s`` seconds (a time-based checkpoint is replaced by the next save, so they do not pile up),
+and after the iteration during which SIGINT or SIGTERM arrived (a second signal stops at once); then
+``learn()`` returns with ``interrupted`` naming the signal. A non-finite reward term, reward or loss
+stops training with :class:`NonFiniteError` naming it and the iteration (nothing is saved from it).
+
 The algorithm (:class:`dreamwarp.learn.ppo.PPO`, :class:`dreamwarp.learn.distillation.Distillation`)
 chooses which observation groups it reads through its own config. Statistics stay on the device
 during a rollout; one host transfer per iteration feeds TensorBoard and the tqdm bar.
@@ -17,10 +23,14 @@ during a rollout; one host transfer per iteration feeds TensorBoard and the tqdm
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import math
 import random
+import signal
+import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -30,10 +40,13 @@ import torch
 from tqdm import tqdm
 
 from dreamwarp.learn.checkpoint import (
+    CheckpointError,
+    NoCheckpointError,
     checkpoint_path,
     config_to_dict,
-    latest_checkpoint,
     load_checkpoint,
+    load_latest_good,
+    require_keys,
     rng_state,
     save_checkpoint,
     save_config,
@@ -41,6 +54,13 @@ from dreamwarp.learn.checkpoint import (
 )
 
 log = logging.getLogger(__name__)
+
+CHECKPOINT_KEYS = ("iteration", "algorithm", "rng", "env", "runner")  # what :meth:`OnPolicyRunner.save` writes
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class NonFiniteError(RuntimeError):
+    """Training produced a NaN or infinite reward term, reward or loss; the message names it and the iteration."""
 
 
 class VecEnv(Protocol):
@@ -89,6 +109,8 @@ class RunnerConfig:
     tensorboard: bool = True
     deterministic: bool = False  # torch.use_deterministic_algorithms
     time_limit_s: float | None = None  # stop (and save) after the iteration that passes this wall time
+    save_every_s: float | None = None  # also save when this much wall time passed since the last save
+    stop_on_signals: bool = True  # SIGINT/SIGTERM: save after the current iteration and return (main thread only)
 
 
 def seed_everything(seed: int, deterministic: bool = False) -> None:
@@ -124,6 +146,10 @@ class OnPolicyRunner:
         self.ep_length = torch.zeros(n, device=self.device)
         self._writer = None
         self.history: list[dict[str, float]] = []
+        self.interrupted: str | None = None  # name of the signal that stopped the last learn(), if one did
+        self.last_saved: Path | None = None
+        self._signal: int | None = None
+        self._rolling: Path | None = None  # the last time-based checkpoint, replaced by the next save
 
     @property
     def iteration(self) -> int:
@@ -131,44 +157,92 @@ class OnPolicyRunner:
 
     # ------------------------------------------------------------------ loop
     def learn(self, num_iterations: int | None = None) -> list[dict[str, float]]:
-        """Train until ``num_iterations`` (default ``cfg.num_iterations``) total; returns per-iteration stats."""
+        """Train until ``num_iterations`` (default ``cfg.num_iterations``) total; returns per-iteration stats.
+
+        Returns early (after saving) when the time limit passes or a SIGINT/SIGTERM arrives
+        (``self.interrupted`` then names the signal); raises :class:`NonFiniteError` on a NaN reward term."""
         target = self.cfg.num_iterations if num_iterations is None else num_iterations
         if self.log_dir is not None and self.run_config is not None:
             save_config(self.log_dir, self.run_config)
         if self.obs is None:
             self.obs = self.env.reset()
+        self.interrupted, self._signal = None, None
         bar = tqdm(total=target, initial=self.iteration, unit="it", disable=not self.cfg.progress_bar, dynamic_ncols=True)
-        t_start = time.perf_counter()
+        t_start = t_saved = time.perf_counter()
         try:
-            while self.iteration < target:
-                stats = self._one_iteration()
-                self.history.append(stats)
-                self._log(stats)
-                bar.update(1)
-                if "episode/return" in stats:
-                    bar.set_postfix(ret=f"{stats['episode/return']:.3g}", sps=f"{stats['perf/steps_per_s']:.0f}")
-                out_of_time = self._out_of_time(t_start)
-                if self.log_dir is not None and (self.iteration % self.cfg.save_interval == 0 or self.iteration == target or out_of_time):
-                    self.save(checkpoint_path(self.log_dir, self.iteration))
-                if out_of_time:
-                    log.info("time limit of %.0f s reached at iteration %d: stopped", self.cfg.time_limit_s, self.iteration)
-                    break
+            with self._stop_on_signals():
+                while self.iteration < target:
+                    stats = self._one_iteration()
+                    self.history.append(stats)
+                    self._log(stats)
+                    bar.update(1)
+                    if "episode/return" in stats:
+                        bar.set_postfix(ret=f"{stats['episode/return']:.3g}", sps=f"{stats['perf/steps_per_s']:.0f}")
+                    out_of_time, signalled = self._should_stop(t_start)
+                    stop = out_of_time or signalled
+                    on_interval = self.iteration % self.cfg.save_interval == 0 or self.iteration == target
+                    on_clock = self.cfg.save_every_s is not None and time.perf_counter() - t_saved >= self.cfg.save_every_s
+                    if self.log_dir is not None and (on_interval or stop or on_clock):
+                        self._save_checkpoint(rolling=not (on_interval or stop))
+                        t_saved = time.perf_counter()
+                    if out_of_time:
+                        log.info("time limit of %.0f s reached at iteration %d: stopped", self.cfg.time_limit_s, self.iteration)
+                        break
+                    if signalled and self.iteration < target:  # (a signal in the last iteration: the run is complete)
+                        self.interrupted = signal.Signals(self._signal).name if self._signal is not None else "signal"
+                        where = f"; saved {self.last_saved}" if self.log_dir is not None else ""
+                        log.warning("%s: stopped after iteration %d%s", self.interrupted, self.iteration, where)
+                        break
         finally:
             bar.close()
             if self._writer is not None:
                 self._writer.flush()
         return self.history
 
-    def _out_of_time(self, t_start: float) -> bool:
-        """Whether the time limit has passed; under torchrun every rank follows rank 0 (one small broadcast per iteration)."""
-        if self.cfg.time_limit_s is None:
-            return False
-        late = time.perf_counter() - t_start > self.cfg.time_limit_s
-        if torch.distributed.is_available() and torch.distributed.is_initialized():
-            flag = torch.tensor([float(late)], device=self.device)
-            torch.distributed.broadcast(flag, src=0)
-            late = bool(flag.item())
-        return late
+    def _save_checkpoint(self, rolling: bool) -> Path:
+        """Save ``model_<iteration>.pt``; a time-based (``rolling``) one replaces the previous time-based one."""
+        path = self.save(checkpoint_path(self.log_dir, self.iteration))
+        previous, self._rolling = self._rolling, (path if rolling else None)
+        if previous is not None and previous != path and previous.exists():
+            previous.unlink()
+            log.info("removed the time-based checkpoint %s (superseded by %s)", previous.name, path.name)
+        self.last_saved = path
+        return path
+
+    @contextlib.contextmanager
+    def _stop_on_signals(self) -> Iterator[None]:
+        """SIGINT/SIGTERM set a flag read after each iteration; a second one gets the previous handler's behaviour."""
+        if not self.cfg.stop_on_signals or threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        previous = {s: signal.getsignal(s) for s in _STOP_SIGNALS}
+
+        def handler(signum: int, frame: Any) -> None:
+            self._signal = signum
+            for s, h in previous.items():
+                signal.signal(s, h)  # a second signal acts at once
+            log.warning("%s received: finishing iteration %d, then saving and stopping (send it again to stop at once)",
+                        signal.Signals(signum).name, self.iteration + 1)
+
+        for s in _STOP_SIGNALS:
+            signal.signal(s, handler)
+        try:
+            yield
+        finally:
+            for s, h in previous.items():
+                signal.signal(s, h)
+
+    def _should_stop(self, t_start: float) -> tuple[bool, bool]:
+        """(time limit passed, stop signal received); under torchrun any rank's flag stops every rank at the
+        same iteration (one small all-reduce per iteration, only when a time limit or signals are in use)."""
+        late = self.cfg.time_limit_s is not None and time.perf_counter() - t_start > self.cfg.time_limit_s
+        signalled = self._signal is not None
+        if (self.cfg.time_limit_s is not None or self.cfg.stop_on_signals) and (
+                torch.distributed.is_available() and torch.distributed.is_initialized()):
+            flags = torch.tensor([float(late), float(signalled)], device=self.device)
+            torch.distributed.all_reduce(flags, op=torch.distributed.ReduceOp.MAX)
+            late, signalled = bool(flags[0].item()), bool(flags[1].item())
+        return late, signalled
 
     def _one_iteration(self) -> dict[str, float]:
         dev, n, horizon = self.device, self.env.num_envs, self.alg.horizon
@@ -214,6 +288,7 @@ class OnPolicyRunner:
         values += [v.detach().float().reshape(()).to(dev) for v in losses.values()]
         values += [v / horizon for v in terms.values()]
         host = dict(zip(names, torch.stack(values).tolist()))  # the one host transfer of the iteration
+        self._check_finite(host)
         steps = horizon * n
         out = {k: v for k, v in host.items() if "/" in k}
         out["reward/mean_step"] = host["reward"] / steps
@@ -226,6 +301,22 @@ class OnPolicyRunner:
         out["perf/collect_s"] = t1 - t0
         out["perf/update_s"] = t2 - t1
         return out
+
+    def _check_finite(self, host: dict[str, float]) -> None:
+        """NonFiniteError naming the non-finite reward terms (else reward, else losses) of this iteration."""
+        bad = [k for k, v in host.items() if not math.isfinite(v)]
+        if not bad:
+            return
+        terms = [k.split("/", 1)[1] for k in bad if k.startswith("reward_terms/")]
+        if terms:
+            what = f"reward term{'s' if len(terms) > 1 else ''} {', '.join(terms)} {'are' if len(terms) > 1 else 'is'}"
+        elif "reward" in bad or "ret" in bad:
+            what = "the reward is"
+        else:
+            what = ", ".join(bad) + (" are" if len(bad) > 1 else " is")
+        saved = f"; the last checkpoint is {self.last_saved}" if self.last_saved is not None else ""
+        raise NonFiniteError(f"training stopped in iteration {self.iteration}: {what} NaN or infinite (mean over the "
+                             f"iteration's steps; check the clips and the simulation){saved}")
 
     def _log(self, stats: dict[str, float]) -> None:
         if self.log_dir is None or not self.cfg.tensorboard:
@@ -251,27 +342,42 @@ class OnPolicyRunner:
         }
         return save_checkpoint(path, state)
 
-    def load(self, path: str | Path) -> dict[str, Any]:
-        """Restore a checkpoint written by :meth:`save` so training continues exactly."""
-        state = load_checkpoint(path, map_location=self.device)
-        self.alg.load_state_dict(state["algorithm"])
-        set_rng_state(state["rng"])
+    def load(self, path: str | Path, state: dict[str, Any] | None = None, *, restore_env: bool = True) -> dict[str, Any]:
+        """Restore a checkpoint written by :meth:`save` (read from ``path`` unless its ``state`` is given) so
+        training continues exactly. ``restore_env=False`` (torchrun ranks > 0, whose own env state is
+        not saved) keeps this process's env and RNG streams and starts its episodes from reset()."""
+        if state is None:
+            state = load_checkpoint(path, map_location=self.device)
+        require_keys(state, path, *CHECKPOINT_KEYS)
+        try:
+            self.alg.load_state_dict(state["algorithm"])
+        except (KeyError, RuntimeError, ValueError) as e:
+            raise CheckpointError(f"{path}: does not fit this run's algorithm and network ({type(e).__name__}: "
+                                  f"{str(e).strip().splitlines()[0][:300]})") from e
         runner = state["runner"]
-        if state["env"] is not None and hasattr(self.env, "load_state_dict"):
+        if restore_env and state["env"] is not None and hasattr(self.env, "load_state_dict"):
+            set_rng_state(state["rng"])
             self.env.load_state_dict(state["env"])
             self.obs = runner["obs"]
             self.ep_return.copy_(runner["ep_return"])
             self.ep_length.copy_(runner["ep_length"])
         else:
-            log.warning("checkpoint %s has no env state this env can load; episodes restart from reset()", path)
+            if restore_env:
+                log.warning("checkpoint %s has no env state this env can load; episodes restart from reset()", path)
+                set_rng_state(state["rng"])
             self.obs = None
         return state
 
     def resume(self, path: str | Path) -> Path:
-        """``--resume``: load ``path``, or the latest ``model_*.pt`` when ``path`` is a run folder."""
+        """``--resume``: load ``path``, or the newest good ``model_*.pt`` when ``path`` is a run folder (a corrupt
+        newest one is moved aside with a warning, see :func:`~dreamwarp.learn.checkpoint.load_latest_good`)."""
         path = Path(path)
-        target = latest_checkpoint(path) if path.is_dir() else path
-        if target is None:
-            raise FileNotFoundError(f"no model_*.pt checkpoint in {path} to resume from")
-        self.load(target)
+        if path.is_dir():
+            found = load_latest_good(path, self.device, CHECKPOINT_KEYS)
+            if found is None:
+                raise NoCheckpointError(f"no model_*.pt checkpoint in {path} to resume from")
+            target, state = found
+        else:
+            target, state = path, None
+        self.load(target, state)
         return target

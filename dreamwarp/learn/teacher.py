@@ -2,9 +2,11 @@
 """Building, training and loading a privileged teacher (PPO on HoiEnv's ``teacher`` group).
 
 A run folder holds ``config.json`` (the resolved :class:`TeacherRunConfig`), ``model_<it>.pt``
-checkpoints (atomic) and TensorBoard events. ``train_teacher(cfg)`` resumes from the newest
-checkpoint of the folder when ``resume`` is set; ``load_teacher(path)`` rebuilds the policy of a
-checkpoint for evaluation or distillation.
+checkpoints (atomic, each carrying the same config) and TensorBoard events. ``train_teacher(cfg)``
+refuses a folder that already holds a run unless ``resume`` (continue from its newest good
+checkpoint, with its saved settings: only the :data:`RESUMABLE` ones may change) or ``overwrite``
+(move the old run aside) is set; ``load_teacher(path)`` rebuilds the policy of a checkpoint for
+evaluation or distillation after checking that the checkpoint's own config agrees with config.json.
 """
 
 from __future__ import annotations
@@ -23,10 +25,18 @@ from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.dataset import clips_of_object, load_clips
 from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES, apply_segments
 from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.checkpoint import latest_checkpoint, load_checkpoint
+from dreamwarp.learn.checkpoint import (
+    CheckpointError,
+    NoCheckpointError,
+    config_to_dict,
+    load_checkpoint,
+    load_latest_good,
+    prepare_run_folder,
+    require_keys,
+)
 from dreamwarp.learn.distributed import broadcast_module, setup
 from dreamwarp.learn.ppo import PPO, PPOConfig
-from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
+from dreamwarp.learn.runner import CHECKPOINT_KEYS, OnPolicyRunner, RunnerConfig, seed_everything
 from dreamwarp.learn.teacher_presets import get_preset
 from dreamwarp.sim.config import SimConfig
 from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
@@ -35,6 +45,20 @@ from dreamwarp.tasks.teacher_observation import teacher_obs_dim
 from dreamwarp.tasks.terminations import TerminationConfig
 
 log = logging.getLogger(__name__)
+
+# settings a resumed run may take from the caller (loop and execution only); every other one is the run's own.
+# They are also the ones a checkpoint's config may differ in from config.json (a resume rewrites config.json)
+RESUMABLE = ("iterations", "device", "time_limit_s", "save_interval", "save_every_s", "compile")
+# command-line flag of a config field, where it is not "--" + the field name with dashes
+FLAGS = {"object_name": "--object", "subjects": "--subject", "object_mass_scale": "--mass-scale", "time_limit_s": "--time-limit",
+         "save_every_s": "--save-every", "ppo.learning_rate": "--lr", "network.actor_output_gain": "--actor-output-gain"}
+
+
+PATH_FIELDS = ("data", "assets")  # stored as absolute paths by the command line
+
+
+class ResumeConflictError(ValueError):
+    """``--resume`` with settings that differ from the saved run's; the message names them."""
 
 
 @dataclass
@@ -55,6 +79,7 @@ class TeacherRunConfig:
     object_mass_scale: float = 1.0
     compile: bool = False  # torch.compile the env's task terms (same numbers, fewer GPU kernel launches)
     time_limit_s: float | None = None  # stop and save after the iteration that passes this wall time
+    save_every_s: float | None = None  # also save when this much wall time passed since the last save
     action_mode: str = "absolute"  # HoiEnvConfig.action_mode: "absolute" (docs/task.md#actions) or "residual"
     residual_scale: float = 1.0  # HoiEnvConfig.residual_scale
     # "whole": the clips as they are; "still": only their still phases (dreamwarp.data.segments: the root
@@ -74,7 +99,7 @@ class TeacherRunConfig:
     def from_preset(cls, preset: str, **overrides: Any) -> TeacherRunConfig:
         p = get_preset(preset)
         base = cls(preset=preset, num_envs=p.num_envs, iterations=p.iterations, save_interval=p.save_interval, ppo=p.ppo, network=p.network,
-                   compile=p.compile)
+                   compile=p.compile, save_every_s=p.save_every_s)
         return dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})
 
     @classmethod
@@ -119,18 +144,112 @@ def make_policy(cfg: TeacherRunConfig) -> ActorCritic:
     return ActorCritic(teacher_obs_dim(), HoiEnv.num_actions, cfg.network)
 
 
-def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = False) -> OnPolicyRunner:
-    """Train (or continue) a teacher in ``out``; returns the runner (its ``history`` holds the stats)."""
+def config_differences(a: Any, b: Any, ignore: tuple[str, ...] = ()) -> list[tuple[str, Any, Any]]:
+    """(dotted field, value in a, value in b) for every field of two configs (dataclasses or their JSON
+    dicts) that differs, except the top-level ``ignore`` ones."""
+    a, b = json.loads(json.dumps(config_to_dict(a))), json.loads(json.dumps(config_to_dict(b)))  # tuples -> lists
+    out: list[tuple[str, Any, Any]] = []
+
+    def walk(x: Any, y: Any, prefix: str) -> None:
+        if isinstance(x, dict) and isinstance(y, dict):
+            for k in sorted(set(x) | set(y)):
+                if not prefix and k in ignore:
+                    continue
+                walk(x.get(k), y.get(k), f"{prefix}{k}" if not prefix else f"{prefix}.{k}")
+        elif x != y:
+            out.append((prefix, x, y))
+
+    walk(a, b, "")
+    return out
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else k
+        out.update(_flatten(v, key) if isinstance(v, dict) else {key: v})
+    return out
+
+
+def _flag(field: str) -> str:
+    return FLAGS.get(field, "--" + field.split(".")[-1].replace("_", "-"))
+
+
+def _config_from(d: Any, where: str | Path) -> TeacherRunConfig:
+    try:
+        return TeacherRunConfig.from_dict(d)
+    except (TypeError, ValueError, AttributeError) as e:
+        raise ValueError(f"{where}: not the config of a teacher run ({type(e).__name__}: {e})") from e
+
+
+def saved_config(out: str | Path) -> TeacherRunConfig:
+    """The settings of the run in ``out``: its config.json, else the config its newest good checkpoint carries."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    ckpt = latest_checkpoint(out) if resume else None
-    if resume:
-        saved = out / "config.json"
-        if saved.is_file():  # the run's own settings; only the iteration target and device come from the caller
-            cfg = dataclasses.replace(TeacherRunConfig.from_dict(json.loads(saved.read_text())),
-                                      iterations=cfg.iterations, device=cfg.device, time_limit_s=cfg.time_limit_s)
-            log.info("resuming with the saved config of %s", out)
+    path = out / "config.json"
+    if path.is_file():
+        try:
+            return _config_from(json.loads(path.read_text()), path)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: malformed JSON ({e})") from e
+    found = load_latest_good(out, "cpu", move_corrupt=False)
+    if found is None or found[1].get("config") is None:
+        raise NoCheckpointError(f"{out}: no config.json and no checkpoint that carries its run's config")
+    log.warning("%s has no config.json: using the config saved in %s", out, found[0].name)
+    return _config_from(found[1]["config"], found[0])
+
+
+def resume_config(out: str | Path, given: dict[str, Any]) -> TeacherRunConfig:
+    """The saved config of the run in ``out`` with the caller's explicit settings ``given`` (dotted field ->
+    value, e.g. ``{"iterations": 500, "ppo.learning_rate": 1e-4}``). Only :data:`RESUMABLE` fields may differ
+    from the saved ones: any other that differs is a :class:`ResumeConflictError` naming its flag."""
+    prepare_run_folder(out, resume=True, write=False)  # NoCheckpointError naming the folder first
+    saved = saved_config(out)
+    flat = _flatten(json.loads(json.dumps(config_to_dict(saved))))  # every saved field, dotted
+    for k in PATH_FIELDS:  # a relative path of an older run compares as the absolute path it names from here
+        if flat.get(k) is not None:
+            flat[k] = str(Path(flat[k]).expanduser().absolute())
+    conflicts = []
+    for k, v in given.items():
+        if v is None or k in RESUMABLE:
+            continue
+        if k not in flat:
+            raise KeyError(f"resume_config: {k!r} is not a TeacherRunConfig field")
+        mine = json.loads(json.dumps(config_to_dict(v)))
+        if mine != flat[k]:
+            conflicts.append((k, flat[k], mine))
+    if conflicts:
+        shown = "; ".join(f"{_flag(k)} {new!r} (the run has {old!r})" for k, old, new in conflicts)
+        raise ResumeConflictError(f"--resume continues {out} with its own settings and cannot change {shown}: drop "
+                                  f"{'that flag' if len(conflicts) == 1 else 'those flags'}, or start a new run (another --out, "
+                                  "or --overwrite)")
+    return dataclasses.replace(saved, **{k: given[k] for k in RESUMABLE if given.get(k) is not None})
+
+
+def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = False, overwrite: bool = False) -> OnPolicyRunner:
+    """Train (or continue) a teacher in ``out``; returns the runner (its ``history`` holds the stats, its
+    ``interrupted`` the signal that stopped it, if one did).
+
+    A fresh run refuses a folder that already holds one (``overwrite`` moves that aside to
+    ``<out>.old-<UTC time>``). ``resume`` continues from the newest good checkpoint (a corrupt newer one
+    is moved aside, with a warning) with the saved settings: ``cfg`` must agree with them except in the
+    :data:`RESUMABLE` fields, which it sets (:class:`ResumeConflictError` otherwise)."""
+    out = Path(out)
     ctx = setup(cfg.device)  # torchrun: one simulator per rank on cuda:LOCAL_RANK, gradients averaged
+    prepare_run_folder(out, resume=resume, overwrite=overwrite, write=ctx.is_main)  # checked on every rank alike
+    if ctx.world_size > 1:
+        torch.distributed.barrier()  # every rank checked the folder before any rank writes a run file into it
+    found = None
+    if resume:
+        saved = saved_config(out)
+        diffs = config_differences(saved, cfg, ignore=RESUMABLE)
+        if diffs:
+            shown = "; ".join(f"{k}: {new!r} (the run has {old!r})" for k, old, new in diffs)
+            raise ResumeConflictError(f"resume of {out}: the given config differs from the run's own in {shown}")
+        cfg = dataclasses.replace(saved, **{k: getattr(cfg, k) for k in RESUMABLE})
+        found = load_latest_good(out, cfg.device if ctx.world_size == 1 else ctx.device, CHECKPOINT_KEYS, move_corrupt=ctx.is_main)
+        if found is None:  # another process emptied the folder since the check
+            raise NoCheckpointError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
+        log.info("resuming with the saved config of %s", out)
     run_cfg = cfg
     if ctx.world_size > 1:
         cfg = dataclasses.replace(cfg, device=ctx.device, seed=cfg.seed + ctx.rank)
@@ -141,26 +260,46 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
     alg = PPO(policy, dataclasses.replace(cfg.ppo, actor_group="teacher"), env.num_envs, env.device)
     runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval, seed=cfg.seed,
                                                    progress_bar=ctx.is_main and os.environ.get("CI") is None,
-                                                   tensorboard=ctx.is_main, time_limit_s=cfg.time_limit_s),
+                                                   tensorboard=ctx.is_main, time_limit_s=cfg.time_limit_s,
+                                                   save_every_s=cfg.save_every_s),
                             log_dir=out if ctx.is_main else None, run_config=run_cfg)
-    if ckpt is not None:
-        runner.load(ckpt)
-        log.info("resumed from %s at iteration %d", ckpt, runner.iteration)
+    if found is not None:
+        # ranks > 0: their own env state was never saved (rank 0 writes the checkpoints), so they keep their
+        # own episodes and random streams rather than all replaying rank 0's
+        runner.load(found[0], found[1], restore_env=ctx.is_main)
+        log.info("resumed from %s at iteration %d", found[0], runner.iteration)
     runner.learn(cfg.iterations)
     return runner
 
 
 def load_teacher(path: str | Path, device: str = "cpu") -> tuple[ActorCritic, TeacherRunConfig]:
-    """Policy and run config of a checkpoint file (its config.json is read from the same folder)."""
+    """Policy and run config of a checkpoint file. The config is read from the run's config.json beside it
+    and must agree with the one the checkpoint carries (except :data:`RESUMABLE` fields): a folder whose
+    config.json belongs to another run is a :class:`CheckpointError`, not a silently different policy."""
     path = Path(path)
     cfg_file = path.parent / "config.json"
     if not cfg_file.is_file():
         raise FileNotFoundError(f"{cfg_file}: a teacher checkpoint needs the run's config.json beside it")
-    cfg = TeacherRunConfig.from_dict(json.loads(cfg_file.read_text()))
-    cfg = dataclasses.replace(cfg, device=device)
-    policy = make_policy(cfg).to(device)
+    try:
+        saved = json.loads(cfg_file.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{cfg_file}: malformed JSON ({e})") from e
+    cfg = dataclasses.replace(_config_from(saved, cfg_file), device=device)
     state = load_checkpoint(path, map_location=device)
-    policy.load_state_dict(state["algorithm"]["policy"])
+    require_keys(state, path, "algorithm")
+    if state.get("config") is not None:
+        diffs = config_differences(state["config"], saved, ignore=RESUMABLE)
+        if diffs:
+            shown = "; ".join(f"{k}: {old!r} in the checkpoint, {new!r} in config.json" for k, old, new in diffs[:5])
+            raise CheckpointError(f"{path} was trained with other settings than {cfg_file} holds ({shown}"
+                                  f"{f'; {len(diffs) - 5} more' if len(diffs) > 5 else ''}): the folder's config.json "
+                                  "belongs to another run")
+    policy = make_policy(cfg).to(device)
+    try:
+        policy.load_state_dict(state["algorithm"]["policy"])
+    except (KeyError, RuntimeError, TypeError) as e:
+        raise CheckpointError(f"{path}: its policy does not fit the network of {cfg_file} ({type(e).__name__}: "
+                              f"{str(e).strip().splitlines()[0][:300]})") from e
     policy.eval()
     return policy, cfg
 

@@ -28,6 +28,9 @@ class TeacherPreset:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     network: ActorCriticConfig = field(default_factory=ActorCriticConfig)
     compile: bool = False  # torch.compile the env's task terms (HoiEnvConfig.compile): on for the GPU presets
+    # also save when this many seconds passed since the last save (a killed job loses at most this much);
+    # the time-based checkpoint is replaced by the next save
+    save_every_s: float | None = None
 
 
 PRESETS: dict[str, TeacherPreset] = {
@@ -38,8 +41,10 @@ PRESETS: dict[str, TeacherPreset] = {
         ppo=PPOConfig(horizon=32, minibatch_size=256, mini_epochs=4, learning_rate=3e-4),
         network=ActorCriticConfig(actor_hidden=(128, 128), critic_hidden=(128, 128), actor_output_gain=0.01),
     ),
-    "gpu-1k": TeacherPreset(num_envs=1024, iterations=20_000, save_interval=500, ppo=PPOConfig(minibatch_size=8192), compile=True),
-    "gpu": TeacherPreset(num_envs=4096, iterations=100_000, save_interval=500, compile=True),  # D.7: max_epochs 100,000
+    # save_interval 500 as D.7's save_frequency; the 10-minute clock bounds the work a killed cluster job loses
+    "gpu-1k": TeacherPreset(num_envs=1024, iterations=20_000, save_interval=500, ppo=PPOConfig(minibatch_size=8192), compile=True,
+                            save_every_s=600.0),
+    "gpu": TeacherPreset(num_envs=4096, iterations=100_000, save_interval=500, compile=True, save_every_s=600.0),  # D.7: max_epochs 100,000
 }
 
 

@@ -291,7 +291,13 @@ class HoiEnv:
                 hand_contact_exceeded=self.hand_counter.exceeded(self.cfg.terminations.hand_contact_max_steps),
                 obs=first if first.dim() == 2 else None, cfg=self.cfg.terminations,
             )
-        reward = torch.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0)
+        if self.sim.nan_guard is not None:
+            # worlds the NaN guard repaired this step were put back into their reset state and their contact
+            # forces come from the diverged solve: reward 0 for that step, explicitly. Any other non-finite
+            # reward stays visible (the training loop stops on it, naming the term), it is not zeroed here
+            repaired = self.sim.nan_guard.last_bad
+            reward = torch.where(repaired, torch.zeros_like(reward), reward)
+            terms = {k: torch.where(repaired, torch.zeros_like(v), v) for k, v in terms.items()}
         with t("psi_record"):
             self.psi.record(pack_init_state(sim), self.progress, self.start)
         self.episode_return = self.episode_return + reward
@@ -308,6 +314,8 @@ class HoiEnv:
             "episode_length": self.episode_length.clone(),
             "final_obs": obs,
         }
+        if self.sim.nan_guard is not None:
+            info["nan_repaired"] = self.sim.nan_guard.last_bad.clone()  # [N] bool: rewarded 0 this step
         self.prev = sim.clone()
         if auto_reset:
             with t("reset"):

@@ -22,6 +22,7 @@ cols   size  content
 
 from __future__ import annotations
 
+import math
 import re
 import zipfile
 from dataclasses import dataclass, field, fields, replace
@@ -46,6 +47,33 @@ CONTACT = slice(331, 383)
 BODY_QUAT = slice(383, 591)
 
 QUAT_TOLERANCE = 1e-2  # |‖q‖ - 1| above this is "far from unit length"
+
+
+@dataclass(frozen=True)
+class PlausibilityBounds:
+    """Physical plausibility of finite clip values (a clip outside them trained to NaN reward terms).
+
+    Measured on the 42 OMOMO clips of ../shared/data/omomo and the 6 embedded synthetic clips
+    (OMOMO / synthetic ranges in the comments); each bound leaves a margin of 5x or more, except the
+    body's reach from the pelvis, which anatomy limits (2x, about twice a tall human's). Speeds are
+    finite differences at 30 fps. Per-frame rotation of the other bodies is not bounded: it cannot
+    exceed pi per frame, and a real OMOMO clip (sub2_largetable_004) flips the right forearm and hand
+    by nearly pi (92.8 rad/s) in 34 frames.
+    """
+
+    horizontal: float = 50.0  # m, |x|, |y| of root, bodies, object: OMOMO -1.77..2.35, synthetic -1.86..2.98
+    height_min: float = -1.0  # m, z of root, bodies, object: OMOMO 0.016 (body) .. 2.16, synthetic -0.003 .. 1.58
+    height_max: float = 12.0
+    body_reach: float = 2.5  # m, body to root (pelvis) distance: OMOMO 1.15, synthetic 0.97
+    rotvec_norm: float = 2 * math.pi  # rad, joint rotation vectors: OMOMO 2.71, synthetic 2.55 (canonical <= pi)
+    root_speed: float = 10.0  # m/s: OMOMO 1.20, synthetic 1.34
+    body_speed: float = 40.0  # m/s: OMOMO 5.54, synthetic 5.09
+    object_speed: float = 20.0  # m/s: OMOMO 1.98, synthetic 1.56
+    root_angular_speed: float = 30.0  # rad/s, root quaternion: OMOMO 3.38, synthetic 3.51
+    object_angular_speed: float = 30.0  # rad/s, object quaternion: OMOMO 4.82, synthetic 0.47
+
+
+PLAUSIBLE = PlausibilityBounds()
 CLIP_NAME = re.compile(r"^(?P<subject>[A-Za-z]+\d+)_(?P<object>[A-Za-z0-9]+)_(?P<index>\d+)$")
 
 
@@ -121,8 +149,9 @@ def parse_clip_name(stem: str) -> tuple[str, str]:
     return m["subject"], m["object"]
 
 
-def validate_raw(raw: object, where: str) -> torch.Tensor:
-    """Check a loaded object against the clip format; return it as a detached float32 [T, 591]."""
+def validate_raw(raw: object, where: str, bounds: PlausibilityBounds | None = PLAUSIBLE) -> torch.Tensor:
+    """Check a loaded object against the clip format and (unless ``bounds`` is None) physical plausibility;
+    return it as a detached float32 [T, 591]."""
     if not isinstance(raw, torch.Tensor):
         raise ClipError(f"{where}: expected one torch.Tensor, found {type(raw).__name__}")
     if raw.dim() != 2:
@@ -156,7 +185,57 @@ def validate_raw(raw: object, where: str) -> torch.Tensor:
     if ((oc - oc.round().clamp(0, 1)).abs() > 1e-3).any():
         f = int(((oc - oc.round().clamp(0, 1)).abs() > 1e-3).nonzero()[0])
         raise ClipError(f"{where}: object contact flag {float(oc[f]):g} outside {{0, 1}} at frame {f}")
+    if bounds is not None:
+        check_plausible(x, where, bounds)
     return x
+
+
+def check_plausible(x: torch.Tensor, where: str, bounds: PlausibilityBounds = PLAUSIBLE) -> None:
+    """ClipError naming the file, frame and value where a finite [T, 591] clip is physically absurd
+    (:class:`PlausibilityBounds`: positions, joint rotations, linear and angular speeds)."""
+    from dreamwarp.assets.smplx import BODY_NAMES
+
+    t, b = x.shape[0], bounds
+    root, obj = x[:, ROOT_POS], x[:, OBJ_POS]
+    body = x[:, BODY_POS].reshape(t, NUM_BODIES, 3)
+
+    def first(bad: torch.Tensor) -> tuple[int, ...]:
+        return tuple(int(v) for v in bad.nonzero()[0])
+
+    def fail(what: str, value: float, unit: str, frame: str, limit: str) -> None:
+        raise ClipError(f"{where}: {what} {value:.6g} {unit} at {frame}, outside the plausible {limit} "
+                        "(dreamwarp.data.clip.PlausibilityBounds, measured on OMOMO and the embedded clips with a wide margin)")
+
+    for label, pos in (("root", root[:, None]), ("object", obj[:, None]), ("body", body)):
+        for axis, lo, hi in ((0, -b.horizontal, b.horizontal), (1, -b.horizontal, b.horizontal), (2, b.height_min, b.height_max)):
+            v = pos[..., axis]
+            bad = (v < lo) | (v > hi)
+            if bad.any():
+                f, k = first(bad)
+                name = f"body {BODY_NAMES[k]}" if label == "body" else label
+                fail(f"{name} position {'xyz'[axis]} =", float(v[f, k]), "m", f"frame {f}", f"range [{lo:g}, {hi:g}] m")
+    reach = (body - root[:, None]).norm(dim=-1)
+    if (reach > b.body_reach).any():
+        f, k = first(reach > b.body_reach)
+        fail(f"body {BODY_NAMES[k]} is", float(reach[f, k]), "m from the root", f"frame {f}", f"reach of {b.body_reach:g} m")
+    rv = x[:, DOF].reshape(t, NUM_BODIES - 1, 3).norm(dim=-1)
+    if (rv > b.rotvec_norm).any():
+        f, j = first(rv > b.rotvec_norm)
+        fail(f"joint {BODY_NAMES[j + 1]} rotation vector norm", float(rv[f, j]), "rad", f"frame {f}", f"maximum {b.rotvec_norm:.4g} rad")
+    speeds = (("root speed", root[:, None], b.root_speed), ("object speed", obj[:, None], b.object_speed),
+              ("speed of body", body, b.body_speed))
+    for label, pos, limit in speeds:
+        v = (pos[1:] - pos[:-1]).norm(dim=-1) * FPS  # [T - 1, K]
+        if (v > limit).any():
+            f, k = first(v > limit)
+            what = f"{label} {BODY_NAMES[k]}" if label.endswith("body") else label
+            fail(what, float(v[f, k]), "m/s", f"frames {f}-{f + 1}", f"maximum {limit:g} m/s")
+    for label, q, limit in (("root", x[:, ROOT_QUAT], b.root_angular_speed), ("object", x[:, OBJ_QUAT], b.object_angular_speed)):
+        q = q / q.norm(dim=-1, keepdim=True)
+        w = 2 * torch.acos((q[1:] * q[:-1]).sum(-1).abs().clamp(max=1.0)) * FPS  # [T - 1] rotation angle per frame / dt
+        if (w > limit).any():
+            f = int((w > limit).nonzero()[0])
+            fail(f"{label} angular speed", float(w[f]), "rad/s", f"frames {f}-{f + 1}", f"maximum {limit:g} rad/s")
 
 
 def clip_from_raw(raw: torch.Tensor, name: str, *, device: str | torch.device = "cpu", source: str | None = None,

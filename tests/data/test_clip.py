@@ -22,6 +22,14 @@ def _raw(t: int = 6, seed: int = 0) -> torch.Tensor:
     """A valid random [t, 591] clip tensor: unit quaternions, labels in {-1, 0, 1}, flag in {0, 1}."""
     g = torch.Generator().manual_seed(seed)
     x = torch.randn(t, C.NUM_COLUMNS, generator=g)
+    # physically plausible, as validate_raw checks (positions, reach, rotations, speeds): a random still pose, jittered
+    n = x.clone()
+    x[:, C.ROOT_POS] = torch.tensor([0.0, 0.0, 0.9]) + 0.01 * n[:, C.ROOT_POS]
+    x[:, C.BODY_POS] = x[:, C.ROOT_POS].repeat(1, NUM_BODIES) + 0.3 * n[:1, C.BODY_POS] + 0.01 * n[:, C.BODY_POS]
+    x[:, C.OBJ_POS] = torch.tensor([0.5, 0.0, 0.3]) + 0.01 * n[:, C.OBJ_POS]
+    x[:, C.DOF] = 0.5 * n[:, C.DOF]
+    for cols in (C.ROOT_QUAT, C.OBJ_QUAT):
+        x[:, cols] = n[:1, cols] + 0.01 * n[:, cols]
     x[:, C.PAD_A] = 0
     x[:, C.PAD_B] = 0
     for cols in (C.ROOT_QUAT, C.OBJ_QUAT):

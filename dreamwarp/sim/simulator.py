@@ -362,14 +362,18 @@ class Simulator:
             self._fk_and_solver_reset()  # clears the solver buffers, which are then put back
             buffers = self._solver_buffers()
             saved = {k[len("solver/"):] for k in snap if k.startswith("solver/")}
-            if buffers and not saved:
+            if not buffers:
+                log.warning("simulator restore: the %s solver's warm-start state is not captured, so the restored worlds "
+                            "step close to, not bit for bit like, the snapshotted ones", self.cfg.solver)
+            elif not saved:
                 log.warning("simulator snapshot has no solver buffers (an older checkpoint): the solver restarts cold, "
                             "so the run does not continue bit for bit")
             elif saved != set(buffers):
                 raise ValueError(f"simulator snapshot holds solver buffers {sorted(saved)}, this {self.cfg.solver} "
                                  f"simulator has {sorted(buffers)}")
-            for name, t in buffers.items():
-                t.copy_(snap[f"solver/{name}"].to(t.device, t.dtype))
+            else:
+                for name, t in buffers.items():
+                    t.copy_(snap[f"solver/{name}"].to(t.device, t.dtype))
 
     def _solver_buffers(self) -> dict[str, torch.Tensor]:
         """Torch views of the solver state that persists from one step to the next (what ``solver.reset``

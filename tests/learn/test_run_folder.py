@@ -189,3 +189,12 @@ def test_checkpoints_carry_the_config_json_of_their_run(tmp_path):
     runner.run_config = {"ppo": {"lr": 1.0}, "net": [4, 4]}
     runner.learn(1)
     assert ck.load_checkpoint(tmp_path / "r" / "model_000001.pt")["config"] == json.loads((tmp_path / "r" / "config.json").read_text())
+
+
+def test_train_generalist_refuses_a_folder_holding_a_run_before_loading_anything(tmp_path):
+    from dreamwarp.learn.generalist import train_generalist
+
+    run = tmp_path / "gen"
+    _fake_run(run)
+    with pytest.raises(ck.RunExistsError, match="already holds a run"):
+        train_generalist([tmp_path / "nowhere" / "model_000001.pt"], run, iterations=1)  # no specialist is read

@@ -4,6 +4,10 @@
 The heads predict normalised targets (x - mean) / std, so world-frame quantities of any scale (object positions
 metres away from the origin, velocities) can be fit; ``denormalize`` maps predictions back to target units.
 Statistics live in buffers (saved with the model) and are updated on device without host syncs.
+
+``freeze()`` stops the updates (STUDENT.md 2: a student reads the heads' *normalised* predictions, so their units
+must not drift while it trains). The flag is a plain attribute, not a buffer: checkpoints of frozen and unfrozen
+normalisers load into each other, and whoever freezes (the student's algorithm) sets it again after loading.
 """
 
 from __future__ import annotations
@@ -32,12 +36,20 @@ class RunningNormalizer(nn.Module):
         self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
         self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
         self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+        self.frozen = False  # freeze(): update() leaves the statistics as they are
+
+    def freeze(self, frozen: bool = True) -> None:
+        """Stop (or, with False, resume) folding batches into the statistics."""
+        self.frozen = bool(frozen)
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        """Fold a batch x [..., dim] into the statistics (the first batch replaces the initial mean 0, var 1)."""
+        """Fold a batch x [..., dim] into the statistics (the first batch replaces the initial mean 0, var 1);
+        a no-op while frozen (the shape is still checked)."""
         if x.shape[-1] != self.dim:
             raise ValueError(f"RunningNormalizer.update: last dim {x.shape[-1]} != {self.dim}")
+        if self.frozen:
+            return
         flat = x.reshape(-1, self.dim).to(torch.float64)
         n = float(flat.shape[0])
         if n == 0:
@@ -66,4 +78,4 @@ class RunningNormalizer(nn.Module):
         return y * self.std.to(y.dtype) + self.mean.to(y.dtype)
 
     def extra_repr(self) -> str:
-        return f"dim={self.dim}, min_std={self.min_std}, max_count={self.max_count:g}"
+        return f"dim={self.dim}, min_std={self.min_std}, max_count={self.max_count:g}, frozen={self.frozen}"

@@ -94,6 +94,17 @@ class WorldModel(nn.Module):
         """Fold a batch's head targets into the running target statistics (call before ``loss`` when training)."""
         self.heads.update_normalizers(head_targets(batch))
 
+    def freeze_normalizers(self, frozen: bool = True) -> None:
+        """Freeze (or unfreeze) the head-target normalisers: ``update_normalizers`` then leaves them as they are, so
+        phi's normalised predictions keep their meaning while a student reads them (STUDENT.md 2)."""
+        for norm in self.heads.norms.values():
+            norm.freeze(frozen)
+
+    @property
+    def normalizers_frozen(self) -> bool:
+        """True when every head-target normaliser is frozen (also when there are none)."""
+        return all(norm.frozen for norm in self.heads.norms.values())
+
     # ----------------------------------------------------------------------------------------------- loss
     def loss(self, batch: dict[str, torch.Tensor]) -> WMLoss:
         """L_wm of a time-major batch [T, B]; terms: loss, kl, kl_dyn, kl_rep, image, prop, reward, privileged,

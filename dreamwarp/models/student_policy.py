@@ -38,6 +38,7 @@ unchanged (the world model still sees the full prop).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -50,6 +51,7 @@ from dreamwarp.learn.running_normalizer import RunningNormalizer
 from dreamwarp.models.wm_config import WorldModelConfig
 
 GOAL_MODES = ("full", "object_pose")
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
 @dataclass(frozen=True)
@@ -282,11 +284,14 @@ class StudentPolicy(nn.Module):
         return self.log_std.exp()
 
     def log_prob(self, mu: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """Diagonal-Gaussian log density summed over action dims -> [N]."""
-        return torch.distributions.Normal(mu, self.std.expand_as(mu)).log_prob(actions).sum(-1)
+        """Diagonal-Gaussian log density summed over action dims -> [N]. Written out: torch.distributions.Normal
+        validates its arguments, a host sync every call on a GPU."""
+        z = (actions - mu) / self.std
+        return (-0.5 * z**2 - self.log_std - _HALF_LOG_2PI).sum(-1)
 
     def entropy(self, mu: torch.Tensor) -> torch.Tensor:
-        return torch.distributions.Normal(mu, self.std.expand_as(mu)).entropy().sum(-1)
+        """Entropy [N] of the Gaussian (constant for the fixed std)."""
+        return (0.5 + _HALF_LOG_2PI + self.log_std).sum(-1).expand(mu.shape[:-1])
 
     def act(self, obs: torch.Tensor, critic_obs: torch.Tensor | None = None, deterministic: bool = False) -> ActOutput:
         """Sample actions (global torch RNG) for obs [N, obs_dim]; no dropout."""

@@ -10,8 +10,8 @@ import torch
 from dreamwarp.learn.pcg import PCGConfig, PerformanceGuidance
 
 
-def _pcg(roles: list[bool], cfg: PCGConfig = PCGConfig()) -> PerformanceGuidance:
-    p = PerformanceGuidance(cfg, len(roles))
+def _pcg(roles: list[bool], cfg: PCGConfig | None = None) -> PerformanceGuidance:
+    p = PerformanceGuidance(cfg or PCGConfig(), len(roles))
     p.teacher_driven = torch.tensor(roles)
     return p
 

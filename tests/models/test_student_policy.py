@@ -8,15 +8,19 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dreamwarp.models.student_policy import FusionLayer, StudentPolicy, StudentPolicyConfig
+from dreamwarp.models.student_policy import (
+    FusionLayer,
+    StudentPolicy,
+    StudentPolicyConfig,
+)
 from dreamwarp.models.wm_config import FeatureConfig, HeadsConfig, preset
 from dreamwarp.models.world_model import WorldModel
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
-SMALL = dict(proprio_dim=10, goal_horizons=2, goal_per_horizon=9, goal_object_start=2, goal_object_dim=7,
-             latent_dim=6, pred_dim=5, prop_hidden=(16,), token_dim=8, heads=2, ff_dim=12, actor_hidden=(8,),
-             critic_hidden=(8,), action_dim=3)
+SMALL = {"proprio_dim": 10, "goal_horizons": 2, "goal_per_horizon": 9, "goal_object_start": 2, "goal_object_dim": 7,
+         "latent_dim": 6, "pred_dim": 5, "prop_hidden": (16,), "token_dim": 8, "heads": 2, "ff_dim": 12,
+         "actor_hidden": (8,), "critic_hidden": (8,), "action_dim": 3}
 
 
 def _small(**kw) -> StudentPolicy:
@@ -133,3 +137,12 @@ def test_bad_config_is_an_error():
         StudentPolicyConfig(goal_mode="object_pose", paper_prop_truncation=True)
     with pytest.raises(ValueError, match="multiple"):
         StudentPolicyConfig(token_dim=250)
+
+
+def test_log_prob_and_entropy_are_the_gaussians():
+    p = _small()
+    g = torch.Generator().manual_seed(2)
+    mu, a = torch.randn(5, 3, generator=g), torch.randn(5, 3, generator=g) * 0.1
+    normal = torch.distributions.Normal(mu, p.std.expand_as(mu))
+    assert torch.allclose(p.log_prob(mu, a), normal.log_prob(a).sum(-1), rtol=1e-5)
+    assert torch.allclose(p.entropy(mu), normal.entropy().sum(-1))

@@ -50,6 +50,45 @@ def cuda_device() -> str:
     return "cuda:0"
 
 
+# --------------------------------------------------------------------------- shared tiny teacher runs
+def _tiny_teacher_config(object_name: str = "box", **overrides):
+    """The smallest teacher run: tiny preset, 2 envs, horizon 4, one 8-sample minibatch, a checkpoint per iteration."""
+    import dataclasses
+
+    from dreamwarp.learn.teacher import TeacherRunConfig
+
+    cfg = TeacherRunConfig.from_preset("tiny", object_name=object_name, num_envs=2, save_interval=1, **overrides)
+    return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, horizon=4, minibatch_size=8, mini_epochs=1))
+
+
+def _train_tiny(root: Path, object_name: str) -> Path:
+    from dreamwarp.learn.teacher import train_teacher
+
+    out = root / object_name
+    train_teacher(_tiny_teacher_config(object_name, iterations=1), out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_teacher_config():
+    """``tiny_teacher_config(object_name="box", **overrides)``: the config of the shared tiny runs (a TeacherRunConfig)."""
+    return _tiny_teacher_config
+
+
+@pytest.fixture(scope="session")
+def tiny_teacher_run(tmp_path_factory) -> Path:
+    """One tiny box teacher run (1 iteration, ``model_000001.pt`` + ``config.json``), trained once per session
+    into a fresh folder and shared by the teacher, generalist, record-rollouts and eval tests: read it, or copy
+    it (``shutil.copytree``) before resuming or writing into it."""
+    return _train_tiny(tmp_path_factory.mktemp("tiny_teacher"), "box")
+
+
+@pytest.fixture(scope="session")
+def tiny_chair_run(tmp_path_factory) -> Path:
+    """The same for the chair clips (the generalist's second specialist)."""
+    return _train_tiny(tmp_path_factory.mktemp("tiny_teacher_chair"), "chair")
+
+
 # --------------------------------------------------------------------------- host-sync guard
 class HostSyncError(AssertionError):
     """Code under a no-host-sync guard read device data on the host."""

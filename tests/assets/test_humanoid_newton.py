@@ -118,6 +118,7 @@ def _fk_check(offsets: torch.Tensor | None, seed: int) -> float:
     return max(float((body_q[:, :3] - pos).abs().max()), float(dq.max()))
 
 
+@pytest.mark.slow
 def test_eval_fk_matches_torch_fk():
     """Newton's D6 x-y-z composition = quat_from_euler_xyz (R = Rx Ry Rz), also with other offsets."""
     assert _fk_check(None, 0) < 2e-5

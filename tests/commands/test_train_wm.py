@@ -17,6 +17,7 @@ from dreamwarp.learn.wm_checkpoint import load_world_model
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
+@pytest.mark.slow
 def test_train_resume_is_exact_and_eval_runs(tmp_path, capsys):
     roll = write_synthetic_rollouts(tmp_path / "roll", steps=30, num_envs=6, prop_dim=12, action_dim=4,
                                     image_shape=(2, 16, 16), ig_dim=6, chunk_steps=16, episode_len=10)

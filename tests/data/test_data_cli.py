@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import torch
 
 from dreamwarp.cli import main
@@ -39,6 +40,7 @@ def test_check_embedded(capsys):
     assert rep["total"]["duration_s"] == round(sum(c.duration for c in default_clips()), 3)
 
 
+@pytest.mark.slow
 def test_synth_writes_loadable_clips(capsys, tmp_path):
     out_dir = tmp_path / "synth"
     rc, out, _ = _run(capsys, "data", "synth", "--out", str(out_dir), "--seed", "3")

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: MIT
 """MotionLibrary: padding, batched lookup with offsets, finite-difference velocities, point clouds."""
 
+import pytest
 import torch
 
 from dreamwarp.assets.kinematics import forward_kinematics, local_quat_from_hinges
@@ -65,6 +66,7 @@ def test_object_points_world_on_default_data():
     assert torch.allclose(pts[0], pos[0] + quat_apply(quat[0].expand(1024, 4), local), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_real_library(omomo_dir, assets_dir):
     clips = load_clips(omomo_dir).clips
     ml = MotionLibrary(clips, assets_dir=assets_dir)

@@ -103,6 +103,7 @@ def _flag(f):
     return (f.abs() > 0.1).any(dim=-1).float()
 
 
+@pytest.mark.slow
 def test_kernel_matches_torch_over_the_same_contacts(settled):
     model, contacts, obs, hum, objb, _ = settled
     cf = ContactFeatures(model, hum, objb)
@@ -125,6 +126,7 @@ def test_kernel_matches_torch_over_the_same_contacts(settled):
     torch.testing.assert_close(c["object_contact"], _flag(obj_stack))
 
 
+@pytest.mark.slow
 def test_resting_scene_forces_are_the_weights(settled):
     model, contacts, obs, hum, objb, masses = settled
     cf = ContactFeatures(model, hum, objb)
@@ -148,6 +150,7 @@ def test_resting_scene_forces_are_the_weights(settled):
     assert cf.object_contact.tolist() == [[1.0, 1.0, 1.0]] * N
 
 
+@pytest.mark.slow
 def test_bad_tables_raise(settled):
     model, contacts, obs, hum, objb, _ = settled
     with pytest.raises(ValueError, match="appears twice"):
@@ -192,6 +195,7 @@ def humanoid_scene():
     return model, contacts, obs, hum, torch.tensor([w * per + obj for w in range(2)]), info.mass
 
 
+@pytest.mark.slow
 def test_standing_humanoid_and_hand_on_box(humanoid_scene):
     from dreamwarp.assets.smplx import BODY_NAMES, LEFT_HAND_IDS, RIGHT_HAND_IDS
 

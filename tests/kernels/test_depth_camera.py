@@ -188,6 +188,7 @@ def _humanoid_like_env():
     return b, bodies, obj
 
 
+@pytest.mark.slow
 def test_agrees_with_newton_sensor_camera(device):
     from newton.sensors import SensorCamera
 
@@ -236,6 +237,7 @@ def test_agrees_with_newton_sensor_camera(device):
         assert torch.equal(other.image.cpu(), cam.image.cpu())
 
 
+@pytest.mark.slow
 def test_real_humanoid_scene_agrees_with_sensor_camera(device):
     """The project's SMPL-X humanoid reaching forward, a convex-hull object, the ground (no solver:
     forward kinematics only); camera at 0.125 m, outside the pelvis sphere, with jitter."""

@@ -3,33 +3,32 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
 import torch
 
 from dreamwarp.cli import main
 from dreamwarp.learn.checkpoint import latest_checkpoint
 from dreamwarp.learn.generalist import train_generalist
-from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, make_env, train_teacher
+from dreamwarp.learn.teacher import load_teacher, make_env
 from dreamwarp.tasks.multi_object_env import MultiObjectEnv
 
-
-def _specialist(tmp_path, obj: str):
-    cfg = TeacherRunConfig.from_preset("tiny", object_name=obj, num_envs=2, iterations=1, save_interval=1)
-    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, horizon=4, minibatch_size=8, mini_epochs=1))
-    train_teacher(cfg, tmp_path / obj)
-    return latest_checkpoint(tmp_path / obj)
+pytestmark = pytest.mark.slow  # every test needs two trained specialists and their envs
 
 
 @pytest.fixture(scope="module")
-def specialists(tmp_path_factory):
-    root = tmp_path_factory.mktemp("specialists")
-    return [_specialist(root, "box"), _specialist(root, "chair")]
+def specialists(tiny_teacher_run, tiny_chair_run):
+    """The session's tiny box and chair teachers (one iteration each)."""
+    return [latest_checkpoint(tiny_teacher_run), latest_checkpoint(tiny_chair_run)]
 
 
-def test_multi_object_env_concatenates_and_indexes(specialists):
-    envs = [make_env(load_teacher(p)[1], num_envs=2) for p in specialists]
+@pytest.fixture(scope="module")
+def specialist_envs(specialists):
+    """Two 2-env HoiEnvs with the specialists' configs (each test resets them before use)."""
+    return [make_env(load_teacher(p)[1], num_envs=2) for p in specialists]
+
+
+def test_multi_object_env_concatenates_and_indexes(specialist_envs):
+    envs = specialist_envs
     env = MultiObjectEnv(envs)
     obs = env.reset()
     assert obs["teacher"].shape == (4, 3198) and obs["specialist"].tolist() == [0, 0, 1, 1]
@@ -40,10 +39,9 @@ def test_multi_object_env_concatenates_and_indexes(specialists):
         env.step(torch.zeros(3, 153))
 
 
-def test_generalist_imitates_each_specialist(specialists, tmp_path, capsys):
+def test_generalist_imitates_each_specialist(specialists, specialist_envs, tmp_path, capsys):
     # held-out states of both objects, labelled by their own specialist
-    envs = [make_env(load_teacher(p)[1], num_envs=2) for p in specialists]
-    held = MultiObjectEnv(envs).reset()
+    held = MultiObjectEnv(specialist_envs).reset()
     teachers = [load_teacher(p)[0] for p in specialists]
     target = torch.cat([teachers[i].mu(held["teacher"][held["specialist"] == i]) for i in range(2)]).detach()
 

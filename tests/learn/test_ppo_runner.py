@@ -5,6 +5,7 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))  # the toy env lives beside the tests (import-mode=importlib)
@@ -27,6 +28,7 @@ def _runner(log_dir=None, seed=0, save_interval=500, num_envs=64):
     return OnPolicyRunner(env, ppo, cfg, log_dir=log_dir, run_config={"ppo": PPO_CFG, "net": NET, "runner": cfg})
 
 
+@pytest.mark.slow
 def test_ppo_learns_point_mass_reaching(tmp_path, one_torch_thread):
     runner = _runner(tmp_path / "run", save_interval=20)
     hist = runner.learn(30)  # about 4 s on one CPU thread
@@ -45,6 +47,7 @@ def test_ppo_learns_point_mass_reaching(tmp_path, one_torch_thread):
     assert not any(p.suffix == ".tmp" for p in run.iterdir())
 
 
+@pytest.mark.slow
 def test_resume_is_bitwise_identical(tmp_path, one_torch_thread):
     straight = _runner(num_envs=16)
     straight.learn(6)

@@ -15,7 +15,7 @@ from dreamwarp.cli import main
 from dreamwarp.data.clip import ClipError
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.checkpoint import save_checkpoint, save_config
+from dreamwarp.learn.checkpoint import latest_checkpoint, save_checkpoint, save_config
 from dreamwarp.learn.record_rollouts import GROUPS, RolloutRecorder, record_teacher_rollouts
 from dreamwarp.learn.rollout_file import RolloutReader, RolloutWriter
 from dreamwarp.learn.teacher import TeacherRunConfig
@@ -29,7 +29,7 @@ NUM_ENVS, ROWS, CAP = 3, 20, 8  # episodes end after at most CAP - 1 control ste
 
 
 
-pytestmark = pytest.mark.usefixtures("one_torch_thread")
+pytestmark = [pytest.mark.usefixtures("one_torch_thread"), pytest.mark.slow]  # HoiEnv with the camera, recordings, train-wm
 
 
 @pytest.fixture(scope="module")
@@ -200,11 +200,15 @@ def test_teacher_checkpoint_drives_the_actions(tmp_path):
         record_teacher_rollouts(ckpt, tmp_path / "other", steps=2, num_envs=1, object_name="chair")
 
 
-def test_cli_record_then_train_wm_and_eval_wm(tmp_path, capsys):
+def test_cli_record_then_train_wm_and_eval_wm(tmp_path, capsys, tiny_teacher_run):
+    """A trained (tiny) teacher checkpoint drives the recording, train-wm and eval-wm read it."""
     roll = tmp_path / "roll"
-    assert main(["record-rollouts", "--out", str(roll), "--steps", "16", "--num-envs", "3", "--object", "box",
+    ckpt = str(latest_checkpoint(tiny_teacher_run))
+    assert main(["record-rollouts", ckpt, "--out", str(roll), "--steps", "16", "--num-envs", "3",
                  "--rollout-length", "10", "--noise", "0.1", "--chunk-steps", "8"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rows"] == 16
+    meta = json.loads((roll / "header.json").read_text())["meta"]
+    assert meta["checkpoint"] == ckpt and meta["object"] == "box" and meta["policy"] == "teacher mean"
     run = tmp_path / "wm"
     assert main(["train-wm", "--rollouts", str(roll), "--preset", "tiny", "--out", str(run), "--steps", "3",
                  "--log-every", "3", "--holdout-envs", "1"]) == 0

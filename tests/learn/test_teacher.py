@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 
 import pytest
 import torch
@@ -14,19 +15,15 @@ from dreamwarp.learn.checkpoint import latest_checkpoint
 from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, train_teacher
 
 
-def _cfg(**kw) -> TeacherRunConfig:
-    cfg = TeacherRunConfig.from_preset("tiny", object_name="box", num_envs=2, save_interval=1, **kw)
-    return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, horizon=4, minibatch_size=8, mini_epochs=1))
-
-
-def test_train_resume_and_eval(tmp_path, capsys):
+@pytest.mark.slow
+def test_train_resume_and_eval(tiny_teacher_run, tiny_teacher_config, tmp_path, capsys):
     out = tmp_path / "run"
-    runner = train_teacher(_cfg(iterations=1), out)
-    assert runner.iteration == 1 and latest_checkpoint(out).name == "model_000001.pt"
+    shutil.copytree(tiny_teacher_run, out)  # the shared one-iteration run; resumed here in a copy
+    assert latest_checkpoint(out).name == "model_000001.pt"
     saved = json.loads((out / "config.json").read_text())
-    assert saved["object_name"] == "box" and saved["ppo"]["horizon"] == 4
+    assert saved["object_name"] == "box" and saved["ppo"]["horizon"] == 4 and saved["iterations"] == 1
     # resume continues from the checkpoint with the saved config, to the new total
-    runner = train_teacher(dataclasses.replace(_cfg(iterations=2)), out, resume=True)
+    runner = train_teacher(tiny_teacher_config(iterations=2), out, resume=True)
     assert runner.iteration == 2 and latest_checkpoint(out).name == "model_000002.pt"
     policy, cfg = load_teacher(latest_checkpoint(out))
     assert cfg.object_name == "box" and policy.obs_dim == 3198
@@ -50,12 +47,13 @@ def test_several_objects_need_a_choice(tmp_path, capsys):
     assert "several objects" in capsys.readouterr().err
 
 
-def test_cli_overrides_reach_the_saved_config(tmp_path, monkeypatch):
+@pytest.mark.slow
+def test_cli_overrides_reach_the_saved_config(tmp_path, monkeypatch, tiny_teacher_config):
     """--lr, --actor-output-gain, --compile and --time-limit end up in the run's config.json (a zero
     time limit stops after the first iteration and still saves it)."""
     import dreamwarp.learn.teacher as teacher
 
-    small = _cfg()
+    small = tiny_teacher_config()
     monkeypatch.setattr(teacher.TeacherRunConfig, "from_preset", classmethod(
         lambda cls, preset, **kw: dataclasses.replace(small, **{k: v for k, v in kw.items() if v is not None})))
     out = tmp_path / "r"
@@ -67,14 +65,15 @@ def test_cli_overrides_reach_the_saved_config(tmp_path, monkeypatch):
     assert latest_checkpoint(out).name == "model_000001.pt"
 
 
-def test_still_segments_train_and_evaluate(tmp_path, monkeypatch):
+@pytest.mark.slow
+def test_still_segments_train_and_evaluate(tmp_path, monkeypatch, tiny_teacher_config):
     """--segments still trains on the still phases of the clips, is saved with the run, and eval follows
     it unless told otherwise (one row per segment vs one per whole clip)."""
     import dreamwarp.learn.teacher as teacher
     from dreamwarp.data.dataset import load_clips
     from dreamwarp.data.segments import still_segments
 
-    small = _cfg()
+    small = tiny_teacher_config()
     monkeypatch.setattr(teacher.TeacherRunConfig, "from_preset", classmethod(
         lambda cls, preset, **kw: dataclasses.replace(small, **{k: v for k, v in kw.items() if v is not None})))
     out = tmp_path / "r"
@@ -95,12 +94,13 @@ def test_still_segments_train_and_evaluate(tmp_path, monkeypatch):
         TeacherRunConfig(segments="moving")
 
 
-def test_rollout_returns_compares_policies_on_the_same_starts():
+@pytest.mark.slow
+def test_rollout_returns_compares_policies_on_the_same_starts(tiny_teacher_config):
     """Two calls with the same policy give the same numbers although the first one's episodes
     updated the PSI buffer; the episode return is the per-episode sum of the step rewards."""
     from dreamwarp.learn.teacher import make_env, rollout_returns
 
-    env = make_env(_cfg(), num_envs=3)
+    env = make_env(tiny_teacher_config(), num_envs=3)
     psi = env.psi.state_dict()
     first = rollout_returns(env, None, 12)
     assert all(torch.equal(a, b) for a, b in zip(psi.values(), env.psi.state_dict().values()))

@@ -21,6 +21,8 @@ from dreamwarp.learn.teacher import TeacherRunConfig, make_env, make_policy, rol
 
 
 @pytest.mark.slow
+@pytest.mark.learning  # not in the default run: python -m pytest -m learning
+@pytest.mark.timeout(3600)  # ~7 min on 2 idle cores, 25+ min on a busy machine
 def test_tiny_teacher_beats_untrained_and_zero_actions(tmp_path):
     cfg = TeacherRunConfig.from_preset("tiny", object_name="box")  # 32 envs, 20 iterations of 32 steps
     runner = train_teacher(cfg, tmp_path / "run")

@@ -116,6 +116,7 @@ def test_raw_predictions_are_in_world_units():
     assert torch.allclose(phi[..., sl], m.heads.norms["obj_state"].denormalize(out["obj_state"]))
 
 
+@pytest.mark.slow
 def test_overfits_a_fixed_batch():
     """Tiny preset, one fixed batch of 4 x 8 synthetic sequences, Adam lr 1e-3: within 150 steps the total loss
     falls >= 10x and the object-position error >= 2x (measured over data seeds 0-3: loss 14.6-15.5x, object

@@ -28,6 +28,8 @@ from dreamwarp.tasks.terminations import TerminationConfig
 sys.path.insert(0, str(Path(__file__).parent))
 import hoi_reference as R
 
+pytestmark = pytest.mark.slow  # seven HoiEnv steps and a float64 model of each
+
 N, STEPS = 3, 7
 TERMS = TerminationConfig(rollout_length=7, hand_contact_max_steps=1)  # default thresholds; short episodes and patience
 KEY, CON = R.body_sets(BODY_NAMES)

@@ -16,7 +16,6 @@ CUDA device) generators so ``--resume`` continues with the same random stream.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import os
@@ -30,6 +29,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from dreamwarp.config_io import config_to_dict, save_config_json  # noqa: F401 - config_to_dict re-exported
 
 log = logging.getLogger(__name__)
 
@@ -141,30 +142,13 @@ def _one_line(e: BaseException) -> str:
     return text.splitlines()[0][:200] if text else type(e).__name__
 
 
-def config_to_dict(config: Any) -> Any:
-    """Dataclasses (nested), dicts, lists and paths -> JSON-ready values."""
-    if dataclasses.is_dataclass(config) and not isinstance(config, type):
-        return {f.name: config_to_dict(getattr(config, f.name)) for f in dataclasses.fields(config)}
-    if isinstance(config, dict):
-        return {str(k): config_to_dict(v) for k, v in config.items()}
-    if isinstance(config, (list, tuple)):
-        return [config_to_dict(v) for v in config]
-    if isinstance(config, Path):
-        return str(config)
-    if config is None or isinstance(config, (bool, int, float, str)):
-        return config
-    raise TypeError(f"config value of type {type(config).__name__} cannot be written as JSON")
-
-
 def save_config(folder: str | Path, config: Any, name: str = "config.json") -> Path:
     """Atomically write the resolved config as JSON in ``folder``."""
-    path = Path(folder) / name
-    text = json.dumps(config_to_dict(config), indent=2, sort_keys=True) + "\n"
-    _atomic_write(path, lambda f: f.write(text.encode()))
-    return path
+    return save_config_json(Path(folder) / name, config)
 
 
 def load_config(folder: str | Path, name: str = "config.json") -> dict[str, Any]:
+    """The raw dict of ``folder``'s config file (:func:`dreamwarp.config_io.load_config_json` reads it into its dataclass)."""
     return json.loads((Path(folder) / name).read_text())
 
 

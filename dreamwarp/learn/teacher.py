@@ -21,6 +21,7 @@ from typing import Any
 
 import torch
 
+from dreamwarp.config_io import config_from_dict, config_to_dict
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.dataset import clips_of_object, load_clips
 from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES, apply_segments
@@ -28,7 +29,6 @@ from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.learn.checkpoint import (
     CheckpointError,
     NoCheckpointError,
-    config_to_dict,
     load_checkpoint,
     load_latest_good,
     prepare_run_folder,
@@ -103,16 +103,10 @@ class TeacherRunConfig:
         return dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> TeacherRunConfig:
-        d = dict(d)
-        d["ppo"] = PPOConfig(**d.get("ppo", {}))
-        net = dict(d.get("network", {}))
-        for k in ("actor_hidden", "critic_hidden"):
-            if k in net:
-                net[k] = tuple(net[k])
-        d["network"] = ActorCriticConfig(**net)
-        d["init"] = ReferenceInitConfig(**d.get("init", {}))
-        return cls(**d)
+    def from_dict(cls, d: dict[str, Any], where: str | Path = "") -> TeacherRunConfig:
+        """Inverse of :func:`~dreamwarp.config_io.config_to_dict`, strict: an unknown key or a mistyped value is a
+        :class:`~dreamwarp.config_io.ConfigError` naming the dotted key (and ``where``, the file)."""
+        return config_from_dict(cls, d, where=where or "TeacherRunConfig")
 
     def env_config(self, *, num_envs: int | None = None, init: ReferenceInitConfig | None = None,
                    terminations: TerminationConfig | None = None) -> HoiEnvConfig:
@@ -176,10 +170,7 @@ def _flag(field: str) -> str:
 
 
 def _config_from(d: Any, where: str | Path) -> TeacherRunConfig:
-    try:
-        return TeacherRunConfig.from_dict(d)
-    except (TypeError, ValueError, AttributeError) as e:
-        raise ValueError(f"{where}: not the config of a teacher run ({type(e).__name__}: {e})") from e
+    return TeacherRunConfig.from_dict(d, where)
 
 
 def saved_config(out: str | Path) -> TeacherRunConfig:

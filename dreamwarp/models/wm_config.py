@@ -12,10 +12,11 @@ Presets: ``default`` = DreamMimic's small world model (G.1-G.3), ``gpu`` = a lar
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from dreamwarp.config_io import config_from_dict, config_to_dict, load_config_json, save_config_json
 
 
 @dataclass
@@ -201,37 +202,22 @@ class WorldModelConfig:
         return self.stoch_flat + self.rssm.deter
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        return config_to_dict(self)
 
     def to_json(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n")
+        """Write the config as JSON (atomically: temp file, fsync, rename)."""
+        save_config_json(path, self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> WorldModelConfig:
-        """Inverse of to_dict; unknown keys are an error (a typo must not be silently ignored)."""
-        return _from_dict(cls, d, "WorldModelConfig")
+    def from_dict(cls, d: dict[str, Any], where: str | Path = "") -> WorldModelConfig:
+        """Inverse of to_dict; unknown keys and mistyped values are a ``ConfigError`` (a ValueError) naming the
+        dotted key and ``where`` (a typo must not be silently ignored)."""
+        return config_from_dict(cls, d, where=where or "WorldModelConfig")
 
     @classmethod
     def from_json(cls, path: str | Path) -> WorldModelConfig:
-        return cls.from_dict(json.loads(Path(path).read_text()))
-
-
-def _from_dict(cls: type, d: dict[str, Any], where: str) -> Any:
-    if not isinstance(d, dict):
-        raise ValueError(f"{where}: expected a mapping, got {type(d).__name__}")
-    known = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - set(known))
-    if unknown:
-        raise ValueError(f"{where}: unknown keys {unknown}; known: {sorted(known)}")
-    kwargs: dict[str, Any] = {}
-    for name, value in d.items():
-        sub = _SECTIONS.get(name) if cls is WorldModelConfig else None
-        kwargs[name] = _from_dict(sub, value, f"{where}.{name}") if sub is not None else value
-    return cls(**kwargs)
-
-
-_SECTIONS: dict[str, type] = {"rssm": RSSMConfig, "encoder": EncoderConfig, "decoder": DecoderConfig, "heads": HeadsConfig,
-                              "loss": LossConfig, "optim": OptimConfig, "replay": ReplayConfig, "feature": FeatureConfig}
+        """Read a config file; FileNotFoundError when missing, ConfigError naming the file when it does not fit."""
+        return load_config_json(cls, path)
 
 
 def _default() -> WorldModelConfig:

@@ -18,7 +18,8 @@ stops training with :class:`NonFiniteError` naming it and the iteration (nothing
 
 The algorithm (:class:`dreamwarp.learn.ppo.PPO`, :class:`dreamwarp.learn.distillation.Distillation`)
 chooses which observation groups it reads through its own config. Statistics stay on the device
-during a rollout; one host transfer per iteration feeds TensorBoard and the tqdm bar.
+during a rollout; one host transfer per iteration feeds the log (``metrics.jsonl`` and TensorBoard events
+in ``log_dir``, :class:`~dreamwarp.learn.metrics_sink.MetricsSink`) and the tqdm bar.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ from dreamwarp.learn.checkpoint import (
     save_config,
     set_rng_state,
 )
+from dreamwarp.learn.metrics_sink import MetricsSink
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +108,7 @@ class RunnerConfig:
     seed: int = 0
     clip_actions: float | None = 1.0  # actions clamped to +-1 before the env (docs/task.md#actions)
     progress_bar: bool = True
-    tensorboard: bool = True
+    tensorboard: bool = True  # TensorBoard events beside metrics.jsonl in log_dir (metrics.jsonl is always written there)
     deterministic: bool = False  # torch.use_deterministic_algorithms
     time_limit_s: float | None = None  # stop (and save) after the iteration that passes this wall time
     save_every_s: float | None = None  # also save when this much wall time passed since the last save
@@ -144,7 +146,7 @@ class OnPolicyRunner:
         self.obs: dict[str, torch.Tensor] | None = None
         self.ep_return = torch.zeros(n, device=self.device)
         self.ep_length = torch.zeros(n, device=self.device)
-        self._writer = None
+        self._sink = MetricsSink(self.log_dir, tensorboard=cfg.tensorboard, step_key="iteration") if self.log_dir is not None else None
         self.history: list[dict[str, float]] = []
         self.interrupted: str | None = None  # name of the signal that stopped the last learn(), if one did
         self.last_saved: Path | None = None
@@ -195,8 +197,8 @@ class OnPolicyRunner:
                         break
         finally:
             bar.close()
-            if self._writer is not None:
-                self._writer.flush()
+            if self._sink is not None:
+                self._sink.close()
         return self.history
 
     def _save_checkpoint(self, rolling: bool) -> Path:
@@ -319,14 +321,8 @@ class OnPolicyRunner:
                              f"iteration's steps; check the clips and the simulation){saved}")
 
     def _log(self, stats: dict[str, float]) -> None:
-        if self.log_dir is None or not self.cfg.tensorboard:
-            return
-        if self._writer is None:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self._writer = SummaryWriter(log_dir=str(self.log_dir))
-        for k, v in stats.items():
-            self._writer.add_scalar(k, v, self.iteration)
+        if self._sink is not None:
+            self._sink.log(self.iteration, stats)
 
     # ------------------------------------------------------------------ persistence
     def save(self, path: str | Path) -> Path:

@@ -11,6 +11,7 @@ normaliser.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -20,6 +21,7 @@ from torch import nn
 
 from dreamwarp.learn.running_normalizer import RunningNormalizer
 
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 _ACTIVATIONS = {"relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU, "tanh": nn.Tanh}
 
 
@@ -126,10 +128,12 @@ class ActorCritic(nn.Module):
 
     def log_prob(self, mu: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """Diagonal-Gaussian log density summed over action dims -> [N]."""
-        return torch.distributions.Normal(mu, self.std.expand_as(mu)).log_prob(actions).sum(-1)
+        # written out: torch.distributions.Normal validates its arguments, a host sync per call on a GPU
+        std = self.std.expand_as(mu)
+        return (-((actions - mu) ** 2) / (2.0 * std**2) - std.log() - _HALF_LOG_2PI).sum(-1)
 
     def entropy(self, mu: torch.Tensor) -> torch.Tensor:
-        return torch.distributions.Normal(mu, self.std.expand_as(mu)).entropy().sum(-1)
+        return (0.5 + _HALF_LOG_2PI + self.std.expand_as(mu).log()).sum(-1)
 
     # ------------------------------------------------------------------ rollout / update
     def act(self, obs: torch.Tensor, critic_obs: torch.Tensor | None = None, deterministic: bool = False) -> ActOutput:

@@ -12,6 +12,10 @@ newest good one. :func:`prepare_run_folder` refuses to start a run in a folder t
 (``overwrite`` moves it aside to ``RUN.old-<UTC time>``) and to resume from a folder without a
 checkpoint. :func:`rng_state` / :func:`set_rng_state` capture Python, NumPy and torch (CPU + every
 CUDA device) generators so ``--resume`` continues with the same random stream.
+
+Policy runs (teacher, generalist, student) keep a series ``model_<iteration>.pt``; a world-model run keeps
+one ``checkpoint.pt`` that each save replaces (``prepare_run_folder(..., checkpoint_name=WM_CHECKPOINT)``).
+Both are written by :func:`save_checkpoint` and read by :func:`load_checkpoint` with the same guarantees.
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ log = logging.getLogger(__name__)
 CHECKPOINT_FORMAT = 1
 _NAME = re.compile(r"^model_(\d+)\.pt$")
 TMP_SUFFIX = ".tmp"
+CONFIG_NAME = "config.json"
+WM_CHECKPOINT = "checkpoint.pt"  # the one checkpoint of a world-model run
+_RUN_NAMES = (CONFIG_NAME, WM_CHECKPOINT, "metrics.jsonl")  # with model_*.pt and TensorBoard events: what makes a run
 
 
 class CheckpointError(ValueError):
@@ -74,9 +81,12 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     return path
 
 
-def load_checkpoint(path: str | Path, map_location: str | torch.device | None = "cpu", *, verify: bool = True) -> dict[str, Any]:
+def load_checkpoint(path: str | Path, map_location: str | torch.device | None = "cpu", *, verify: bool = True,
+                    allow_unversioned: bool = False) -> dict[str, Any]:
     """Read a checkpoint written by :func:`save_checkpoint`: a clear :class:`CheckpointError` naming the
-    file for a truncated, corrupt (zip CRC mismatch, checked first when ``verify``) or foreign file."""
+    file for a truncated, corrupt (zip CRC mismatch, checked first when ``verify``) or foreign file.
+    ``allow_unversioned`` also accepts a dict without ``format`` (world-model checkpoints written before the
+    format entry; the caller checks their keys with :func:`require_keys`)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no checkpoint at {path}")
@@ -93,6 +103,8 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device | None = 
     except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, AttributeError, ImportError,
             ValueError, KeyError, TypeError) as e:
         raise CheckpointError(f"{path}: unreadable checkpoint ({type(e).__name__}: {_one_line(e)})") from e
+    if isinstance(state, dict) and allow_unversioned and "format" not in state:
+        return state
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path} is not a dreamwarp checkpoint (format {CHECKPOINT_FORMAT})")
     return state
@@ -186,18 +198,21 @@ def clean_stale_tmp(folder: str | Path) -> list[Path]:
 
 
 def run_files(folder: str | Path) -> list[str]:
-    """Names of the files in ``folder`` that make it a run: config.json, checkpoints, TensorBoard events."""
+    """Names of the files in ``folder`` that make it a run: config.json, checkpoints (model_*.pt, a world
+    model's checkpoint.pt), metrics.jsonl, TensorBoard events."""
     folder = Path(folder)
     if not folder.is_dir():
         return []
     return sorted(p.name for p in folder.iterdir()
-                  if p.name == "config.json" or _NAME.match(p.name) or p.name.startswith("events.out.tfevents"))
+                  if p.name in _RUN_NAMES or _NAME.match(p.name) or p.name.startswith("events.out.tfevents"))
 
 
-def prepare_run_folder(out: str | Path, *, resume: bool = False, overwrite: bool = False, write: bool = True) -> Path | None:
+def prepare_run_folder(out: str | Path, *, resume: bool = False, overwrite: bool = False, write: bool = True,
+                       checkpoint_name: str | None = None) -> Path | None:
     """Check (and with ``write`` set up) the folder of a training run; returns where an old run was moved.
 
-    * ``resume``: the folder must hold a checkpoint (:class:`NoCheckpointError` otherwise);
+    * ``resume``: the folder must hold a checkpoint (:class:`NoCheckpointError` otherwise): a ``model_*.pt``,
+      or the file ``checkpoint_name`` of a run that keeps one checkpoint (a world model's ``checkpoint.pt``);
     * neither: a folder that already holds a run is refused (:class:`RunExistsError`);
     * ``overwrite``: such a folder is renamed to a sibling ``<name>.old-<UTC time>`` first (logged).
 
@@ -209,9 +224,11 @@ def prepare_run_folder(out: str | Path, *, resume: bool = False, overwrite: bool
     if out.exists() and not out.is_dir():
         raise RunExistsError(f"{out}: exists and is a file, not a run folder")
     if resume:
-        if not checkpoints(out):
+        found = (out / checkpoint_name).is_file() if checkpoint_name is not None else bool(checkpoints(out))
+        if not found:
             why = "no such folder" if not out.exists() else f"it holds {', '.join(run_files(out)) or 'no run files'}"
-            raise NoCheckpointError(f"--resume: {out} has no model_*.pt checkpoint to resume from ({why})")
+            what = checkpoint_name if checkpoint_name is not None else "model_*.pt checkpoint"
+            raise NoCheckpointError(f"--resume: {out} has no {what} to resume from ({why})")
         if write:
             clean_stale_tmp(out)
         return None
@@ -246,9 +263,19 @@ def rng_state() -> dict[str, Any]:
     }
 
 
-def set_rng_state(state: dict[str, Any]) -> None:
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
+def set_rng_state(state: dict[str, Any], device: str | torch.device | None = None) -> None:
+    """Restore what :func:`rng_state` captured. Generators a state lacks are left alone: a world-model
+    checkpoint written before format 1 holds only torch's CPU state and the CUDA state of its ``device``."""
+    if "python" in state:
+        random.setstate(state["python"])
+    if "numpy" in state:
+        np.random.set_state(state["numpy"])
     torch.set_rng_state(state["torch"])
-    if state.get("cuda") and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
+    cuda = state.get("cuda")
+    if cuda is None or not torch.cuda.is_available():
+        return
+    if isinstance(cuda, torch.Tensor):  # one device's state (the old world-model layout)
+        if device is not None and torch.device(device).type == "cuda":
+            torch.cuda.set_rng_state(cuda, torch.device(device))
+    elif len(cuda):
+        torch.cuda.set_rng_state_all(cuda)

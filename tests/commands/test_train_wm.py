@@ -10,7 +10,7 @@ import torch
 
 from dreamwarp.cli import main
 from dreamwarp.learn.synthetic_rollouts import write_synthetic_rollouts
-from dreamwarp.learn.wm_checkpoint import load_world_model
+from dreamwarp.learn.wm_run import load_world_model
 
 
 
@@ -44,7 +44,7 @@ def test_train_resume_is_exact_and_eval_runs(tmp_path, capsys):
     assert res["obj_pos_err_cm_mean"] == ev["obj_pos_err_cm_mean"]  # same envs, same model: same number
 
 
-def test_refusals(tmp_path, caplog):
+def test_refusals(tmp_path, capsys):
     roll = write_synthetic_rollouts(tmp_path / "roll", steps=10, num_envs=2, prop_dim=12, action_dim=4,
                                     image_shape=(2, 16, 16), ig_dim=6)
     out = str(tmp_path / "run")
@@ -55,6 +55,6 @@ def test_refusals(tmp_path, caplog):
     assert main(["train-wm", "--rollouts", str(roll), "--out", out, "--resume", "--seed", "1", "--steps", "2"]) == 2
     other = write_synthetic_rollouts(tmp_path / "other", steps=10, num_envs=2, prop_dim=13, action_dim=4,
                                      image_shape=(2, 16, 16), ig_dim=6)
-    with caplog.at_level("ERROR"):
-        assert main(["train-wm", "--rollouts", str(other), "--out", out, "--resume", "--steps", "2"]) == 2
-    assert "do not match" in caplog.text
+    capsys.readouterr()
+    assert main(["train-wm", "--rollouts", str(other), "--out", out, "--resume", "--steps", "2"]) == 2
+    assert "do not match" in capsys.readouterr().err

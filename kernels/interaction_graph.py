@@ -36,8 +36,6 @@ import numpy as np
 import torch
 import warp as wp
 
-from dreamwarp.assets.smplx import KEY_BODY_IDS
-
 from ._warp_io import as_wp, torch_stream, warp_device_of
 
 
@@ -216,8 +214,9 @@ class InteractionGraph:
     Args:
         num_worlds: N.
         object_points: the point clouds of all object types.
-        num_bodies: B, bodies per humanoid (52 for SMPL-X).
-        key_body_ids: K body indices (0..B-1) for the reward/termination pairs (21 key bodies).
+        num_bodies: B, bodies per humanoid (the robot's: 52 for SMPL-X).
+        key_body_ids: K body indices (0..B-1) for the reward/termination pairs (the robot's key bodies,
+            ``RobotSpec.key_body_ids``: 21 for SMPL-X).
         device: Warp/torch device ("cpu", "cuda:0").
         cfg: constants and launch sizes.
 
@@ -231,8 +230,8 @@ class InteractionGraph:
         num_worlds: int,
         object_points: ObjectPoints,
         *,
-        num_bodies: int = 52,
-        key_body_ids: Sequence[int] = KEY_BODY_IDS,
+        num_bodies: int,
+        key_body_ids: Sequence[int],
         device: str = "cpu",
         cfg: InteractionGraphConfig | None = None,
     ) -> None:

@@ -25,8 +25,7 @@ from dreamwarp.assets.kinematics import (
     local_quat_from_hinges,
     local_quat_from_rotvec,
 )
-from dreamwarp.assets.smplx import BODY_NAMES, KEY_BODY_IDS, NUM_BODIES, PARENTS, generic_offsets
-from dreamwarp.data.clip import HoiClip
+from dreamwarp.data.clip import CLIP_ROBOT, HoiClip
 from dreamwarp.rotations import quat_apply_inverse
 
 log = logging.getLogger(__name__)
@@ -42,7 +41,7 @@ def fit_offsets(clips: Iterable[HoiClip], max_spread: float = MAX_BONE_SPREAD) -
     """
     s1 = s2 = None
     count = 0
-    parents = torch.tensor(PARENTS[1:])
+    parents = torch.tensor(CLIP_ROBOT.parents[1:])
     names = []
     for c in clips:
         d = c.body_pos[:, 1:] - c.body_pos[:, parents.to(c.device)]  # [T, 51, 3]
@@ -56,13 +55,13 @@ def fit_offsets(clips: Iterable[HoiClip], max_spread: float = MAX_BONE_SPREAD) -
     mean = s1 / count
     spread = (s2 / count - mean * mean).clamp_min(0).sum(-1).sqrt()  # [51]
     bad = spread > max_spread
-    generic = generic_offsets(torch.float64, mean.device)[1:]
+    generic = CLIP_ROBOT.generic_offsets(torch.float64, mean.device)[1:]
     if bool(bad.any()):
         log.warning(
             "fit_offsets: %d bones vary across frames (unreliable body positions in the data) and keep the generic offset: %s",
-            int(bad.sum()), ", ".join(f"{BODY_NAMES[i + 1]} ({100 * float(spread[i]):.1f} cm)" for i in bad.nonzero().flatten().tolist()),
+            int(bad.sum()), ", ".join(f"{CLIP_ROBOT.body_names[i + 1]} ({100 * float(spread[i]):.1f} cm)" for i in bad.nonzero().flatten().tolist()),
         )
-    out = torch.zeros(NUM_BODIES, 3, dtype=torch.float32, device=mean.device)
+    out = torch.zeros(CLIP_ROBOT.num_bodies, 3, dtype=torch.float32, device=mean.device)
     out[1:] = torch.where(bad[:, None], generic, mean).float()
     return out
 
@@ -83,12 +82,12 @@ class SubjectSkeletons:
     def for_subject(self, subject: str) -> torch.Tensor:
         if subject in self.offsets:
             return self.offsets[subject]
-        return generic_offsets()
+        return CLIP_ROBOT.generic_offsets()
 
 
 def key_body_error(body_pos: torch.Tensor, ref_pos: torch.Tensor) -> torch.Tensor:
     """Mean key-body (21 bodies, docs/task.md#humanoid) position error per frame, [T, 52, 3] x2 -> [T] (m)."""
-    ids = torch.tensor(KEY_BODY_IDS, device=body_pos.device)
+    ids = torch.tensor(CLIP_ROBOT.key_body_ids, device=body_pos.device)
     return (body_pos[:, ids] - ref_pos[:, ids]).norm(dim=-1).mean(-1)
 
 
@@ -102,22 +101,23 @@ def fk_errors(clip: HoiClip, fitted_offsets: torch.Tensor) -> dict[str, float]:
     * fitted+rotvec: fitted skeleton, same hinge angles;
     * fitted+joint_coords: fitted skeleton, hinge angles converted from the body rotations.
     """
-    generic = generic_offsets(device=clip.device)
+    generic = CLIP_ROBOT.generic_offsets(device=clip.device)
     fitted = fitted_offsets.to(clip.device)
     rotvec_as_hinges = local_quat_from_hinges(clip.dof_rotvec)
-    converted = local_quat_from_hinges(joint_coords_from_body_quat(clip.body_quat))
+    converted = local_quat_from_hinges(joint_coords_from_body_quat(clip.body_quat, CLIP_ROBOT.parents))
     out = {}
     for name, offsets, local in (
         ("generic+rotvec", generic, rotvec_as_hinges),
         ("fitted+rotvec", fitted, rotvec_as_hinges),
         ("fitted+joint_coords", fitted, converted),
     ):
-        pos, _ = forward_kinematics(clip.root_pos, clip.root_quat, local, offsets)
+        pos, _ = forward_kinematics(clip.root_pos, clip.root_quat, local, offsets, CLIP_ROBOT.parents)
         out[name] = 100.0 * float(key_body_error(pos, clip.body_pos).mean())
     return out
 
 
 def exact_rotvec_fk_error(clip: HoiClip, fitted_offsets: torch.Tensor) -> float:
     """Key-body error (cm) of FK with the DoF columns read as exact local rotations (a check)."""
-    pos, _ = forward_kinematics(clip.root_pos, clip.root_quat, local_quat_from_rotvec(clip.dof_rotvec), fitted_offsets.to(clip.device))
+    pos, _ = forward_kinematics(clip.root_pos, clip.root_quat, local_quat_from_rotvec(clip.dof_rotvec), fitted_offsets.to(clip.device),
+                                CLIP_ROBOT.parents)
     return 100.0 * float(key_body_error(pos, clip.body_pos).mean())

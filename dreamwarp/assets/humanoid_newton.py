@@ -1,10 +1,10 @@
 # SPDX-License-Identifier: MIT
-"""The project's SMPL-X humanoid as Newton bodies, joints and shapes, built from the table in
-:mod:`dreamwarp.assets.smplx` (not from the MJCF).
+"""A humanoid as Newton bodies, joints and shapes, built from its :class:`dreamwarp.assets.robot.RobotSpec`
+table (default: the SMPL-X table of :mod:`dreamwarp.assets.smplx`, not its MJCF).
 
 Layout inside the builder (``info`` gives the start indices):
 
-* 52 bodies in table order (Pelvis first);
+* the robot's bodies in table order (root first; 52 for SMPL-X);
 * joint 0 is a free joint (7 coordinates: position, xyzw quaternion; 6 DoF: linear velocity of the
   pelvis centre of mass = its origin, world frame, then angular velocity, world frame);
 * joints 1..51 are D6 joints with three angular axes x, y, z in the parent's joint frame. Newton
@@ -22,7 +22,7 @@ negative collision group ``-1``: Newton's rule is that a negative group collides
 except the same negative group, so the humanoid still touches the ground and the object (groups
 >= 1), and no 1,377 filter pairs per world are needed (what ``add_mjcf`` generates instead).
 
-Subject skeletons: ``offsets`` [52, 3] replaces the joint offsets. Geoms then follow the bones:
+Subject skeletons: ``offsets`` [B, 3] replaces the joint offsets. Geoms then follow the bones:
 a capsule of a body with exactly one child (thigh, shin, arm segments, spine, finger phalanges)
 is mapped by the similarity that takes the generic bone vector onto the fitted one (rotation
 about the joint plus stretch along the bone, radius kept); spheres, boxes and the capsules of
@@ -40,15 +40,7 @@ import torch
 import warp as wp
 
 import newton
-from dreamwarp.assets.smplx import (
-    HINGE_AXES,
-    JOINT_ARMATURE,
-    NUM_BODIES,
-    PARENTS,
-    SMPLX_BODIES,
-    Geom,
-    generic_offsets,
-)
+from dreamwarp.assets.robot import HINGE_AXES, Geom, RobotSpec, default_robot
 
 HUMANOID_COLLISION_GROUP = -1  # negative group: collides with all but itself (no self-collision)
 DEFAULT_FRICTION = 1.0  # omomo.xml gives no friction: MuJoCo's default geom friction 1.0
@@ -73,9 +65,19 @@ class HumanoidInfo:
     dof_start: int
     shape_ids: tuple[int, ...]  # one per body, table order
     articulation: int
-    offsets: torch.Tensor  # [52, 3] joint offsets used
+    offsets: torch.Tensor  # [B, 3] joint offsets used
     root_height: float  # pelvis height that puts the lowest geom on z = 0 in the T-pose
     mass: float  # kg, sum of the shapes' masses
+    robot: RobotSpec  # the humanoid's description (body table, body sets)
+
+    @property
+    def num_bodies(self) -> int:
+        return self.robot.num_bodies
+
+    @property
+    def num_dofs(self) -> int:
+        """Hinge DoFs (153 for SMPL-X)."""
+        return self.robot.num_dofs
 
     @property
     def hinge_coord_start(self) -> int:
@@ -128,26 +130,27 @@ def bone_map(generic_bone: np.ndarray, fitted_bone: np.ndarray) -> np.ndarray:
     return _rotation_between(g, f) @ stretch
 
 
-def _single_children() -> dict[int, int]:
+def _single_children(parents: tuple[int, ...]) -> dict[int, int]:
     """Body index -> its only child, for bodies with exactly one child."""
     kids: dict[int, list[int]] = {}
-    for b, p in enumerate(PARENTS):
+    for b, p in enumerate(parents):
         if p >= 0:
             kids.setdefault(p, []).append(b)
     return {p: c[0] for p, c in kids.items() if len(c) == 1}
 
 
-def body_geoms(offsets: torch.Tensor | None = None, geoms: str = "follow") -> list[Geom]:
-    """The 52 geoms (body frames) for a skeleton; see the module docstring for ``geoms``."""
-    table = [b.geom for b in SMPLX_BODIES]
+def body_geoms(offsets: torch.Tensor | None = None, geoms: str = "follow", robot: RobotSpec | None = None) -> list[Geom]:
+    """The robot's geoms (body frames, 52 for SMPL-X) for a skeleton; see the module docstring for ``geoms``."""
+    robot = robot or default_robot()
+    table = [b.geom for b in robot.bodies]
     if offsets is None or geoms == "table":
         return table
     if geoms != "follow":
         raise ValueError(f"geoms must be 'follow' or 'table', got {geoms!r}")
-    gen = generic_offsets(dtype=torch.float64).numpy()
+    gen = robot.generic_offsets(dtype=torch.float64).numpy()
     fit = offsets.detach().to("cpu", torch.float64).numpy()
     out = list(table)
-    for b, child in _single_children().items():
+    for b, child in _single_children(robot.parents).items():
         g = table[b]
         if g.kind != "capsule":
             continue
@@ -167,13 +170,15 @@ def _geom_lowest_z(g: Geom) -> float:
     return min(g.a[2], g.b[2]) - g.size[0]
 
 
-def tpose_root_height(offsets: torch.Tensor, geoms: list[Geom]) -> float:
-    """Pelvis height at which the lowest geom of the T-pose touches z = 0 (m)."""
+def tpose_root_height(offsets: torch.Tensor, geoms: list[Geom], parents: tuple[int, ...] | None = None) -> float:
+    """Pelvis height at which the lowest geom of the T-pose touches z = 0 (m); parents: the robot's (default robot's)."""
+    parents = default_robot().parents if parents is None else parents
     off = offsets.detach().to("cpu", torch.float64).numpy()
-    pos = np.zeros((NUM_BODIES, 3))
-    for b in range(1, NUM_BODIES):
-        pos[b] = pos[PARENTS[b]] + off[b]
-    return float(-min(pos[b, 2] + _geom_lowest_z(geoms[b]) for b in range(NUM_BODIES)))
+    nb = len(parents)
+    pos = np.zeros((nb, 3))
+    for b in range(1, nb):
+        pos[b] = pos[parents[b]] + off[b]
+    return float(-min(pos[b, 2] + _geom_lowest_z(geoms[b]) for b in range(nb)))
 
 
 def _add_geom(builder: newton.ModelBuilder, body: int, g: Geom, cfg: newton.ModelBuilder.ShapeConfig, label: str) -> int:
@@ -202,28 +207,33 @@ def add_humanoid(
     label: str = "humanoid",
     geoms: str = "follow",
     friction: float = DEFAULT_FRICTION,
-    armature: float = JOINT_ARMATURE,
+    armature: float | None = None,
     collision_group: int = HUMANOID_COLLISION_GROUP,
     gap: float | None = None,
+    robot: RobotSpec | None = None,
 ) -> HumanoidInfo:
-    """Add the SMPL-X humanoid to ``builder`` and return where it went.
+    """Add the humanoid ``robot`` (default: the default robot, SMPL-X) to ``builder`` and return where it went.
 
-    offsets: joint offsets [52, 3] (row 0 ignored); None = the generic (XML) skeleton.
+    offsets: joint offsets [B, 3] (row 0 ignored); None = the table's (generic) skeleton.
+    armature: every hinge's (None: the robot's).
     xform: pelvis pose in the builder frame; None = T-pose standing on z = 0 at the origin.
     geoms: "follow" (capsules follow fitted bones) or "table" (geoms as in the table).
     gap: contact detection distance beyond the surface (m); None = the builder's ``rigid_gap``.
     """
+    robot = robot or default_robot()
+    nb, parents = robot.num_bodies, robot.parents
+    armature = robot.armature if armature is None else armature
     if offsets is None:
-        offsets = generic_offsets(dtype=torch.float64)
+        offsets = robot.generic_offsets(dtype=torch.float64)
     offsets = offsets.detach().to("cpu", torch.float64)
-    if tuple(offsets.shape) != (NUM_BODIES, 3):
-        raise ValueError(f"offsets must be [{NUM_BODIES}, 3], got {list(offsets.shape)}")
+    if tuple(offsets.shape) != (nb, 3):
+        raise ValueError(f"offsets must be [{nb}, 3] for robot {robot.name!r}, got {list(offsets.shape)}")
     if not torch.isfinite(offsets).all():
         raise ValueError("offsets contain non-finite values")
     if collision_group >= 0:
         raise ValueError("collision_group must be negative (no self-collision); see the module docstring")
-    gs = body_geoms(offsets, geoms)
-    root_height = tpose_root_height(offsets, gs)
+    gs = body_geoms(offsets, geoms, robot)
+    root_height = tpose_root_height(offsets, gs, parents)
     if xform is None:
         xform = wp.transform((0.0, 0.0, root_height), wp.quat_identity())
     root = wp.transform(*xform)
@@ -236,11 +246,11 @@ def add_humanoid(
 
     # T-pose world transforms: bodies are unrotated relative to the root
     world = [root]
-    for b in range(1, NUM_BODIES):
-        world.append(wp.transform_multiply(world[PARENTS[b]], wp.transform(tuple(off[b]), wp.quat_identity())))
+    for b in range(1, nb):
+        world.append(wp.transform_multiply(world[parents[b]], wp.transform(tuple(off[b]), wp.quat_identity())))
 
     bodies, joints, shapes = [], [], []
-    for b, spec in enumerate(SMPLX_BODIES):
+    for b, spec in enumerate(robot.bodies):
         body = builder.add_link(xform=world[b], label=f"{label}/{spec.name}")
         bodies.append(body)
         cfg = newton.ModelBuilder.ShapeConfig(
@@ -268,7 +278,7 @@ def add_humanoid(
         ]
         joints.append(
             builder.add_joint_d6(
-                bodies[PARENTS[b]],
+                bodies[parents[b]],
                 body,
                 angular_axes=axes,
                 parent_xform=wp.transform(tuple(off[b]), wp.quat_identity()),
@@ -279,7 +289,7 @@ def add_humanoid(
     articulation = builder.articulation_count
     builder.add_articulation(joints, label=label)
 
-    if bodies != list(range(body_start, body_start + NUM_BODIES)) or joints != list(range(joint_start, joint_start + NUM_BODIES)):
+    if bodies != list(range(body_start, body_start + nb)) or joints != list(range(joint_start, joint_start + nb)):
         raise RuntimeError("Newton did not place the humanoid's bodies/joints contiguously")
     return HumanoidInfo(
         label=label,
@@ -292,4 +302,5 @@ def add_humanoid(
         offsets=offsets.to(torch.float32),
         root_height=root_height,
         mass=float(sum(builder.body_mass[b] for b in bodies)),
+        robot=robot,
     )

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: MIT
-"""The SMPL-X humanoid as a UsdPhysics articulation, authored with usd-core from the table in
-:mod:`dreamwarp.assets.smplx` (issue 2 §4).
+"""A humanoid as a UsdPhysics articulation, authored with usd-core from its
+:class:`dreamwarp.assets.robot.RobotSpec` table (default: SMPL-X, :mod:`dreamwarp.assets.smplx`; issue 2 §4).
 
 Layout under the humanoid prim (default ``/humanoid``)::
 
@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from dreamwarp.assets.humanoid_newton import body_geoms, tpose_root_height
-from dreamwarp.assets.smplx import JOINT_ARMATURE, PARENTS, SMPLX_BODIES, BodySpec, Geom, generic_offsets
+from dreamwarp.assets.robot import BodySpec, Geom, RobotSpec, default_robot
 
 HUMANOID_PATH = "/humanoid"
 JOINTS_SCOPE = "joints"
@@ -45,9 +45,9 @@ DEG2RAD = math.pi / 180.0  # Newton's importer: float(np.pi / 180)
 DRIVE_MAX_FORCE = 1.0e6  # Newton's JointDofConfig default effort_limit (what add_humanoid gets); USD's is inf
 
 
-def joint_prim_name(body_index: int) -> str:
+def joint_prim_name(body_index: int, robot: RobotSpec | None = None) -> str:
     """Name of the joint prim of body ``body_index`` (>= 1): ``J01_L_Hip``; sorts in table order."""
-    return f"J{body_index:02d}_{SMPLX_BODIES[body_index].name}"
+    return f"J{body_index:02d}_{(robot or default_robot()).bodies[body_index].name}"
 
 
 def drive_gain_per_degree(gain_per_rad: float) -> float:
@@ -72,25 +72,26 @@ def drive_gain_per_degree(gain_per_rad: float) -> float:
     return float(min(cands, key=lambda c: abs(float(c) / DEG2RAD - gain_per_rad)))
 
 
-def _rest_positions(offsets: np.ndarray) -> np.ndarray:
-    """Body origins at the T-pose (no joint rotation), relative to the root, [52, 3]."""
-    pos = np.zeros((len(SMPLX_BODIES), 3))
-    for i in range(1, len(SMPLX_BODIES)):
-        pos[i] = pos[PARENTS[i]] + offsets[i]
+def _rest_positions(offsets: np.ndarray, parents: tuple[int, ...]) -> np.ndarray:
+    """Body origins at the T-pose (no joint rotation), relative to the root, [B, 3]."""
+    pos = np.zeros((len(parents), 3))
+    for i in range(1, len(parents)):
+        pos[i] = pos[parents[i]] + offsets[i]
     return pos
 
 
-def _offsets_tensor(offsets) -> torch.Tensor:
-    off = generic_offsets(dtype=torch.float64) if offsets is None else torch.as_tensor(offsets).detach().to("cpu", torch.float64)
-    if tuple(off.shape) != (len(SMPLX_BODIES), 3) or not torch.isfinite(off).all():
-        raise ValueError(f"offsets must be finite [{len(SMPLX_BODIES)}, 3] joint offsets, got shape {list(off.shape)}")
+def _offsets_tensor(offsets, robot: RobotSpec) -> torch.Tensor:
+    off = robot.generic_offsets(dtype=torch.float64) if offsets is None else torch.as_tensor(offsets).detach().to("cpu", torch.float64)
+    if tuple(off.shape) != (robot.num_bodies, 3) or not torch.isfinite(off).all():
+        raise ValueError(f"offsets must be finite [{robot.num_bodies}, 3] joint offsets, got shape {list(off.shape)}")
     return off
 
 
-def standing_height(offsets=None, geoms: str = "follow") -> float:
+def standing_height(offsets=None, geoms: str = "follow", robot: RobotSpec | None = None) -> float:
     """Pelvis height (m) that puts the lowest geom of the T-pose on the floor (as add_humanoid)."""
-    off = _offsets_tensor(offsets)
-    return tpose_root_height(off, body_geoms(None if offsets is None else off, geoms))
+    robot = robot or default_robot()
+    off = _offsets_tensor(offsets, robot)
+    return tpose_root_height(off, body_geoms(None if offsets is None else off, geoms, robot), robot.parents)
 
 
 def _quat_z_to(d: np.ndarray) -> tuple[float, float, float, float]:
@@ -179,7 +180,7 @@ def author_geom(stage, path: str, geom: Geom, density: float, gap: float | None 
     return prim
 
 
-def _author_joint(stage, path: str, parent_path: str, child_path: str, offset: np.ndarray, spec: BodySpec):
+def _author_joint(stage, path: str, parent_path: str, child_path: str, offset: np.ndarray, spec: BodySpec, armature: float):
     from pxr import Gf, Sdf, UsdPhysics
 
     j = UsdPhysics.Joint.Define(stage, path)
@@ -206,15 +207,16 @@ def _author_joint(stage, path: str, parent_path: str, child_path: str, offset: n
         drive.CreateTargetPositionAttr(0.0)
         drive.CreateMaxForceAttr(DRIVE_MAX_FORCE)
     prim.AddAppliedSchema("NewtonJointAPI")
-    schema_attr(prim, "newton:armature", Sdf.ValueTypeNames.Float, float(JOINT_ARMATURE))
+    schema_attr(prim, "newton:armature", Sdf.ValueTypeNames.Float, float(armature))
     return prim
 
 
 def author_humanoid(stage, path: str = HUMANOID_PATH, *, offsets=None, root_pos: Sequence[float] | None = None,
-                    geoms: str = "follow", gap: float | None = None):
-    """Author the humanoid articulation under ``path`` on ``stage``; returns the root prim.
+                    geoms: str = "follow", gap: float | None = None, robot: RobotSpec | None = None):
+    """Author the humanoid articulation of ``robot`` (default: the default robot) under ``path`` on ``stage``;
+    returns the root prim.
 
-    offsets: joint offsets [52, 3] (m, parent frame; default the table's generic skeleton).
+    offsets: joint offsets [B, 3] (m, parent frame; default the table's generic skeleton).
     root_pos: pelvis position in the parent prim's frame (default (0, 0, standing_height())).
     geoms: "follow" (capsules follow fitted bones) or "table", as :func:`add_humanoid`.
     gap: contact gap of every geom (m); None leaves it to the builder, as add_humanoid's default.
@@ -222,12 +224,13 @@ def author_humanoid(stage, path: str = HUMANOID_PATH, *, offsets=None, root_pos:
     """
     from pxr import Sdf, UsdGeom, UsdPhysics
 
-    off_t = _offsets_tensor(offsets)
-    gs = body_geoms(None if offsets is None else off_t, geoms)
+    robot = robot or default_robot()
+    off_t = _offsets_tensor(offsets, robot)
+    gs = body_geoms(None if offsets is None else off_t, geoms, robot)
     off = off_t.numpy()
-    rest = _rest_positions(off)
+    rest = _rest_positions(off, robot.parents)
     if root_pos is None:
-        root_pos = (0.0, 0.0, tpose_root_height(off_t, gs))
+        root_pos = (0.0, 0.0, tpose_root_height(off_t, gs, robot.parents))
     root = UsdGeom.Xform.Define(stage, path)
     set_pose(root, translate=root_pos)
     rp = root.GetPrim()
@@ -235,7 +238,7 @@ def author_humanoid(stage, path: str = HUMANOID_PATH, *, offsets=None, root_pos:
     rp.AddAppliedSchema("NewtonArticulationRootAPI")
     schema_attr(rp, "newton:selfCollisionEnabled", Sdf.ValueTypeNames.Bool, False)
     body_paths = []
-    for i, spec in enumerate(SMPLX_BODIES):
+    for i, spec in enumerate(robot.bodies):
         bp = f"{path}/{spec.name}"
         body = UsdGeom.Xform.Define(stage, bp)
         set_pose(body, translate=rest[i])
@@ -243,10 +246,11 @@ def author_humanoid(stage, path: str = HUMANOID_PATH, *, offsets=None, root_pos:
         author_geom(stage, f"{bp}/{COLLIDER_NAME}", gs[i], spec.density, gap)
         body_paths.append(bp)
     UsdGeom.Scope.Define(stage, f"{path}/{JOINTS_SCOPE}")
-    for i, spec in enumerate(SMPLX_BODIES):
+    for i, spec in enumerate(robot.bodies):
         if spec.parent is None:
             continue
-        _author_joint(stage, f"{path}/{JOINTS_SCOPE}/{joint_prim_name(i)}", body_paths[PARENTS[i]], body_paths[i], off[i], spec)
+        _author_joint(stage, f"{path}/{JOINTS_SCOPE}/{joint_prim_name(i, robot)}", body_paths[robot.parents[i]], body_paths[i],
+                      off[i], spec, robot.armature)
     return rp
 
 
@@ -261,10 +265,10 @@ def new_stage(path: str | None = None):
     return stage
 
 
-def humanoid_stage(offsets=None, geoms: str = "follow"):
+def humanoid_stage(offsets=None, geoms: str = "follow", robot: RobotSpec | None = None):
     """A stage holding only the humanoid (default prim ``/humanoid``), e.g. to be referenced."""
     stage = new_stage()
-    prim = author_humanoid(stage, HUMANOID_PATH, offsets=offsets, geoms=geoms)
+    prim = author_humanoid(stage, HUMANOID_PATH, offsets=offsets, geoms=geoms, robot=robot)
     stage.SetDefaultPrim(prim)
     return stage
 

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: MIT
-"""Forward kinematics of the SMPL-X humanoid and the conversion between joint representations.
+"""Forward kinematics of a humanoid (a :class:`dreamwarp.assets.robot.RobotSpec` tree; the default robot's
+when none is given) and the conversion between joint representations.
 
 Three representations of a joint's local (parent -> child) rotation appear in this project:
 
@@ -16,10 +17,11 @@ Feeding rotation vectors straight into the hinges (what InterMimic does) is only
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 
-from dreamwarp.assets.smplx import NUM_BODIES, NUM_JOINTS, PARENTS
+from dreamwarp.assets.robot import HINGE_AXES, default_robot
 from dreamwarp.rotations import (
     quat_apply,
     quat_conjugate,
@@ -31,41 +33,49 @@ from dreamwarp.rotations import (
 )
 
 
+def _parents(parents: Sequence[int] | None) -> tuple[int, ...]:
+    return tuple(default_robot().parents if parents is None else parents)
+
+
 def forward_kinematics(
-    root_pos: torch.Tensor, root_quat: torch.Tensor, local_quat: torch.Tensor, offsets: torch.Tensor
+    root_pos: torch.Tensor, root_quat: torch.Tensor, local_quat: torch.Tensor, offsets: torch.Tensor,
+    parents: Sequence[int] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Body world poses from the root pose and local joint rotations.
 
-    root_pos [..., 3], root_quat [..., 4], local_quat [..., 51, 4], offsets [52, 3] or [..., 52, 3]
-    (joint positions in the parent frame). Returns body_pos [..., 52, 3], body_quat [..., 52, 4].
+    root_pos [..., 3], root_quat [..., 4], local_quat [..., B - 1, 4], offsets [B, 3] or [..., B, 3]
+    (joint positions in the parent frame); parents: the robot's parent indices (default robot's).
+    Returns body_pos [..., B, 3], body_quat [..., B, 4] (B = 52 for SMPL-X).
     """
+    parents = _parents(parents)
+    nb = len(parents)
     lead = root_pos.shape[:-1]
-    offsets = offsets.expand(lead + (NUM_BODIES, 3))
+    offsets = offsets.expand(lead + (nb, 3))
     pos = [root_pos]
     quat = [root_quat]
-    for b in range(1, NUM_BODIES):
-        p = PARENTS[b]
+    for b in range(1, nb):
+        p = parents[b]
         qp = quat[p]
         pos.append(pos[p] + quat_apply(qp, offsets[..., b, :]))
         quat.append(quat_mul(qp, local_quat[..., b - 1, :]))
     return torch.stack(pos, dim=-2), torch.stack(quat, dim=-2)
 
 
-def local_quat_from_body_quat(body_quat: torch.Tensor) -> torch.Tensor:
-    """Local joint rotations inv(q_parent) * q_child, [..., 52, 4] -> [..., 51, 4]."""
-    parents = torch.tensor(PARENTS[1:], device=body_quat.device)
+def local_quat_from_body_quat(body_quat: torch.Tensor, parents: Sequence[int] | None = None) -> torch.Tensor:
+    """Local joint rotations inv(q_parent) * q_child, [..., B, 4] -> [..., B - 1, 4]."""
+    parents = torch.tensor(_parents(parents)[1:], device=body_quat.device)
     qp = body_quat[..., parents, :]
     return quat_mul(quat_conjugate(qp), body_quat[..., 1:, :])
 
 
 def local_quat_from_rotvec(dof_rotvec: torch.Tensor) -> torch.Tensor:
-    """Exact local rotations from the clip's DoF columns, [..., 153] -> [..., 51, 4]."""
-    return quat_from_rotvec(dof_rotvec.reshape(dof_rotvec.shape[:-1] + (NUM_JOINTS, 3)))
+    """Exact local rotations from the clip's DoF columns, [..., 3 J] -> [..., J, 4] (J = 51 joints for SMPL-X)."""
+    return quat_from_rotvec(dof_rotvec.reshape(dof_rotvec.shape[:-1] + (-1, 3)))
 
 
 def local_quat_from_hinges(joint_coords: torch.Tensor) -> torch.Tensor:
-    """Rotations of three x, y, z hinges per joint, [..., 153] -> [..., 51, 4]."""
-    return quat_from_euler_xyz(joint_coords.reshape(joint_coords.shape[:-1] + (NUM_JOINTS, 3)))
+    """Rotations of three x, y, z hinges per joint, [..., 3 J] -> [..., J, 4]."""
+    return quat_from_euler_xyz(joint_coords.reshape(joint_coords.shape[:-1] + (-1, len(HINGE_AXES))))
 
 
 def hinges_from_local_quat(local_quat: torch.Tensor) -> torch.Tensor:
@@ -73,9 +83,9 @@ def hinges_from_local_quat(local_quat: torch.Tensor) -> torch.Tensor:
     return quat_to_euler_xyz(local_quat).flatten(-2)
 
 
-def joint_coords_from_body_quat(body_quat: torch.Tensor) -> torch.Tensor:
-    """The humanoid's joint coordinates from world body rotations, [..., 52, 4] -> [..., 153]."""
-    return hinges_from_local_quat(local_quat_from_body_quat(body_quat))
+def joint_coords_from_body_quat(body_quat: torch.Tensor, parents: Sequence[int] | None = None) -> torch.Tensor:
+    """The humanoid's joint coordinates from world body rotations, [..., B, 4] -> [..., 3 (B - 1)]."""
+    return hinges_from_local_quat(local_quat_from_body_quat(body_quat, parents))
 
 
 def rotvec_from_local_quat(local_quat: torch.Tensor) -> torch.Tensor:

@@ -12,68 +12,14 @@ No self-collision between the humanoid's own geoms (InterMimic col_filter, docs/
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import torch
 
+from dreamwarp.assets.robot import HINGE_AXES, BodySpec, Geom, RobotSpec, box, capsule, sphere
 
-@dataclass(frozen=True)
-class Geom:
-    """One collision geom in its body's frame.
-
-    kind: ``capsule`` (``a``, ``b`` end points of the segment, ``size`` = (radius,)),
-    ``sphere`` (``a`` = centre, ``size`` = (radius,)) or ``box`` (``a`` = centre,
-    ``size`` = half extents). Boxes are axis-aligned in the body frame (all omomo.xml box quats
-    are identity).
-    """
-
-    kind: str
-    a: tuple[float, float, float]
-    b: tuple[float, float, float] | None
-    size: tuple[float, ...]
-
-    def volume(self) -> float:
-        """Geom volume in m^3 (capsule = cylinder + sphere, as MuJoCo computes it)."""
-        if self.kind == "sphere":
-            return 4.0 / 3.0 * math.pi * self.size[0] ** 3
-        if self.kind == "box":
-            hx, hy, hz = self.size
-            return 8.0 * hx * hy * hz
-        r = self.size[0]
-        length = math.dist(self.a, self.b)
-        return math.pi * r * r * length + 4.0 / 3.0 * math.pi * r**3
-
-
-@dataclass(frozen=True)
-class BodySpec:
-    """One body of the humanoid (see the module docstring for units)."""
-
-    name: str
-    parent: str | None
-    offset: tuple[float, float, float]
-    geom: Geom
-    density: float
-    kp: float
-    kd: float
-    range_lo_deg: tuple[float, float, float]
-    range_hi_deg: tuple[float, float, float]
-
-    @property
-    def mass(self) -> float:
-        return self.density * self.geom.volume()
-
-
-def capsule(fromto: tuple[float, ...], r: float) -> Geom:
-    return Geom("capsule", tuple(fromto[:3]), tuple(fromto[3:]), (r,))
-
-
-def sphere(centre: tuple[float, ...], r: float) -> Geom:
-    return Geom("sphere", tuple(centre), None, (r,))
-
-
-def box(centre: tuple[float, ...], half: tuple[float, ...]) -> Geom:
-    return Geom("box", tuple(centre), None, tuple(half))
+__all__ = ["SMPLX", "SMPLX_BODIES", "BodySpec", "Geom", "HINGE_AXES", "JOINT_ARMATURE", "BODY_NAMES", "NUM_BODIES",
+           "NUM_JOINTS", "NUM_DOFS", "PARENTS", "DOF_NAMES", "KEY_BODY_NAMES", "FINGERTIP_NAMES", "CONTACT_BODY_NAMES",
+           "KEY_BODY_IDS", "CONTACT_BODY_IDS", "LEFT_HAND_IDS", "RIGHT_HAND_IDS", "NO_HAND_BODY_IDS", "FOOT_BODY_IDS",
+           "body_index", "generic_offsets", "pd_gains", "dof_limits", "total_mass", "capsule", "sphere", "box"]
 
 
 def _row(name, parent, offset, geom, density, kp, kd, lo, hi) -> BodySpec:
@@ -139,7 +85,6 @@ SMPLX_BODIES: tuple[BodySpec, ...] = (
 # fmt: on
 
 JOINT_ARMATURE = 0.02  # omomo.xml: every hinge overrides armature=0.02
-HINGE_AXES = ("x", "y", "z")
 
 BODY_NAMES: tuple[str, ...] = tuple(b.name for b in SMPLX_BODIES)
 NUM_BODIES = len(SMPLX_BODIES)  # 52
@@ -166,33 +111,39 @@ RIGHT_HAND_IDS: tuple[int, ...] = tuple(range(36, 52))  # R_Wrist + 15 finger bo
 NO_HAND_BODY_IDS: tuple[int, ...] = tuple(range(0, 18)) + tuple(range(33, 37))
 
 
+FOOT_BODY_IDS: tuple[int, ...] = tuple(BODY_NAMES.index(n) for n in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe"))  # r_p weight 1
+CAMERA_MOUNT_BODY = 0  # G.5: the camera rides on the Pelvis
+KNEE_QUIRK_DOFS = (DOF_NAMES.index("L_Knee_z"), DOF_NAMES.index("R_Knee_z"))  # B.5: DoF 5 and 17 get scale 5 (ASE leftover)
+
+# The SMPL-X humanoid as a RobotSpec: what every other layer reads (the constants above are this module's own)
+SMPLX = RobotSpec(
+    name="SMPL-X", bodies=SMPLX_BODIES, key_body_ids=KEY_BODY_IDS, contact_body_ids=CONTACT_BODY_IDS,
+    left_hand_ids=LEFT_HAND_IDS, right_hand_ids=RIGHT_HAND_IDS, no_hand_body_ids=NO_HAND_BODY_IDS,
+    foot_body_ids=FOOT_BODY_IDS, camera_mount_body=CAMERA_MOUNT_BODY, knee_quirk_dofs=KNEE_QUIRK_DOFS,
+    armature=JOINT_ARMATURE,
+)
+
+
 def body_index(name: str) -> int:
     """Index of a body by name, with a clear error."""
-    try:
-        return BODY_NAMES.index(name)
-    except ValueError:
-        raise KeyError(f"unknown SMPL-X body {name!r}; bodies are {', '.join(BODY_NAMES)}") from None
+    return SMPLX.body_index(name)
 
 
 def generic_offsets(dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> torch.Tensor:
     """Joint offsets of the generic (XML) skeleton, [52, 3]; row 0 is zero."""
-    return torch.tensor([b.offset for b in SMPLX_BODIES], dtype=dtype, device=device)
+    return SMPLX.generic_offsets(dtype, device)
 
 
 def pd_gains(dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
     """Per-DoF PD gains (kp [153], kd [153]) in DoF order."""
-    kp = torch.tensor([b.kp for b in SMPLX_BODIES[1:] for _ in HINGE_AXES], dtype=dtype, device=device)
-    kd = torch.tensor([b.kd for b in SMPLX_BODIES[1:] for _ in HINGE_AXES], dtype=dtype, device=device)
-    return kp, kd
+    return SMPLX.pd_gains(dtype, device)
 
 
 def dof_limits(dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> tuple[torch.Tensor, torch.Tensor]:
     """Per-DoF joint ranges in radians (lo [153], hi [153]) in DoF order."""
-    lo = torch.tensor([v for b in SMPLX_BODIES[1:] for v in b.range_lo_deg], dtype=dtype, device=device)
-    hi = torch.tensor([v for b in SMPLX_BODIES[1:] for v in b.range_hi_deg], dtype=dtype, device=device)
-    return torch.deg2rad(lo), torch.deg2rad(hi)
+    return SMPLX.dof_limits(dtype, device)
 
 
 def total_mass() -> float:
     """Sum of the bodies' geom masses (kg); about 74.07 for this table."""
-    return sum(b.mass for b in SMPLX_BODIES)
+    return SMPLX.total_mass()

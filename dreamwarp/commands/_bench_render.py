@@ -95,8 +95,9 @@ def _scene(device: str, n: int, obj, seed: int = 0):
     d = sim.default_state_for(n)
     yaw = (torch.rand(n, generator=g) * 2 - 1) * math.pi
     qz = torch.stack([torch.zeros(n), torch.zeros(n), torch.sin(yaw / 2), torch.cos(yaw / 2)], dim=-1)
-    from dreamwarp.assets.smplx import BODY_NAMES
     from dreamwarp.rotations import quat_mul
+
+    BODY_NAMES = sim.robot.body_names  # noqa: N806
 
     joint_q = d.joint_q.cpu().clone()
     for name, sign in (("L_Shoulder", -1.0), ("R_Shoulder", 1.0)):
@@ -200,7 +201,8 @@ def bench_one(device: str, n: int, obj, repeats: int, with_sensor: bool) -> dict
     out["substep_with_contact_export_ms"] = t_sub_obs * 1e3
 
     # interaction graph: 52 nearest points + the 21 x 1024 reward/termination pairs (sim vs a reference)
-    ig = InteractionGraph(n, ObjectPoints.from_list([obj.points]), device=str(dev))
+    ig = InteractionGraph(n, ObjectPoints.from_list([obj.points]), num_bodies=sim.robot.num_bodies,
+                          key_body_ids=sim.robot.key_body_ids, device=str(dev))
     st = sim.state
     g = torch.Generator(device=dev).manual_seed(0)
     ref_body = (st.body_pos + 0.05 * torch.randn(st.body_pos.shape, generator=g, device=dev)).contiguous()

@@ -30,7 +30,11 @@ from pathlib import Path
 
 import torch
 
-from dreamwarp.assets.smplx import NUM_BODIES, NUM_DOFS
+from dreamwarp.assets.smplx import SMPLX
+
+CLIP_ROBOT = SMPLX  # the clip format's 591 columns are the SMPL-X body set
+NUM_BODIES = CLIP_ROBOT.num_bodies  # 52 bodies per frame
+NUM_DOFS = CLIP_ROBOT.num_dofs  # 51 x 3 rotation-vector columns
 
 FPS = 30.0  # InterMimic fps_data = 30 (docs/task.md#clip-format)
 NUM_COLUMNS = 591
@@ -193,7 +197,7 @@ def validate_raw(raw: object, where: str, bounds: PlausibilityBounds | None = PL
 def check_plausible(x: torch.Tensor, where: str, bounds: PlausibilityBounds = PLAUSIBLE) -> None:
     """ClipError naming the file, frame and value where a finite [T, 591] clip is physically absurd
     (:class:`PlausibilityBounds`: positions, joint rotations, linear and angular speeds)."""
-    from dreamwarp.assets.smplx import BODY_NAMES
+    BODY_NAMES = CLIP_ROBOT.body_names
 
     t, b = x.shape[0], bounds
     root, obj = x[:, ROOT_POS], x[:, OBJ_POS]

@@ -9,6 +9,12 @@ clip's last frame. Velocities are finite differences at the clip rate (docs/task
 world frame (the reference differences per-body exp-maps, which is wrong across large rotations).
 Joint coordinates are the humanoid's own hinge angles converted from the body rotations
 (:func:`dreamwarp.assets.kinematics.joint_coords_from_body_quat`), not the clip's rotation vectors.
+
+The clips hold the SMPL-X bodies (:data:`dreamwarp.data.clip.CLIP_ROBOT`). A library for another robot
+(``robot``) follows the clip bodies its :attr:`RobotSpec.clip_body_ids` names: their positions, rotations
+and contact labels, the hinge angles of its own tree and the fitted offsets of those bones. The robot's
+tree must be a subtree of the clip's (each body's parent follows the clip parent of the body it follows),
+so that its forward kinematics reproduces those bodies exactly.
 """
 
 from __future__ import annotations
@@ -22,8 +28,9 @@ import torch
 from dreamwarp.assets.fitting import SubjectSkeletons
 from dreamwarp.assets.kinematics import joint_coords_from_body_quat, wrap_angle
 from dreamwarp.assets.objects import get_object
+from dreamwarp.assets.robot import RobotSpec, default_robot
 from dreamwarp.body_index import index_tensor
-from dreamwarp.data.clip import ClipError, HoiClip
+from dreamwarp.data.clip import CLIP_ROBOT, ClipError, HoiClip
 from dreamwarp.rotations import quat_conjugate, quat_mul, quat_to_rotvec
 
 
@@ -35,17 +42,17 @@ class Reference:
     root_quat: torch.Tensor  # [N, K, 4] xyzw
     root_lin_vel: torch.Tensor  # [N, K, 3]
     root_ang_vel: torch.Tensor  # [N, K, 3]
-    joint_q: torch.Tensor  # [N, K, 153] hinge coordinates
-    joint_qd: torch.Tensor  # [N, K, 153]
-    body_pos: torch.Tensor  # [N, K, 52, 3]
-    body_quat: torch.Tensor  # [N, K, 52, 4]
-    body_lin_vel: torch.Tensor  # [N, K, 52, 3]
-    body_ang_vel: torch.Tensor  # [N, K, 52, 3]
+    joint_q: torch.Tensor  # [N, K, D] hinge coordinates (D = 153, B = 52 for SMPL-X)
+    joint_qd: torch.Tensor  # [N, K, D]
+    body_pos: torch.Tensor  # [N, K, B, 3]
+    body_quat: torch.Tensor  # [N, K, B, 4]
+    body_lin_vel: torch.Tensor  # [N, K, B, 3]
+    body_ang_vel: torch.Tensor  # [N, K, B, 3]
     obj_pos: torch.Tensor  # [N, K, 3]
     obj_quat: torch.Tensor  # [N, K, 4]
     obj_lin_vel: torch.Tensor  # [N, K, 3]
     obj_ang_vel: torch.Tensor  # [N, K, 3]
-    contact: torch.Tensor  # [N, K, 52] labels in {-1, 0, 1}
+    contact: torch.Tensor  # [N, K, B] labels in {-1, 0, 1}
     obj_contact: torch.Tensor  # [N, K]
     frame: torch.Tensor  # [N, K] long, the clamped frame index used
 
@@ -69,6 +76,28 @@ def linear_velocity(x: torch.Tensor, fps: float, first: str = "zero") -> torch.T
     return v
 
 
+def clip_bodies(robot: RobotSpec) -> tuple[int, ...]:
+    """The clip body each body of ``robot`` follows (see the module docstring); ValueError naming the body when
+    the robot's tree is not a subtree of the clip's."""
+    sel = robot.clip_body_ids
+    if sel is None:
+        if robot.parents != CLIP_ROBOT.parents:
+            raise ValueError(f"robot {robot.name!r} has another tree than the clips' {CLIP_ROBOT.name} bodies: give it "
+                             "clip_body_ids (the clip body each of its bodies follows)")
+        return tuple(range(robot.num_bodies))
+    for b, c in enumerate(sel):
+        if not 0 <= c < CLIP_ROBOT.num_bodies:
+            raise ValueError(f"robot {robot.name!r}: body {robot.body_names[b]} follows clip body {c}, outside "
+                             f"[0, {CLIP_ROBOT.num_bodies})")
+        p = robot.parents[b]
+        want = -1 if p < 0 else sel[p]
+        if CLIP_ROBOT.parents[c] != want:
+            raise ValueError(f"robot {robot.name!r}: body {robot.body_names[b]} follows clip body "
+                             f"{CLIP_ROBOT.body_names[c]}, whose parent is not the clip body its own parent follows "
+                             "(the robot's tree must be a subtree of the clip's)")
+    return tuple(sel)
+
+
 def angular_velocity(q: torch.Tensor, fps: float, first: str = "zero") -> torch.Tensor:
     """World-frame angular velocity from consecutive rotations, [T, ..., 4] -> [T, ..., 3]."""
     w = torch.zeros(q.shape[:-1] + (3,), dtype=q.dtype, device=q.device)
@@ -84,7 +113,7 @@ class MotionLibrary:
     Attributes: ``names`` (M), ``lengths`` [M] long, ``clip_object`` [M] long index into
     ``object_names``, ``clip_subject`` [M] long index into ``subject_names``, ``object_points``
     [num_objects, 1024, 3] surface points in each object's frame, ``subject_offsets``
-    [num_subjects, 52, 3] fitted bone offsets.
+    [num_subjects, B, 3] fitted bone offsets of the robot's bodies, ``robot``.
     """
 
     def __init__(
@@ -94,6 +123,7 @@ class MotionLibrary:
         *,
         assets_dir: str | Path | None = None,
         first_frame_velocity: str = "zero",
+        robot: RobotSpec | None = None,
     ) -> None:
         if not clips:
             raise ClipError("MotionLibrary needs at least one clip")
@@ -103,6 +133,8 @@ class MotionLibrary:
         if len(fps) != 1:
             raise ClipError(f"clips have different frame rates {sorted(fps)}; resample them first")
         self.fps = float(fps.pop())
+        self.robot = robot or default_robot()
+        self._bodies = clip_bodies(self.robot)
         self.device = torch.device(device)
         self.names = [c.name for c in clips]
         self.object_names = sorted({c.object_name for c in clips})
@@ -121,7 +153,8 @@ class MotionLibrary:
                 rows.append(torch.cat([x, pad], dim=0))
             self.data[name] = torch.stack(rows).contiguous()
         skeletons = SubjectSkeletons.fit(clips)
-        self.subject_offsets = torch.stack([skeletons.for_subject(s).to(self.device) for s in self.subject_names])
+        sel = list(self._bodies)
+        self.subject_offsets = torch.stack([skeletons.for_subject(s)[sel].to(self.device) for s in self.subject_names])
         self.object_points = torch.stack(
             [torch.as_tensor(get_object(n, assets_dir).points, dtype=torch.float32) for n in self.object_names]
         ).to(self.device)
@@ -131,7 +164,9 @@ class MotionLibrary:
         return len(self.names)
 
     def _frames(self, c: HoiClip, first: str) -> dict[str, torch.Tensor]:
-        jq = joint_coords_from_body_quat(c.body_quat)
+        sel = index_tensor(self._bodies, c.body_quat.device)
+        body_pos, body_quat, contact = c.body_pos[:, sel], c.body_quat[:, sel], c.contact[:, sel]
+        jq = joint_coords_from_body_quat(body_quat, self.robot.parents)
         jqd = torch.zeros_like(jq)
         jqd[1:] = wrap_angle(jq[1:] - jq[:-1]) * c.fps
         if first == "next":
@@ -143,15 +178,15 @@ class MotionLibrary:
             "root_ang_vel": angular_velocity(c.root_quat, c.fps, first),
             "joint_q": jq,
             "joint_qd": jqd,
-            "body_pos": c.body_pos,
-            "body_quat": c.body_quat,
-            "body_lin_vel": linear_velocity(c.body_pos, c.fps, first),
-            "body_ang_vel": angular_velocity(c.body_quat, c.fps, first),
+            "body_pos": body_pos,
+            "body_quat": body_quat,
+            "body_lin_vel": linear_velocity(body_pos, c.fps, first),
+            "body_ang_vel": angular_velocity(body_quat, c.fps, first),
             "obj_pos": c.obj_pos,
             "obj_quat": c.obj_quat,
             "obj_lin_vel": linear_velocity(c.obj_pos, c.fps, first),
             "obj_ang_vel": angular_velocity(c.obj_quat, c.fps, first),
-            "contact": c.contact,
+            "contact": contact,
             "obj_contact": c.obj_contact,
         }
 
@@ -166,7 +201,7 @@ class MotionLibrary:
         return Reference(**out, frame=f)
 
     def joint_q_at(self, clip_ids: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
-        """The reference hinge angles [N, 153] at ``frames`` (clamped to [0, L-1]) of each env's clip."""
+        """The reference hinge angles [N, D] at ``frames`` (clamped to [0, L-1]) of each env's clip."""
         f = torch.minimum(frames.to(self.device, torch.long).clamp_min(0), self.lengths[clip_ids] - 1)
         return self.data["joint_q"][clip_ids.to(self.device, torch.long), f]
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import torch
 
 from dreamwarp.assets.kinematics import forward_kinematics
-from dreamwarp.assets.smplx import NUM_JOINTS, SMPLX_BODIES, body_index, generic_offsets
+from dreamwarp.data.clip import CLIP_ROBOT
 from dreamwarp.data.synth_contact import geom_samples
 from dreamwarp.data.synth_motion import (
     DTYPE,
@@ -43,15 +43,15 @@ APPROACH = 0.06  # m a reaching hand bulges out along the surface normal halfway
 HANG = 0.95  # a free arm's shoulder-wrist distance as a fraction of its reach (elbow slightly bent)
 FREE_WRIST_MIN_Z = 0.3  # m: a free wrist stays this high, so the fingers keep off the floor when squatting
 
-LEGS = tuple(tuple(body_index(f"{s}_{n}") for n in ("Hip", "Knee", "Ankle", "Toe")) for s in "LR")  # left, right
-ARMS = tuple(tuple(body_index(f"{s}_{n}") for n in ("Thorax", "Shoulder", "Elbow", "Wrist")) for s in "LR")
-SPINE = tuple(body_index(n) for n in ("Torso", "Spine", "Chest"))
-NECK = body_index("Neck")
+LEGS = tuple(tuple(CLIP_ROBOT.body_index(f"{s}_{n}") for n in ("Hip", "Knee", "Ankle", "Toe")) for s in "LR")  # left, right
+ARMS = tuple(tuple(CLIP_ROBOT.body_index(f"{s}_{n}") for n in ("Thorax", "Shoulder", "Elbow", "Wrist")) for s in "LR")
+SPINE = tuple(CLIP_ROBOT.body_index(n) for n in ("Torso", "Spine", "Chest"))
+NECK = CLIP_ROBOT.body_index("Neck")
 SIDES = (1.0, -1.0)  # left, right: sign of the lateral axis
 
 
 def _offsets() -> torch.Tensor:
-    return generic_offsets(DTYPE)
+    return CLIP_ROBOT.generic_offsets(DTYPE)
 
 
 @functools.lru_cache(maxsize=None)
@@ -75,7 +75,7 @@ def ankle_height(i: int) -> float:
     """Height of the ankle joint above the floor when the foot (ankle and toe boxes, toe unbent) is flat, m."""
     _, _, ankle, toe = LEGS[i]
     off = _offsets()
-    ga, gt = SMPLX_BODIES[ankle].geom, SMPLX_BODIES[toe].geom
+    ga, gt = CLIP_ROBOT.bodies[ankle].geom, CLIP_ROBOT.bodies[toe].geom
     low = min(ga.a[2] - ga.size[2], float(off[toe, 2]) + gt.a[2] - gt.size[2])
     return -low
 
@@ -96,11 +96,11 @@ def hand_frame(i: int) -> HandFrame:
     """Contact frame of hand ``i`` (0 left, 1 right): the plane through the palm heel and the middle fingertip."""
     off = _offsets()
     wrist = ARMS[i][3]
-    parents = [b.parent for b in SMPLX_BODIES]
-    names = [b.name for b in SMPLX_BODIES]
+    parents = [b.parent for b in CLIP_ROBOT.bodies]
+    names = [b.name for b in CLIP_ROBOT.bodies]
     # rest-pose body positions in the wrist frame (all finger rotations identity)
     rel: dict[int, torch.Tensor] = {wrist: torch.zeros(3, dtype=DTYPE)}
-    for b in range(wrist + 1, len(SMPLX_BODIES)):
+    for b in range(wrist + 1, len(CLIP_ROBOT.bodies)):
         p = parents[b]
         if p is not None and names.index(p) in rel:
             rel[b] = rel[names.index(p)] + off[b]
@@ -108,12 +108,12 @@ def hand_frame(i: int) -> HandFrame:
     keep = torch.tensor([int(b) in rel for b in bid])
     hand_pts = torch.stack([rel[int(b)] for b in bid[keep]]) + pts[keep]
     hand_rad = rad[keep]
-    palm = SMPLX_BODIES[wrist].geom
+    palm = CLIP_ROBOT.bodies[wrist].geom
     centre = torch.tensor(palm.a, dtype=DTYPE)
     side = SIDES[i]
     heel = centre + torch.tensor([0.0, -side * palm.size[1], -palm.size[2]], dtype=DTYPE)
     tip_body = names.index(f"{'LR'[i]}_Middle3")
-    tip_geom = SMPLX_BODIES[tip_body].geom
+    tip_geom = CLIP_ROBOT.bodies[tip_body].geom
     tip = rel[tip_body] + torch.tensor(tip_geom.b, dtype=DTYPE) - torch.tensor([0.0, 0.0, tip_geom.size[0]], dtype=DTYPE)
     finger = (tip - heel) / (tip - heel).norm()
     down = torch.tensor([0.0, 0.0, -1.0], dtype=DTYPE)
@@ -141,13 +141,13 @@ def posture_shoulders(height: float, pelvis_pitch: float, spine_pitch: float, ne
     """Shoulder joint positions [2, 3] (left, right) for a posture, path point at the origin heading +x
     (pelvis at (-pelvis_back, 0, height))."""
     one = lambda v: torch.tensor([v], dtype=DTYPE)  # noqa: E731
-    local = torch.zeros(1, NUM_JOINTS, 4, dtype=DTYPE)
+    local = torch.zeros(1, CLIP_ROBOT.num_joints, 4, dtype=DTYPE)
     local[..., 3] = 1.0
     for b in SPINE:
         local[:, b - 1] = axis_quat((0.0, 1.0, 0.0), one(spine_pitch / len(SPINE)))
     local[:, NECK - 1] = axis_quat((0.0, 1.0, 0.0), one(neck_pitch))
     root = torch.tensor([[-pelvis_back, 0.0, height]], dtype=DTYPE)
-    pos, _ = forward_kinematics(root, axis_quat((0.0, 1.0, 0.0), one(pelvis_pitch)), local, _offsets())
+    pos, _ = forward_kinematics(root, axis_quat((0.0, 1.0, 0.0), one(pelvis_pitch)), local, _offsets(), CLIP_ROBOT.parents)
     return pos[0, [ARMS[0][1], ARMS[1][1]]]
 
 
@@ -243,12 +243,12 @@ def build_body(plan: BodyPlan) -> BodyMotion:
                              "beyond the leg's reach")
         bound = torch.minimum(bound, steps.ankle_pos[:, i, 2] + torch.sqrt(reach**2 - horiz**2) - hip_off[i][:, 2])
     root_pos = torch.cat([pelvis_xy, lower_envelope(bound, 3)[:, None]], -1)
-    local = torch.zeros(t, NUM_JOINTS, 4, dtype=DTYPE)
+    local = torch.zeros(t, CLIP_ROBOT.num_joints, 4, dtype=DTYPE)
     local[..., 3] = 1.0
     for b in SPINE:
         local[:, b - 1] = axis_quat(ey, plan.spine_pitch / len(SPINE))
     local[:, NECK - 1] = axis_quat(ey, plan.neck_pitch)
-    body_pos, body_quat = forward_kinematics(root_pos, q_pelvis, local, off)
+    body_pos, body_quat = forward_kinematics(root_pos, q_pelvis, local, off, CLIP_ROBOT.parents)
     leg_reach = torch.zeros(t, 2, dtype=DTYPE)
     for i, (hip, knee, ankle, _) in enumerate(LEGS):
         pole = fwd + 0.1 * SIDES[i] * left
@@ -285,5 +285,5 @@ def build_body(plan: BodyPlan) -> BodyMotion:
         half_twist = quat_from_axis_angle(forearm_axis, 0.5 * twist_angle(q_wrist, forearm_axis))
         local[:, elbow - 1] = quat_mul(local[:, elbow - 1], half_twist)
         local[:, wrist - 1] = quat_mul(quat_conjugate(half_twist), q_wrist)
-    body_pos, body_quat = forward_kinematics(root_pos, q_pelvis, local, off)
+    body_pos, body_quat = forward_kinematics(root_pos, q_pelvis, local, off, CLIP_ROBOT.parents)
     return BodyMotion(root_pos, q_pelvis, local, body_pos, body_quat, steps.stance, leg_reach, arm_reach)

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """Body-object distances and contact labels of the synthetic clips, computed from the geometry.
 
-Each humanoid geom (docs/task.md#humanoid, :data:`dreamwarp.assets.smplx.SMPLX_BODIES`) is represented
+Each humanoid geom (docs/task.md#humanoid, :data:`dreamwarp.data.clip.CLIP_ROBOT` bodies) is represented
 by sample points with a radius (capsule: points on its segment; sphere: its centre; box: a grid on
 its faces, radius 0); the distance of a body to a procedural object (a union of boxes) is the
 smallest signed box distance of its samples minus their radius (negative = penetration).
@@ -21,22 +21,22 @@ from collections.abc import Sequence
 import torch
 
 from dreamwarp.assets.objects import BoxPrimitive
-from dreamwarp.assets.smplx import LEFT_HAND_IDS, NUM_BODIES, RIGHT_HAND_IDS, SMPLX_BODIES, body_index
+from dreamwarp.data.clip import CLIP_ROBOT
 from dreamwarp.rotations import quat_to_matrix
 
 CONTACT_DISTANCE = 0.025  # m; a body within this distance of the object surface is "touching"
 CAPSULE_SAMPLES = 7  # points along each capsule segment
 BOX_GRID = (4, 4, 2)  # samples per axis of a geom box: a 4 x 4 grid on each z face (the largest faces of every humanoid box)
 
-LEFT_ARM_IDS: tuple[int, ...] = (body_index("L_Elbow"),) + LEFT_HAND_IDS  # forearm, wrist, fingers
-RIGHT_ARM_IDS: tuple[int, ...] = (body_index("R_Elbow"),) + RIGHT_HAND_IDS
-FOOT_IDS: tuple[int, ...] = tuple(body_index(n) for n in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe"))
+LEFT_ARM_IDS: tuple[int, ...] = (CLIP_ROBOT.body_index("L_Elbow"),) + CLIP_ROBOT.left_hand_ids  # forearm, wrist, fingers
+RIGHT_ARM_IDS: tuple[int, ...] = (CLIP_ROBOT.body_index("R_Elbow"),) + CLIP_ROBOT.right_hand_ids
+FOOT_IDS: tuple[int, ...] = tuple(CLIP_ROBOT.body_index(n) for n in ("L_Ankle", "L_Toe", "R_Ankle", "R_Toe"))
 
 
 @functools.lru_cache(maxsize=None)
 def _samples() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     bodies, points, radii = [], [], []
-    for b, spec in enumerate(SMPLX_BODIES):
+    for b, spec in enumerate(CLIP_ROBOT.bodies):
         g = spec.geom
         if g.kind == "capsule":
             a, e = torch.tensor(g.a, dtype=torch.float64), torch.tensor(g.b, dtype=torch.float64)
@@ -82,7 +82,7 @@ def _world_samples(body_pos: torch.Tensor, body_quat: torch.Tensor) -> tuple[tor
 
 
 def _per_body_min(bid: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
-    out = torch.full((d.shape[0], NUM_BODIES), float("inf"), dtype=d.dtype, device=d.device)
+    out = torch.full((d.shape[0], CLIP_ROBOT.num_bodies), float("inf"), dtype=d.dtype, device=d.device)
     return out.scatter_reduce(1, bid.expand_as(d), d, reduce="amin")
 
 

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 
 import torch
 
-from dreamwarp.assets.smplx import KEY_BODY_IDS
 from dreamwarp.tasks.tracking_error import key_body_error, object_point_error
 
 SUCCESS_RULES = ("intermimic", "dreammimic")
@@ -45,8 +44,8 @@ class MetricsConfig:
         return min(clip_length - 1, self.rollout_length - 1)
 
 
-def human_error(sim_body_pos: torch.Tensor, ref_body_pos: torch.Tensor, key_body_ids: Sequence[int] = KEY_BODY_IDS) -> torch.Tensor:
-    """Per-step human error (m): [N, 52, 3] x2 -> [N]."""
+def human_error(sim_body_pos: torch.Tensor, ref_body_pos: torch.Tensor, key_body_ids: Sequence[int] | None = None) -> torch.Tensor:
+    """Per-step human error (m) over the robot's key bodies (default: the default robot's): [N, B, 3] x2 -> [N]."""
     return key_body_error(sim_body_pos, ref_body_pos, key_body_ids)
 
 

@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: MIT
-"""Policy actions in [-1, 1] -> PD position targets of the 153 hinges (docs/task.md#actions).
+"""Policy actions in [-1, 1] -> PD position targets of the robot's hinges (docs/task.md#actions).
 
-target = offset + scale * clamp(a, -1, 1), per DoF in :data:`dreamwarp.assets.smplx.DOF_NAMES`
-order. offset = (hi + lo) / 2 and scale = (hi - lo) / 2 from the joint ranges, then the reference's
-two quirks (both on by default, :class:`dreamwarp.sim.config.ActionConfig`):
+target = offset + scale * clamp(a, -1, 1), per DoF in the robot's DoF order (:attr:`RobotSpec.dof_names`).
+offset = (hi + lo) / 2 and scale = (hi - lo) / 2 from the joint ranges
+(:meth:`dreamwarp.assets.robot.RobotSpec.action_offset_scale`), then the reference's two quirks (both on by
+default, :class:`dreamwarp.sim.config.ActionConfig`); for SMPL-X:
 
 * every DoF with |offset| > 0.1 gets offset 0 and scale = scale[0] = pi (this hits the ten
   asymmetric fingertip x hinges, whose range is [-90, 5.625] or [-5.625, 90] degrees);
@@ -19,43 +20,35 @@ from __future__ import annotations
 
 import torch
 
-from dreamwarp.assets.smplx import NUM_DOFS, dof_limits
+from dreamwarp.assets.robot import RobotSpec, default_robot
 from dreamwarp.sim.config import ActionConfig
 
 
 def pd_action_offset_scale(
-    cfg: ActionConfig | None = None, dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu"
+    cfg: ActionConfig | None = None, dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
+    robot: RobotSpec | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-DoF offset [153] and scale [153] of the PD action mapping (docs/task.md#actions)."""
+    """Per-DoF offset [D] and scale [D] of the PD action mapping of ``robot`` (default robot; D = 153 for SMPL-X)."""
     cfg = cfg or ActionConfig()
-    lo, hi = dof_limits(torch.float64)
-    offset = 0.5 * (hi + lo)
-    scale = 0.5 * (hi - lo)
-    if cfg.offset_quirk:
-        big = offset.abs() > cfg.offset_quirk_threshold
-        scale = torch.where(big, scale[0], scale)
-        offset = torch.where(big, torch.zeros_like(offset), offset)
-    if cfg.knee_quirk:
-        for d in cfg.knee_dofs:
-            if not 0 <= d < NUM_DOFS:
-                raise ValueError(f"knee DoF index {d} outside 0..{NUM_DOFS - 1}")
-            scale[d] = cfg.knee_scale
-    return offset.to(device=device, dtype=dtype), scale.to(device=device, dtype=dtype)
+    return (robot or default_robot()).action_offset_scale(
+        offset_quirk=cfg.offset_quirk, offset_quirk_threshold=cfg.offset_quirk_threshold, knee_quirk=cfg.knee_quirk,
+        knee_scale=cfg.knee_scale, knee_dofs=cfg.knee_dofs, dtype=dtype, device=device)
 
 
 def actions_to_targets(actions: torch.Tensor, offset: torch.Tensor, scale: torch.Tensor, clip: float = 1.0) -> torch.Tensor:
-    """PD targets [N, 153] from actions [N, 153] (clamped to [-clip, clip])."""
-    if actions.shape[-1] != NUM_DOFS:
-        raise ValueError(f"actions must have {NUM_DOFS} columns (one per hinge), got shape {list(actions.shape)}")
+    """PD targets [N, D] from actions [N, D] (clamped to [-clip, clip]); offset, scale [D]."""
+    if actions.shape[-1] != offset.shape[-1]:
+        raise ValueError(f"actions must have {offset.shape[-1]} columns (one per hinge), got shape {list(actions.shape)}")
     return torch.addcmul(offset, scale, actions.clamp(-clip, clip))
 
 
 class PdActionMap:
     """The mapping's tensors on one device, with an in-place variant for the simulator's targets."""
 
-    def __init__(self, cfg: ActionConfig | None = None, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32):
+    def __init__(self, cfg: ActionConfig | None = None, device: str | torch.device = "cpu", dtype: torch.dtype = torch.float32,
+                 robot: RobotSpec | None = None):
         self.cfg = cfg or ActionConfig()
-        self.offset, self.scale = pd_action_offset_scale(self.cfg, dtype, device)
+        self.offset, self.scale = pd_action_offset_scale(self.cfg, dtype, device, robot)
 
     def __call__(self, actions: torch.Tensor) -> torch.Tensor:
         return actions_to_targets(actions, self.offset, self.scale, self.cfg.clip)
@@ -65,5 +58,5 @@ class PdActionMap:
         out.copy_(self(actions))
 
     def inverse(self, targets: torch.Tensor) -> torch.Tensor:
-        """Actions that give ``targets`` (unclamped), [N, 153] -> [N, 153]."""
+        """Actions that give ``targets`` (unclamped), [N, D] -> [N, D]."""
         return (targets - self.offset) / self.scale

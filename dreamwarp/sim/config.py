@@ -28,7 +28,7 @@ class ActionConfig:
     offset_quirk_threshold: float = 0.1  # B.5
     knee_quirk: bool = True  # B.5: DoF 5 (L_Knee_z) and 17 (R_Knee_z) get scale 5 (ASE leftover)
     knee_scale: float = 5.0  # B.5
-    knee_dofs: tuple[int, ...] = (5, 17)  # B.5: L_Knee_z, R_Knee_z in DOF_NAMES order
+    knee_dofs: tuple[int, ...] | None = None  # B.5: None = the robot's knee_quirk_dofs (SMPL-X: 5 L_Knee_z, 17 R_Knee_z)
 
 
 @dataclass

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """Validation of USD stages before they load into Newton (issue 3 §1).
 
-:func:`check_stage` finds the humanoid articulation (all 52 SMPL-X bodies), the object and the
+:func:`check_stage` finds the humanoid articulation (all bodies of its RobotSpec: 52 for SMPL-X), the object and the
 static obstacles of a stage, and raises :class:`SceneError` naming the prim and the problem for: no
 humanoid articulation, a dynamic body without a collider, missing mass (no MassAPI mass or
 density and no density from a physics material), an unsupported joint type or a joint that does not
@@ -15,6 +15,10 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dreamwarp.assets.robot import RobotSpec
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +36,7 @@ class _Found:
     """What the checks found on the stage (prim paths)."""
 
     humanoid_root: str
-    humanoid_bodies: dict[str, str]  # SMPL-X name -> body prim path
+    humanoid_bodies: dict[str, str]  # robot body name -> body prim path
     object_body: str | None
     grounds: list[str]
     obstacles: list[str]
@@ -136,10 +140,10 @@ def _free_axes(joint) -> dict[str, bool]:
     return out
 
 
-def _find_humanoid(stage, name: str, bodies: list) -> tuple[str, dict[str, str]]:
+def _find_humanoid(stage, name: str, bodies: list, robot: RobotSpec) -> tuple[str, dict[str, str]]:
     from pxr import UsdPhysics
 
-    from dreamwarp.assets.smplx import BODY_NAMES
+    BODY_NAMES = robot.body_names  # noqa: N806
 
     roots = [p for p in _prims(stage) if p.HasAPI(UsdPhysics.ArticulationRootAPI)]
     best: tuple[int, str, dict] | None = None
@@ -150,23 +154,26 @@ def _find_humanoid(stage, name: str, bodies: list) -> tuple[str, dict[str, str]]
         if best is None or len(found) > best[0]:
             best = (len(found), str(root.GetPath()), found)
     if best is None or best[0] == 0:
-        named = [str(b.GetPath()) for b in bodies if b.GetName() == "Pelvis"]
+        named = [str(b.GetPath()) for b in bodies if b.GetName() == BODY_NAMES[0]]
         hint = f" (bodies such as {named[0]} exist, but no prim above them has it)" if named else ""
         raise SceneError(f"{name}: no humanoid articulation: no prim with PhysicsArticulationRootAPI holds the "
-                         f"SMPL-X rigid bodies (Pelvis, L_Hip, ...){hint}")
+                         f"{robot.name} rigid bodies ({', '.join(BODY_NAMES[:2])}, ...){hint}")
     n, root, found = best
     missing = [b for b in BODY_NAMES if b not in found]
     if missing:
         raise SceneError(f"{root}: not a complete humanoid articulation: {len(missing)} of its {len(BODY_NAMES)} "
-                         f"SMPL-X rigid bodies are missing ({', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''})")
+                         f"{robot.name} rigid bodies are missing ({', '.join(missing[:6])}{' ...' if len(missing) > 6 else ''})")
     return root, found
 
 
-def check_stage(stage, name: str = "stage") -> _Found:
-    """Check a stage before Newton loads it; raises SceneError naming the first offending prim."""
+def check_stage(stage, name: str = "stage", robot: RobotSpec | None = None) -> _Found:
+    """Check a stage before Newton loads it for a humanoid ``robot`` (default: the default robot); raises
+    SceneError naming the first offending prim."""
     from pxr import UsdGeom, UsdPhysics
 
-    from dreamwarp.assets.smplx import SMPLX_BODIES
+    from dreamwarp.assets.robot import default_robot
+
+    robot = robot or default_robot()
 
     prims = _prims(stage)
     if not any(p.IsA(UsdPhysics.Scene) for p in prims):
@@ -182,7 +189,7 @@ def check_stage(stage, name: str = "stage") -> _Found:
             (grounds if p.IsA(UsdGeom.Plane) else obstacles).append(str(p.GetPath()))
         else:
             colliders.setdefault(str(owner.GetPath()), []).append(p)
-    root, hum = _find_humanoid(stage, name, bodies)
+    root, hum = _find_humanoid(stage, name, bodies, robot)
     hum_paths = set(hum.values())
     dynamic_others = []
     for b in bodies:
@@ -203,7 +210,7 @@ def check_stage(stage, name: str = "stage") -> _Found:
     if len(dynamic_others) > 1:
         raise SceneError(f"{dynamic_others[1]}: a second dynamic body besides the object {dynamic_others[0]}; a "
                          "world holds the humanoid and one object (make the others static: no PhysicsRigidBodyAPI)")
-    parent_of = {s.name: s.parent for s in SMPLX_BODIES}
+    parent_of = {s.name: s.parent for s in robot.bodies}
     name_of = {v: k for k, v in hum.items()}
     jointed = set()
     for j in (p for p in prims if p.IsA(UsdPhysics.Joint)):
@@ -221,7 +228,7 @@ def check_stage(stage, name: str = "stage") -> _Found:
             raise SceneError(f"{jp}: unsupported joint: only the humanoid's own joints are allowed (it connects "
                              f"{b0 or 'the world'} to {b1 or 'the world'}; the object must be a free body)")
         if parent_of[child] != parent:
-            raise SceneError(f"{jp}: unsupported joint: it hangs {child} from {parent}; the SMPL-X tree hangs it "
+            raise SceneError(f"{jp}: unsupported joint: it hangs {child} from {parent}; the {robot.name} tree hangs it "
                              f"from {parent_of[child]} (body0 = parent, body1 = child)")
         if typ not in HUMANOID_JOINTS:
             raise SceneError(f"{jp}: unsupported joint type {typ} for the humanoid: it needs a D6 PhysicsJoint "

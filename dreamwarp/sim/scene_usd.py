@@ -40,6 +40,7 @@ import trimesh
 from dreamwarp.assets.convex_decomposition import CoacdParams, convex_decomposition
 from dreamwarp.assets.humanoid_usd import author_humanoid, contact_offsets, new_stage, schema_attr, set_pose
 from dreamwarp.assets.objects import ObjectAsset, get_object
+from dreamwarp.assets.robot import RobotSpec, default_robot
 from dreamwarp.sim.config import SimConfig
 from dreamwarp.sim.scene_check import SceneError, _Found, _inherited_materials, _physics_material, check_stage, open_stage
 
@@ -75,8 +76,8 @@ class GroundInfo:
 class SceneInfo:
     """What :func:`load_scene` found: names and builder indices of one world.
 
-    body_paths/body_names: per builder body (names are the prims' names, the humanoid's are
-    :data:`dreamwarp.assets.smplx.BODY_NAMES`). layout: the same WorldLayout the direct builder
+    body_paths/body_names: per builder body (names are the prims' names, the humanoid's are its
+    RobotSpec's body names). layout: the same WorldLayout the direct builder
     path returns (None when the stage holds no object).
     """
 
@@ -192,7 +193,7 @@ def author_object(stage, obj: ObjectAsset, pose, cfg: SimConfig, *, path: str = 
 
 def author_scene(obj: ObjectAsset | str, *, cfg: SimConfig | None = None, assets_dir=None, offsets=None,
                  object_pose=None, collision: str = "auto", coacd_params: CoacdParams | None = None,
-                 cache_dir=None, visual: bool = True):
+                 cache_dir=None, visual: bool = True, robot: RobotSpec | None = None):
     """A stage (in memory) holding the default world for ``obj``: humanoid standing at the origin,
     the object upright on the floor ``cfg.object_start_x`` in front (as the direct builder path).
 
@@ -227,7 +228,7 @@ def author_scene(obj: ObjectAsset | str, *, cfg: SimConfig | None = None, assets
     contact_offsets(ground.GetPrim(), cfg.contact_gap)
     _bind(ground.GetPrim(), m_g)
 
-    _bind(author_humanoid(stage, HUMANOID, offsets=offsets, gap=cfg.contact_gap), m_h)
+    _bind(author_humanoid(stage, HUMANOID, offsets=offsets, gap=cfg.contact_gap, robot=robot), m_h)
     pose = object_pose or object_rest_pose(obj, cfg.object_start_x)
     _bind(author_object(stage, obj, pose, cfg, collision=collision, coacd_params=coacd_params,
                         cache_dir=cache_dir, visual=visual), m_o)
@@ -306,11 +307,11 @@ def _ensure_newton_usd():
                          "(pip install newton-usd-schemas==0.6.0, part of newton[importers])") from e
 
 
-def _post_check(b, found: _Found) -> None:
+def _post_check(b, found: _Found, robot: RobotSpec) -> None:
     """Newton's result must be the direct path's layout: bodies/joints in table order, FREE + D6 x,y,z."""
     import newton
 
-    from dreamwarp.assets.smplx import BODY_NAMES, PARENTS
+    BODY_NAMES, PARENTS = robot.body_names, robot.parents  # noqa: N806
 
     got = [b.body_label[i] for i in range(min(len(BODY_NAMES), b.body_count))]
     want = [found.humanoid_bodies[n] for n in BODY_NAMES]
@@ -369,13 +370,14 @@ def _fix_collisions(b, nh: int, object_body: int | None) -> None:
     b.shape_collision_filter_pairs[:] = keep
 
 
-def _layout(b, found: _Found, obj_body: int | None, obj_name: str | None):
+def _layout(b, found: _Found, obj_body: int | None, obj_name: str | None, robot: RobotSpec):
     import newton
     import torch
 
     from dreamwarp.assets.humanoid_newton import HumanoidInfo
-    from dreamwarp.assets.smplx import NUM_BODIES
     from dreamwarp.sim.world import WorldLayout
+
+    NUM_BODIES = robot.num_bodies  # noqa: N806
 
     offsets = torch.tensor([list(b.joint_X_p[j])[:3] for j in range(NUM_BODIES)], dtype=torch.float32)
     offsets[0] = 0.0
@@ -385,7 +387,7 @@ def _layout(b, found: _Found, obj_body: int | None, obj_name: str | None):
         shape_ids.append(ids[0] if len(ids) == 1 else -1)
     hum = HumanoidInfo(label=found.humanoid_root, body_start=0, joint_start=0, coord_start=0, dof_start=0,
                        shape_ids=tuple(shape_ids), articulation=b.joint_articulation[0], offsets=offsets,
-                       root_height=float(b.joint_q[2]), mass=float(sum(b.body_mass[:NUM_BODIES])))
+                       root_height=float(b.joint_q[2]), mass=float(sum(b.body_mass[:NUM_BODIES])), robot=robot)
     if obj_body is None:
         return hum, None
     q = list(b.body_q[obj_body])
@@ -396,30 +398,30 @@ def _layout(b, found: _Found, obj_body: int | None, obj_name: str | None):
         bodies=b.body_count, joints=b.joint_count, coords=b.joint_coord_count, dofs=b.joint_dof_count,
         shapes=b.shape_count, articulations=b.articulation_count,
         object_start_pos=tuple(float(v) for v in q[:3]), object_start_quat=tuple(float(v) for v in q[3:7]))
-    if (layout.bodies, layout.coords, layout.dofs, layout.articulations) != (53, 167, 165, 2):
+    if (layout.bodies, layout.coords, layout.dofs, layout.articulations) != layout.expected_counts():
         raise SceneError(f"{found.object_body}: the object did not load as one free body: world layout has "
                          f"{layout.bodies} bodies, {layout.dofs} DoFs, {layout.articulations} articulations")
     return hum, layout
 
 
-def load_scene(source, *, include_ground: bool = False, verbose: bool = False):
+def load_scene(source, *, include_ground: bool = False, verbose: bool = False, robot: RobotSpec | None = None):
     """Validate a stage (path or Usd.Stage) and load it into a new Newton builder for one world.
 
     Returns (builder, SceneInfo). Raises SceneError naming the prim for: no humanoid articulation,
     a dynamic body without collision, missing mass, an unsupported joint; also for a humanoid
     whose bodies or joints Newton would not lay out in the table's order and types.
     include_ground: keep the ground plane in the builder (default: only report it in info.ground,
-    for the simulator's shared plane).
+    for the simulator's shared plane). robot: the humanoid the stage must hold (default: the default robot).
     """
     import re
 
     import newton
     from pxr import UsdGeom
 
-    from dreamwarp.assets.smplx import BODY_NAMES
-
+    robot = robot or default_robot()
+    BODY_NAMES = robot.body_names  # noqa: N806
     stage, name = open_stage(source)
-    found = check_stage(stage, name)
+    found = check_stage(stage, name, robot)
     _ensure_newton_usd()
     ground = None
     if found.grounds:
@@ -438,7 +440,7 @@ def load_scene(source, *, include_ground: bool = False, verbose: bool = False):
     except (ValueError, NotImplementedError) as e:
         raise SceneError(f"{name}: Newton cannot load it: {e}") from e
     paths = res["path_body_map"]
-    _post_check(b, found)
+    _post_check(b, found, robot)
     _inherited_materials(stage, b, res["path_shape_map"])
     obj_body = paths.get(found.object_body) if found.object_body else None
     obj_name = None
@@ -447,7 +449,7 @@ def load_scene(source, *, include_ground: bool = False, verbose: bool = False):
         attr = op.GetAttribute(OBJECT_NAME_ATTR)
         obj_name = str(attr.Get()) if attr and attr.HasValue() else op.GetName()
     _fix_collisions(b, len(BODY_NAMES), obj_body)
-    hum, layout = _layout(b, found, obj_body, obj_name)
+    hum, layout = _layout(b, found, obj_body, obj_name, robot)
     labels = tuple(b.body_label)
     names = tuple(BODY_NAMES) + tuple(obj_name if i == obj_body else labels[i].rsplit("/", 1)[-1]
                                       for i in range(len(BODY_NAMES), b.body_count))

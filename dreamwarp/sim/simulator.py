@@ -30,6 +30,7 @@ import warp as wp
 
 import newton
 from dreamwarp.assets.objects import ObjectAsset
+from dreamwarp.assets.robot import RobotSpec, default_robot
 from dreamwarp.rotations import quat_apply
 from dreamwarp.sim.actions import PdActionMap
 from dreamwarp.sim.config import SimConfig
@@ -72,19 +73,21 @@ def make_solver(cfg: SimConfig, model: newton.Model) -> newton.solvers.SolverBas
 class Simulator:
     """N humanoid + object worlds; see the module docstring.
 
-    Attributes: ``state`` (:class:`SimState` views), ``targets`` [N, 153] (zero-copy view of the
-    PD position targets), ``layout`` (per-world indices), ``model``, ``solver``, ``nan_guard``.
+    Attributes: ``state`` (:class:`SimState` views), ``targets`` [N, D] (zero-copy view of the
+    PD position targets, D = the robot's hinges: 153 for SMPL-X), ``layout`` (per-world indices), ``robot``,
+    ``model``, ``solver``, ``nan_guard``.
     """
 
-    def __init__(self, cfg: SimConfig, obj: ObjectAsset, offsets: torch.Tensor | None = None):
+    def __init__(self, cfg: SimConfig, obj: ObjectAsset, offsets: torch.Tensor | None = None, robot: RobotSpec | None = None):
         self.cfg = cfg
         self.num_worlds = n = cfg.num_worlds
         self.wp_device = wp.get_device(cfg.device)
         self.torch_device = torch.device(wp.device_to_torch(self.wp_device))
         self.is_cuda = self.wp_device.is_cuda
         self.obj = obj
+        self.robot = robot = robot or default_robot()
 
-        template, self.layout = build_world(cfg, obj, offsets)
+        template, self.layout = build_world(cfg, obj, offsets, robot)
         L = self.layout
         scene = newton.ModelBuilder(gravity=(0.0, 0.0, cfg.gravity))
         scene.replicate(template, n)
@@ -122,8 +125,8 @@ class Simulator:
 
         self.state = SimState.from_newton(self.state_0, self._origin_vel, L, n)
         self._target_q = wp.to_torch(self.control.joint_target_q).view(n, L.coords)
-        self.targets = self._target_q[:, L.hinge_coords]  # [N, 153], zero copy
-        self.action_map = PdActionMap(cfg.actions, self.torch_device)
+        self.targets = self._target_q[:, L.hinge_coords]  # [N, D], zero copy
+        self.action_map = PdActionMap(cfg.actions, self.torch_device, robot=robot)
         self.overflow = (
             wp.to_torch(self.observables.overflow) if cfg.overflow_check and cfg.solver == "mujoco_warp" else None
         )  # [N] bitmask
@@ -164,7 +167,7 @@ class Simulator:
         return ResetState(
             root_pos=torch.tensor([[0.0, 0.0, L.humanoid.root_height]], dtype=f, device=dev),
             root_quat=torch.tensor([[0.0, 0.0, 0.0, 1.0]], dtype=f, device=dev),
-            joint_q=torch.zeros(1, 153, device=dev),
+            joint_q=torch.zeros(1, L.num_dofs, device=dev),
             obj_pos=torch.tensor([L.object_start_pos], dtype=torch.float32, device=dev),
             obj_quat=torch.tensor([L.object_start_quat], dtype=torch.float32, device=dev),
         )
@@ -172,7 +175,8 @@ class Simulator:
     def default_state_for(self, k: int) -> ResetState:
         """The default state repeated for ``k`` worlds."""
         d = self.default_state
-        return ResetState(d.root_pos.expand(k, 3), d.root_quat.expand(k, 4), d.joint_q.expand(k, 153), d.obj_pos.expand(k, 3), d.obj_quat.expand(k, 4))
+        return ResetState(d.root_pos.expand(k, 3), d.root_quat.expand(k, 4), d.joint_q.expand(k, -1), d.obj_pos.expand(k, 3),
+                          d.obj_quat.expand(k, 4))
 
     @contextlib.contextmanager
     def _on_sim_stream(self):
@@ -225,7 +229,7 @@ class Simulator:
         wp.capture_launch(self._graph)
 
     def step(self, actions: torch.Tensor | None = None, *, targets: torch.Tensor | None = None) -> None:
-        """One control step. actions [N, 153] in [-1, 1] (B.5 mapping) or targets [N, 153] (rad);
+        """One control step. actions [N, D] in [-1, 1] (B.5 mapping) or targets [N, D] (rad);
         neither: keep the current targets."""
         if actions is not None and targets is not None:
             raise ValueError("pass actions or targets, not both")
@@ -245,8 +249,8 @@ class Simulator:
         self.step_count += 1
 
     def _check_rows(self, x: torch.Tensor, name: str) -> None:
-        if tuple(x.shape) != (self.num_worlds, 153):
-            raise ValueError(f"{name} must be [{self.num_worlds}, 153], got {list(x.shape)}")
+        if tuple(x.shape) != (self.num_worlds, self.layout.num_dofs):
+            raise ValueError(f"{name} must be [{self.num_worlds}, {self.layout.num_dofs}], got {list(x.shape)}")
         if x.device != self.torch_device:
             raise ValueError(f"{name} are on {x.device}, the simulator on {self.torch_device}")
         if self.is_cuda:
@@ -269,6 +273,9 @@ class Simulator:
     # ------------------------------------------------------------------ resets
     def _generalized(self, state: ResetState, obj_com: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-world coordinate rows [K, C] and velocity rows [K, D] of a reset state on the device."""
+        if state.joint_q.shape[-1] != self.layout.num_dofs:
+            raise ValueError(f"reset state has {state.joint_q.shape[-1]} joint coordinates, robot {self.robot.name!r} "
+                             f"has {self.layout.num_dofs} hinges")
         dev = self.torch_device
         obj_ang = state.velocity("obj_ang_vel").to(dev)
         obj_quat = state.obj_quat.to(dev)

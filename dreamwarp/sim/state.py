@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: MIT
 """SimState: torch views [N, ...] of the simulator's Warp arrays, created once, valid for the run.
 
-Shapes: N worlds, 52 humanoid bodies, 153 hinges. Quaternions xyzw. All world frame, z up.
+Shapes: N worlds, B humanoid bodies, D hinges (SMPL-X: 52, 153; the per-world layout below is SMPL-X's).
+Quaternions xyzw. All world frame, z up.
 
 Zero-copy views (``wp.to_torch`` + reshape + slicing; writes go straight into Newton's arrays):
 
@@ -30,7 +31,6 @@ import torch
 import warp as wp
 
 import newton
-from dreamwarp.assets.smplx import NUM_BODIES
 from dreamwarp.sim.world import WorldLayout
 
 
@@ -86,7 +86,7 @@ class SimState:
         bqd = wp.to_torch(state.body_qd).view(n, L.bodies, 6)
         ov = wp.to_torch(origin_vel).view(n, L.bodies, 3)
         c0, d0, oc, od, ob = L.humanoid.coord_start, L.humanoid.dof_start, L.object_coord, L.object_dof, L.object_body
-        hb = slice(L.humanoid.body_start, L.humanoid.body_start + NUM_BODIES)
+        hb = slice(L.humanoid.body_start, L.humanoid.body_start + L.humanoid.num_bodies)
         return cls(
             raw_joint_q=jq,
             raw_joint_qd=jqd,
@@ -129,19 +129,20 @@ class ResetState:
 
     root_pos: torch.Tensor  # [K, 3]
     root_quat: torch.Tensor  # [K, 4] xyzw
-    joint_q: torch.Tensor  # [K, 153]
+    joint_q: torch.Tensor  # [K, D] hinge angles (D = 153 for SMPL-X)
     obj_pos: torch.Tensor  # [K, 3]
     obj_quat: torch.Tensor  # [K, 4] xyzw
     root_lin_vel: torch.Tensor | None = None  # [K, 3]
     root_ang_vel: torch.Tensor | None = None  # [K, 3]
-    joint_qd: torch.Tensor | None = None  # [K, 153]
+    joint_qd: torch.Tensor | None = None  # [K, D]
     obj_lin_vel: torch.Tensor | None = None  # [K, 3]
     obj_ang_vel: torch.Tensor | None = None  # [K, 3]
 
     def __post_init__(self) -> None:
         k = self.root_pos.shape[0]
-        want = {"root_pos": 3, "root_quat": 4, "joint_q": 153, "obj_pos": 3, "obj_quat": 4, "root_lin_vel": 3,
-                "root_ang_vel": 3, "joint_qd": 153, "obj_lin_vel": 3, "obj_ang_vel": 3}
+        d = self.joint_q.shape[-1]  # the robot's hinge count (153 for SMPL-X): the simulator checks it
+        want = {"root_pos": 3, "root_quat": 4, "joint_q": d, "obj_pos": 3, "obj_quat": 4, "root_lin_vel": 3,
+                "root_ang_vel": 3, "joint_qd": d, "obj_lin_vel": 3, "obj_ang_vel": 3}
         for name, width in want.items():
             t = getattr(self, name)
             if t is not None and tuple(t.shape) != (k, width):
@@ -153,4 +154,4 @@ class ResetState:
 
     def velocity(self, name: str) -> torch.Tensor:
         t = getattr(self, name)
-        return t if t is not None else self.root_pos.new_zeros(self.num, 153 if name == "joint_qd" else 3)
+        return t if t is not None else self.root_pos.new_zeros(self.num, self.joint_q.shape[-1] if name == "joint_qd" else 3)

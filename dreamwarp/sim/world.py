@@ -2,9 +2,10 @@
 """One world's content: the humanoid and one object, nothing else (the ground is added to the
 scene after ``replicate``, as a global shape shared by all worlds; docs/simulator.md#model).
 
-Per-world layout (identical in every world, :class:`WorldLayout`): bodies 0..51 humanoid, 52 the
-object; joints 0 humanoid free root, 1..51 D6, 52 object free joint; coordinates 0..6 root,
-7..159 hinges, 160..166 object; DoFs 0..5 root, 6..158 hinges, 159..164 object.
+Per-world layout (identical in every world, :class:`WorldLayout`), for a humanoid of B bodies and
+D = 3 (B - 1) hinges (SMPL-X: B = 52, D = 153): bodies 0..B-1 humanoid, B the object; joints 0
+humanoid free root, 1..B-1 D6, B object free joint; coordinates 0..6 root, 7..7+D-1 hinges, then 7
+object; DoFs 0..5 root, 6..6+D-1 hinges, then 6 object (SMPL-X: 53 bodies, 167 coordinates, 165 DoFs).
 
 The object collides through its ObjectAsset's pieces: boxes for procedural objects, otherwise its
 convex hull(s) (``ObjectAsset.collision_hulls``), mass = density x hull volume (docs/task.md#objects).
@@ -23,7 +24,7 @@ import warp as wp
 import newton
 from dreamwarp.assets.humanoid_newton import FREE_COORDS, FREE_DOFS, HumanoidInfo, add_humanoid
 from dreamwarp.assets.objects import ObjectAsset
-from dreamwarp.assets.smplx import NUM_BODIES, NUM_DOFS
+from dreamwarp.assets.robot import RobotSpec
 from dreamwarp.rotations import quat_apply
 from dreamwarp.sim.config import SimConfig
 
@@ -49,22 +50,43 @@ class WorldLayout:
     object_start_quat: tuple[float, float, float, float]  # xyzw
 
     @property
+    def robot(self) -> RobotSpec:
+        return self.humanoid.robot
+
+    @property
+    def num_dofs(self) -> int:
+        """Hinge DoFs of the humanoid (153 for SMPL-X)."""
+        return self.humanoid.num_dofs
+
+    @property
     def hinge_coords(self) -> slice:
         s = self.humanoid.hinge_coord_start
-        return slice(s, s + NUM_DOFS)
+        return slice(s, s + self.num_dofs)
 
     @property
     def hinge_dofs(self) -> slice:
         s = self.humanoid.hinge_dof_start
-        return slice(s, s + NUM_DOFS)
+        return slice(s, s + self.num_dofs)
 
     @property
     def object_coord(self) -> int:
-        return self.humanoid.coord_start + FREE_COORDS + NUM_DOFS
+        return self.humanoid.coord_start + FREE_COORDS + self.num_dofs
 
     @property
     def object_dof(self) -> int:
-        return self.humanoid.dof_start + FREE_DOFS + NUM_DOFS
+        return self.humanoid.dof_start + FREE_DOFS + self.num_dofs
+
+    def expected_counts(self) -> tuple[int, int, int, int]:
+        """(bodies, coordinates, DoFs, articulations) of a humanoid + one free object world."""
+        d = self.num_dofs
+        return self.humanoid.num_bodies + 1, 2 * FREE_COORDS + d, 2 * FREE_DOFS + d, 2
+
+    def check(self, where: str) -> None:
+        """RuntimeError unless the counts are those of the humanoid + one free object."""
+        got = (self.bodies, self.coords, self.dofs, self.articulations)
+        if got != self.expected_counts():
+            raise RuntimeError(f"{where}: world layout (bodies, coords, dofs, articulations) {got}, expected "
+                               f"{self.expected_counts()} for robot {self.robot.name!r} + one free object")
 
 
 def object_rest_pose(obj: ObjectAsset, x: float) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
@@ -105,17 +127,18 @@ def add_object(builder: newton.ModelBuilder, obj: ObjectAsset, cfg: SimConfig) -
     return body, tuple(shapes), pos, quat
 
 
-def build_world(cfg: SimConfig, obj: ObjectAsset, offsets: torch.Tensor | None = None) -> tuple[newton.ModelBuilder, WorldLayout]:
-    """The template builder of one world (humanoid + object) and its layout.
+def build_world(cfg: SimConfig, obj: ObjectAsset, offsets: torch.Tensor | None = None,
+                robot: RobotSpec | None = None) -> tuple[newton.ModelBuilder, WorldLayout]:
+    """The template builder of one world (humanoid ``robot``, default the default robot, + object) and its layout.
 
-    offsets: the humanoid's joint offsets [52, 3] (generic if None); every world shares them.
+    offsets: the humanoid's joint offsets [B, 3] (generic if None); every world shares them.
     """
     b = newton.ModelBuilder(gravity=(0.0, 0.0, cfg.gravity))
-    info = add_humanoid(b, offsets, label="humanoid", friction=cfg.humanoid_friction, gap=cfg.contact_gap)
+    info = add_humanoid(b, offsets, label="humanoid", friction=cfg.humanoid_friction, gap=cfg.contact_gap, robot=robot)
     if np.abs(np.array(b.body_com[info.body_start])).max() > 1e-9:
         raise RuntimeError("the pelvis centre of mass is not at its origin: root_lin_vel would not be the origin's velocity")
     body, shapes, pos, quat = add_object(b, obj, cfg)
-    if body != info.body_start + NUM_BODIES:
+    if body != info.body_start + info.num_bodies:
         raise RuntimeError("object body is not right after the humanoid")
     layout = WorldLayout(
         humanoid=info,
@@ -131,6 +154,5 @@ def build_world(cfg: SimConfig, obj: ObjectAsset, offsets: torch.Tensor | None =
         object_start_pos=pos,
         object_start_quat=quat,
     )
-    if (layout.bodies, layout.coords, layout.dofs, layout.articulations) != (53, 167, 165, 2):
-        raise RuntimeError(f"unexpected world layout {layout}")
+    layout.check("build_world")
     return b, layout

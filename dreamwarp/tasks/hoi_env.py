@@ -28,6 +28,7 @@ from typing import Any
 import torch
 
 from dreamwarp.assets.objects import get_object
+from dreamwarp.assets.robot import RobotSpec, default_robot, for_robot
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.dataset import clips_of_object
 from dreamwarp.data.motion_library import MotionLibrary
@@ -95,21 +96,30 @@ class HoiEnvConfig:
 class HoiEnv:
     """Vectorised HOI tracking environment (see the module docstring).
 
-    ``reset() -> obs``; ``step(actions [N, 153]) -> (obs, reward [N], terminated [N], truncated [N],
+    ``reset() -> obs``; ``step(actions [N, A]) -> (obs, reward [N], terminated [N], truncated [N],
     info)`` with ``info["final_obs"]`` (groups of the pre-reset observation; rows of ended envs are
     their terminal observations), ``info["reward_terms"]`` (name -> [N]) and
     ``info["termination_reasons"]`` (name -> [N] bool).
+
+    ``robot`` (default: the default robot, SMPL-X) is the humanoid: the simulator builds it, the motion
+    library follows its clip bodies, the term configs take its body sets (``*.for_robot``), and an action
+    has one value per hinge (A = ``num_actions`` = its DoF count).
     """
 
-    num_actions = 153
+    num_actions = default_robot().num_dofs  # the default robot's (153); an instance has its robot's
 
-    def __init__(self, cfg: HoiEnvConfig, clips: Sequence[HoiClip], *, assets_dir: str | Path | None = None) -> None:
+    def __init__(self, cfg: HoiEnvConfig, clips: Sequence[HoiClip], *, assets_dir: str | Path | None = None,
+                 robot: RobotSpec | None = None) -> None:
         self.cfg = cfg
+        self.robot = robot = robot or default_robot()
+        self.num_actions = robot.num_dofs
+        self.reward_cfg, self.term_cfg = cfg.reward.for_robot(robot), cfg.terminations.for_robot(robot)
+        self.teacher_cfg, self.student_cfg = cfg.teacher_obs.for_robot(robot), cfg.student_obs.for_robot(robot)
         name, clips = clips_of_object(list(clips), cfg.object_name)
         self.object_name = name
         self.device = torch.device(cfg.device)
         n = self.num_envs = cfg.num_envs
-        self.motion = MotionLibrary(clips, self.device, assets_dir=assets_dir)
+        self.motion = MotionLibrary(clips, self.device, assets_dir=assets_dir, robot=robot)
         self.asset = get_object(name, assets_dir)
         offsets = None
         if cfg.skeleton == "fitted":
@@ -118,20 +128,21 @@ class HoiEnv:
             else:
                 log.warning("clips of several subjects %s share one simulator: using the generic skeleton", self.motion.subject_names)
         sim_cfg = SimConfig(**{**cfg.sim.to_dict(), "device": cfg.device, "num_worlds": n, "contact_forces": True})
-        self.sim = Simulator(sim_cfg, self.asset, offsets)
+        self.sim = Simulator(sim_cfg, self.asset, offsets, robot)
         L = self.sim.layout
         world = torch.arange(n)[:, None] * L.bodies
-        hum_bodies = world + L.humanoid.body_start + torch.arange(52)[None, :]
+        hum_bodies = world + L.humanoid.body_start + torch.arange(robot.num_bodies)[None, :]
         obj_body = world[:, 0] + L.object_body
         self.contacts = ContactFeatures(self.sim.model, hum_bodies, obj_body)
         points = ObjectPoints.from_list([self.motion.object_points[0].cpu()], self.device)
-        self.ig_sim = InteractionGraph(n, points, device=str(self.device))
-        self.ig_ref = InteractionGraph(n, points, device=str(self.device))
-        self.camera = DepthCamera(self.sim.model, hum_bodies, obj_body, cfg.camera_cfg, seed=cfg.seed) if cfg.camera else None
+        ig = {"num_bodies": robot.num_bodies, "key_body_ids": robot.key_body_ids, "device": str(self.device)}
+        self.ig_sim, self.ig_ref = InteractionGraph(n, points, **ig), InteractionGraph(n, points, **ig)
+        camera_cfg = for_robot(cfg.camera_cfg, robot, {"mount_body": "camera_mount_body"})
+        self.camera = DepthCamera(self.sim.model, hum_bodies, obj_body, camera_cfg, seed=cfg.seed) if cfg.camera else None
         self.object_points = self.motion.object_points[0]  # [P, 3]
 
         mocap = self._mocap_init_states()
-        self.psi = PhysicalStateBuffer(self.motion.lengths, mocap, n, cfg.init)
+        self.psi = PhysicalStateBuffer(self.motion.lengths, mocap, n, cfg.init, num_dofs=robot.num_dofs)
         self.hand_counter = HandContactCounter(n, self.device)
         self.generator = torch.Generator(device=self.device).manual_seed(cfg.seed)
         z = lambda dt=torch.long: torch.zeros(n, dtype=dt, device=self.device)  # noqa: E731
@@ -152,7 +163,7 @@ class HoiEnv:
 
     # ------------------------------------------------------------------ state bundles
     def _mocap_init_states(self) -> torch.Tensor:
-        """[M, T, 332] init states from the clips (RSI slot 0)."""
+        """[M, T, 26 + 2 D] init states from the clips (RSI slot 0; 332 for SMPL-X)."""
         d = self.motion.data
         m, t = d["root_pos"].shape[:2]
         parts = [d["root_pos"], d["root_quat"], d["root_lin_vel"], d["root_ang_vel"], d["joint_q"], d["joint_qd"],
@@ -184,13 +195,13 @@ class HoiEnv:
         groups = self.cfg.groups
         obs: dict[str, torch.Tensor] = {}
         if "teacher" in groups:
-            obs["teacher"] = self._teacher_obs(sim, self.reference(self.cfg.teacher_obs.offsets), self.cfg.teacher_obs)
+            obs["teacher"] = self._teacher_obs(sim, self.reference(self.teacher_cfg.offsets), self.teacher_cfg)
         if "proprio" in groups:
             obs["proprio"] = self._proprio_obs(sim)
         if "goal" in groups:
-            r = self.motion.reference(self.clip, self.progress, self.cfg.student_obs.goal_offsets)
+            r = self.motion.reference(self.clip, self.progress, self.student_cfg.goal_offsets)
             ref = BodyState.from_object(r, ig=torch.zeros(r.body_pos.shape, device=self.device))
-            obs["goal"] = self._goal_obs(sim, ref, self.cfg.student_obs)
+            obs["goal"] = self._goal_obs(sim, ref, self.student_cfg)
         if "privileged" in groups:
             obs["privileged"] = self._privileged_obs(sim)
         if self.camera is not None:
@@ -206,7 +217,7 @@ class HoiEnv:
         m = self.motion.num_clips
         clip = torch.randint(0, m, (n,), device=self.device, generator=self.generator)
         frames, _, init = self.psi.sample(clip, self.generator)
-        u = unpack_init_state(init)
+        u = unpack_init_state(init, self.robot.num_dofs)
         self.sim.reset_where(mask, ResetState(**u))
         self.clip = torch.where(mask, clip, self.clip)
         self.progress = torch.where(mask, frames, self.progress)
@@ -242,7 +253,7 @@ class HoiEnv:
         frames = torch.zeros_like(clip_ids) if start_frames is None else start_frames
         init = self.psi.states[clip_ids, 0, frames]  # slot 0 = the MoCap state
         mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
-        self.sim.reset_where(mask, ResetState(**unpack_init_state(init)))
+        self.sim.reset_where(mask, ResetState(**unpack_init_state(init, self.robot.num_dofs)))
         self.clip, self.progress, self.start = clip_ids.clone(), frames.clone(), frames.clone()
         self.hand_counter.reset(mask)
         self.episode_return.zero_()
@@ -275,12 +286,12 @@ class HoiEnv:
         with t("reward"):
             s = self.sim.state
             energy, ratio_ref, ratio_sim = self.ig_sim.reward_terms(s.body_pos, s.obj_pos, s.obj_quat, ref0.body_pos, ref0.obj_pos, ref0.obj_quat)
-            reward, terms = self._reward(sim, ref0, self.prev, energy, self.contacts.body_force_any, self.progress - self.start, self.cfg.reward)
+            reward, terms = self._reward(sim, ref0, self.prev, energy, self.contacts.body_force_any, self.progress - self.start, self.reward_cfg)
         with t("terminations"):
-            tc = self.cfg.terminations
+            tc = self.term_cfg
             self.hand_counter.update(self._hand_lost(sim.contact, ref0.contact, tc.left_hand_ids, tc.right_hand_ids, tc.contact_threshold))
             kb_err, obj_err = self._errors(sim.body_pos, ref0.body_pos, sim.obj_pos, sim.obj_quat, ref0.obj_pos, ref0.obj_quat,
-                                           self.object_points)
+                                           self.object_points, self.robot.key_body_ids)
         with t("observe"):
             obs = self._observe(sim)
         first = next(iter(obs.values()))
@@ -288,8 +299,8 @@ class HoiEnv:
             term = self._terminations(
                 root_height=sim.root_pos[:, 2], progress=self.progress, start=self.start, clip_length=self.motion.lengths[self.clip],
                 key_body_error=kb_err, object_error=obj_err, ig_ratio_ref=ratio_ref, ig_ratio_sim=ratio_sim,
-                hand_contact_exceeded=self.hand_counter.exceeded(self.cfg.terminations.hand_contact_max_steps),
-                obs=first if first.dim() == 2 else None, cfg=self.cfg.terminations,
+                hand_contact_exceeded=self.hand_counter.exceeded(tc.hand_contact_max_steps),
+                obs=first if first.dim() == 2 else None, cfg=tc,
             )
         if self.sim.nan_guard is not None:
             # worlds the NaN guard repaired this step were put back into their reset state and their contact

@@ -31,8 +31,6 @@ def _cat(parts: Sequence[Any]) -> Any:
 class MultiObjectEnv:
     """HoiEnvs of different objects behind the HoiEnv step/reset interface (see the module docstring)."""
 
-    num_actions = HoiEnv.num_actions
-
     def __init__(self, envs: Sequence[HoiEnv]) -> None:
         if not envs:
             raise ValueError("MultiObjectEnv needs at least one HoiEnv")
@@ -40,6 +38,10 @@ class MultiObjectEnv:
         if len(devices) != 1:
             raise ValueError(f"all envs must share one device, got {sorted(devices)}")
         self.envs = list(envs)
+        actions = {e.num_actions for e in self.envs}
+        if len(actions) != 1:
+            raise ValueError(f"all envs must have one action size (one robot), got {sorted(actions)}")
+        self.num_actions = actions.pop()
         self.device = self.envs[0].device
         self.sizes = [e.num_envs for e in self.envs]
         self.num_envs = sum(self.sizes)

@@ -23,23 +23,29 @@ from dataclasses import dataclass
 
 import torch
 
-from dreamwarp.assets.smplx import NUM_DOFS
+from dreamwarp.assets.robot import default_robot
 from dreamwarp.tasks.state_types import BodyState
 
-# InterMimic hoi_refs layout (docs/task.md#initialisation): 3 + 4 + 3 + 3 + 153 + 153 + 3 + 4 + 3 + 3 = 332
-INIT_STATE_LAYOUT: tuple[tuple[str, int], ...] = (
-    ("root_pos", 3),
-    ("root_quat", 4),
-    ("root_lin_vel", 3),
-    ("root_ang_vel", 3),
-    ("joint_q", NUM_DOFS),
-    ("joint_qd", NUM_DOFS),
-    ("obj_pos", 3),
-    ("obj_quat", 4),
-    ("obj_lin_vel", 3),
-    ("obj_ang_vel", 3),
-)
+def init_state_layout(num_dofs: int) -> tuple[tuple[str, int], ...]:
+    """(name, width) of the init vector for a robot of ``num_dofs`` hinges: 26 + 2 D values."""
+    return (
+        ("root_pos", 3),
+        ("root_quat", 4),
+        ("root_lin_vel", 3),
+        ("root_ang_vel", 3),
+        ("joint_q", num_dofs),
+        ("joint_qd", num_dofs),
+        ("obj_pos", 3),
+        ("obj_quat", 4),
+        ("obj_lin_vel", 3),
+        ("obj_ang_vel", 3),
+    )
+
+
+# InterMimic hoi_refs layout (docs/task.md#initialisation), default robot: 3 + 4 + 3 + 3 + 153 + 153 + 3 + 4 + 3 + 3 = 332
+INIT_STATE_LAYOUT: tuple[tuple[str, int], ...] = init_state_layout(default_robot().num_dofs)
 INIT_STATE_DIM = sum(d for _, d in INIT_STATE_LAYOUT)
+_FIXED_WIDTH = INIT_STATE_DIM - 2 * default_robot().num_dofs  # 26: everything but the hinges
 START_MODES = ("start", "random", "hybrid")
 
 
@@ -65,7 +71,7 @@ class ReferenceInitConfig:
 
 
 def pack_init_state(state: BodyState) -> torch.Tensor:
-    """A sim state [N] -> the 332-value init vector (root velocities = body 0 velocities)."""
+    """A sim state [N] -> the init vector [N, 26 + 2 D] (332 for SMPL-X; root velocities = body 0 velocities)."""
     parts = {
         "root_pos": state.root_pos,
         "root_quat": state.root_quat,
@@ -78,15 +84,22 @@ def pack_init_state(state: BodyState) -> torch.Tensor:
         "obj_lin_vel": state.obj_lin_vel,
         "obj_ang_vel": state.obj_ang_vel,
     }
-    return torch.cat([parts[name] for name, _ in INIT_STATE_LAYOUT], dim=-1)
+    return torch.cat([parts[name] for name, _ in INIT_STATE_LAYOUT], dim=-1)  # the order does not depend on D
 
 
-def unpack_init_state(x: torch.Tensor) -> dict[str, torch.Tensor]:
-    """[..., 332] -> named views (root_pos, root_quat, root_lin_vel, ..., obj_ang_vel)."""
-    if x.shape[-1] != INIT_STATE_DIM:
-        raise ValueError(f"init state has {x.shape[-1]} values, expected {INIT_STATE_DIM}")
+def init_state_dim(num_dofs: int) -> int:
+    """Width of the init vector of a robot with ``num_dofs`` hinges (332 for SMPL-X)."""
+    return _FIXED_WIDTH + 2 * num_dofs
+
+
+def unpack_init_state(x: torch.Tensor, num_dofs: int | None = None) -> dict[str, torch.Tensor]:
+    """[..., 26 + 2 D] -> named views (root_pos, root_quat, root_lin_vel, ..., obj_ang_vel); D = num_dofs
+    (default: the default robot's, 153)."""
+    num_dofs = default_robot().num_dofs if num_dofs is None else num_dofs
+    if x.shape[-1] != init_state_dim(num_dofs):
+        raise ValueError(f"init state has {x.shape[-1]} values, expected {init_state_dim(num_dofs)}")
     out, start = {}, 0
-    for name, dim in INIT_STATE_LAYOUT:
+    for name, dim in init_state_layout(num_dofs):
         out[name] = x[..., start : start + dim]
         start += dim
     return out
@@ -157,8 +170,8 @@ def sample_psi_slots(
 class PhysicalStateBuffer:
     """PSI buffer of D.6 on one device.
 
-    clip_lengths [M] long; mocap_states [M, T, 332] (the clip's own init states, padded to T);
-    num_envs N. Holds ``ref_reward`` [M, psi, T], ``states`` [M, psi, T, 332] (every slot starts as
+    clip_lengths [M] long; mocap_states [M, T, 332] (the clip's own init states, padded to T; 26 + 2 D
+    for a robot of ``num_dofs`` D hinges, default the default robot's); num_envs N. Holds ``ref_reward`` [M, psi, T], ``states`` [M, psi, T, 332] (every slot starts as
     the MoCap state, as InterMimic repeats it) and, when psi > 1, a per-env history
     [N, rollout_length, 332] of the recorded sim states indexed by ``progress - start``.
     """
@@ -169,9 +182,11 @@ class PhysicalStateBuffer:
         mocap_states: torch.Tensor,
         num_envs: int,
         cfg: ReferenceInitConfig = ReferenceInitConfig(),
+        num_dofs: int | None = None,
     ) -> None:
-        if mocap_states.dim() != 3 or mocap_states.shape[-1] != INIT_STATE_DIM:
-            raise ValueError(f"mocap_states must be [M, T, {INIT_STATE_DIM}], got {tuple(mocap_states.shape)}")
+        width = init_state_dim(default_robot().num_dofs if num_dofs is None else num_dofs)
+        if mocap_states.dim() != 3 or mocap_states.shape[-1] != width:
+            raise ValueError(f"mocap_states must be [M, T, {width}], got {tuple(mocap_states.shape)}")
         if clip_lengths.shape[0] != mocap_states.shape[0]:
             raise ValueError(f"{clip_lengths.shape[0]} clip lengths for {mocap_states.shape[0]} clips")
         m, t, _ = mocap_states.shape
@@ -182,7 +197,7 @@ class PhysicalStateBuffer:
         self.ref_reward.select(1, 0).fill_(1.0)
         self.states = mocap_states[:, None].repeat(1, cfg.psi, 1, 1).contiguous()
         self.history = (
-            torch.zeros(num_envs, cfg.rollout_length, INIT_STATE_DIM, device=self.device) if cfg.psi > 1 else None
+            torch.zeros(num_envs, cfg.rollout_length, width, device=self.device) if cfg.psi > 1 else None
         )
 
     @property

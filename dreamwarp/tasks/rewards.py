@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import torch
 
-from dreamwarp.assets.smplx import CONTACT_BODY_IDS, KEY_BODY_IDS, LEFT_HAND_IDS, RIGHT_HAND_IDS
+from dreamwarp.assets.robot import RobotSpec, default_robot, for_robot
 from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import heading_quat_inverse, quat_angle, quat_apply, quat_conjugate, quat_mul, quat_normalize
 from dreamwarp.tasks.state_types import BodyState
@@ -59,10 +59,12 @@ class RewardConfig:
     contact_threshold: float = 0.1  # compute_cg_reward contact_thres
     energy_warmup_steps: int = 2  # energy terms = 1 while progress - start <= 2
     fps: float = 30.0  # acc = delta vel * fps_data
-    key_body_ids: tuple[int, ...] = KEY_BODY_IDS
-    contact_body_ids: tuple[int, ...] = CONTACT_BODY_IDS
-    left_hand_ids: tuple[int, ...] = LEFT_HAND_IDS
-    right_hand_ids: tuple[int, ...] = RIGHT_HAND_IDS
+    # body sets: the robot's (:meth:`for_robot`; defaults = the default robot's, SMPL-X)
+    key_body_ids: tuple[int, ...] = default_robot().key_body_ids
+    contact_body_ids: tuple[int, ...] = default_robot().contact_body_ids
+    left_hand_ids: tuple[int, ...] = default_robot().left_hand_ids
+    right_hand_ids: tuple[int, ...] = default_robot().right_hand_ids
+    foot_body_ids: tuple[int, ...] = default_robot().foot_body_ids  # r_p weight 1: L_Ankle, L_Toe, R_Ankle, R_Toe
     ankle_weight_quirk: bool = True
     other_contact_quirk: bool = True
 
@@ -76,9 +78,13 @@ class RewardConfig:
         """InterMimic ``omomo_train_new.yaml`` ("high-fidelity"): r 1.5, eg3 1e-11."""
         return cls(r=1.5, eg3=1e-11)
 
+    def for_robot(self, robot: RobotSpec) -> RewardConfig:
+        """This config with ``robot``'s body sets (see :func:`dreamwarp.assets.robot.for_robot`)."""
+        return for_robot(self, robot, _ROBOT_FIELDS)
+
     def ankle_weight_ids(self) -> list[int]:
-        """52-body indices whose r_p weight is forced to 1."""
-        names_pos = [i for i, b in enumerate(self.key_body_ids) if b in _ANKLE_TOE_IDS]  # positions in the key list
+        """Body indices whose r_p weight is forced to 1."""
+        names_pos = [i for i, b in enumerate(self.key_body_ids) if b in self.foot_body_ids]  # positions in the key list
         return names_pos if self.ankle_weight_quirk else [self.key_body_ids[i] for i in names_pos]
 
     def other_contact_ids(self) -> list[int]:
@@ -89,7 +95,7 @@ class RewardConfig:
         return [b for b in self.contact_body_ids if b not in hands]
 
 
-_ANKLE_TOE_IDS = (3, 4, 7, 8)  # L_Ankle, L_Toe, R_Ankle, R_Toe
+_ROBOT_FIELDS = {f: f for f in ("key_body_ids", "contact_body_ids", "left_hand_ids", "right_hand_ids", "foot_body_ids")}
 
 
 # ---------------------------------------------------------------------------- human terms

@@ -11,8 +11,9 @@ leading dims are the *batch shape*. A sim state has batch shape ``[N]``; a refer
 offsets is ONE bundle with batch shape ``[N, K]`` (one gather from the motion library gives all
 offsets); ``ref.at(k)`` returns the ``[N]`` bundle of offset k. Shapes below omit the batch dims.
 
-Frames and conventions: world frame, z up, quaternions xyzw, 52 SMPL-X bodies in
-``dreamwarp.assets.smplx.BODY_NAMES`` order (body 0 is the root), 153 DoF body-major.
+Frames and conventions: world frame, z up, quaternions xyzw, the robot's B bodies in its
+``RobotSpec.body_names`` order (body 0 is the root), its D = 3 (B - 1) DoF body-major (SMPL-X: 52, 153;
+the shapes below are SMPL-X's).
 ``ig`` is the interaction-graph vector of each body to its nearest object surface point, in the
 WORLD frame, with InterMimic's ``compute_sdf`` sign: ``body_pos - nearest_point`` (it points from
 the point to the body). This is exactly ``kernels/interaction_graph.py``'s ``ig_world``; the
@@ -27,26 +28,33 @@ from typing import Any
 
 import torch
 
-from dreamwarp.assets.smplx import NUM_BODIES, NUM_DOFS
+from dreamwarp.assets.robot import RobotSpec, default_robot
 
-# trailing (per-element) shape of each field
-FIELD_SHAPES: dict[str, tuple[int, ...]] = {
-    "root_pos": (3,),
-    "root_quat": (4,),
-    "body_pos": (NUM_BODIES, 3),
-    "body_quat": (NUM_BODIES, 4),
-    "body_lin_vel": (NUM_BODIES, 3),
-    "body_ang_vel": (NUM_BODIES, 3),
-    "joint_q": (NUM_DOFS,),
-    "joint_qd": (NUM_DOFS,),
-    "obj_pos": (3,),
-    "obj_quat": (4,),
-    "obj_lin_vel": (3,),
-    "obj_ang_vel": (3,),
-    "contact": (NUM_BODIES,),
-    "obj_contact": (),
-    "ig": (NUM_BODIES, 3),
-}
+
+def field_shapes(robot: RobotSpec | None = None) -> dict[str, tuple[int, ...]]:
+    """Trailing (per-element) shape of each field for a robot of B bodies and D hinges (default robot)."""
+    robot = robot or default_robot()
+    nb, nd = robot.num_bodies, robot.num_dofs
+    return {
+        "root_pos": (3,),
+        "root_quat": (4,),
+        "body_pos": (nb, 3),
+        "body_quat": (nb, 4),
+        "body_lin_vel": (nb, 3),
+        "body_ang_vel": (nb, 3),
+        "joint_q": (nd,),
+        "joint_qd": (nd,),
+        "obj_pos": (3,),
+        "obj_quat": (4,),
+        "obj_lin_vel": (3,),
+        "obj_ang_vel": (3,),
+        "contact": (nb,),
+        "obj_contact": (),
+        "ig": (nb, 3),
+    }
+
+
+FIELD_SHAPES: dict[str, tuple[int, ...]] = field_shapes()  # the default robot's (SMPL-X: B = 52, D = 153)
 
 
 @dataclass
@@ -82,10 +90,11 @@ class BodyState:
         batch_shape: Sequence[int],
         device: str | torch.device = "cpu",
         dtype: torch.dtype = torch.float32,
+        robot: RobotSpec | None = None,
     ) -> BodyState:
-        """All-zero state with identity quaternions."""
+        """All-zero state with identity quaternions, shaped for ``robot`` (default robot)."""
         out = {}
-        for name, tail in FIELD_SHAPES.items():
+        for name, tail in field_shapes(robot).items():
             t = torch.zeros(tuple(batch_shape) + tail, device=device, dtype=dtype)
             if name.endswith("quat"):
                 t.select(-1, 3).fill_(1.0)  # fill_, not t[..., 3] = 1.0 (a host-to-device copy on a GPU)
@@ -126,14 +135,15 @@ class BodyState:
     def device(self) -> torch.device:
         return self.root_pos.device
 
-    def validate(self, name: str = "state") -> BodyState:
-        """Check every field's shape against the contract; raise ValueError naming the field."""
+    def validate(self, name: str = "state", robot: RobotSpec | None = None) -> BodyState:
+        """Check every field's shape against the contract for ``robot`` (default robot); raise ValueError naming the field."""
         batch = self.batch_shape
+        shapes = FIELD_SHAPES if robot is None else field_shapes(robot)
         for f in fields(self):
             t = getattr(self, f.name)
             if not isinstance(t, torch.Tensor):
                 raise ValueError(f"{name}.{f.name} must be a torch.Tensor, got {type(t).__name__}")
-            want = tuple(batch) + FIELD_SHAPES[f.name]
+            want = tuple(batch) + shapes[f.name]
             if tuple(t.shape) != want:
                 raise ValueError(f"{name}.{f.name} has shape {tuple(t.shape)}, expected {want} (batch shape {tuple(batch)})")
             if t.device != self.device:

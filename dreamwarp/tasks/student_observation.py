@@ -21,14 +21,30 @@ from dataclasses import dataclass
 
 import torch
 
-from dreamwarp.assets.smplx import KEY_BODY_IDS
+from dreamwarp.assets.robot import RobotSpec, default_robot, for_robot
 from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import heading_quat_inverse, quat_apply, quat_mul
 from dreamwarp.tasks.state_types import BodyState
 
-PROPRIO_DIM = 3 + 4 + 153 + 153 + 156 + 208 + 156 + 156 + 52  # 1041, docs/task.md#student-observation
-GOAL_DIM_PER_HORIZON = 3 + 4 + 63 + 3 + 4  # 77, docs/task.md#student-observation
-PRIVILEGED_DIM = 13 + 156 + 1  # 170, docs/task.md#student-observation (DreamMimic truncates to 164)
+def proprio_dim(robot: RobotSpec | None = None) -> int:
+    """Width of the proprio group: root 3 + 4, joints 2 D, bodies B x (3 + 4 + 3 + 3), contacts B (1041 for SMPL-X)."""
+    r = robot or default_robot()
+    return 3 + 4 + 2 * r.num_dofs + 13 * r.num_bodies + r.num_bodies
+
+
+def goal_dim_per_horizon(robot: RobotSpec | None = None) -> int:
+    """Goal width per horizon: root 3 + 4, key bodies 3 K, object 3 + 4 (77 for SMPL-X)."""
+    return 3 + 4 + 3 * len((robot or default_robot()).key_body_ids) + 3 + 4
+
+
+def privileged_dim(robot: RobotSpec | None = None) -> int:
+    """Privileged width: object state 13, IG 3 B, object contact 1 (170 for SMPL-X)."""
+    return 13 + 3 * (robot or default_robot()).num_bodies + 1
+
+
+PROPRIO_DIM = proprio_dim()  # 1041, docs/task.md#student-observation (default robot)
+GOAL_DIM_PER_HORIZON = goal_dim_per_horizon()  # 77, docs/task.md#student-observation
+PRIVILEGED_DIM = privileged_dim()  # 170, docs/task.md#student-observation (DreamMimic truncates to 164)
 
 
 @dataclass(frozen=True)
@@ -37,7 +53,11 @@ class StudentObsConfig:
 
     goal_offsets: tuple[int, ...] = (1, 16)  # studentRefGoal horizons
     goal_clamp: float = 10.0  # all goal values clamped to +-10
-    key_body_ids: tuple[int, ...] = KEY_BODY_IDS
+    key_body_ids: tuple[int, ...] = default_robot().key_body_ids  # the robot's (for_robot; default SMPL-X's)
+
+    def for_robot(self, robot: RobotSpec) -> StudentObsConfig:
+        """This config with ``robot``'s key bodies (see :func:`dreamwarp.assets.robot.for_robot`)."""
+        return for_robot(self, robot, {"key_body_ids": "key_body_ids"})
 
 
 def proprio_observation(sim: BodyState) -> torch.Tensor:

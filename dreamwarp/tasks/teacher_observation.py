@@ -53,7 +53,7 @@ from dataclasses import dataclass
 
 import torch
 
-from dreamwarp.assets.smplx import CONTACT_BODY_IDS, KEY_BODY_IDS, NO_HAND_BODY_IDS, NUM_BODIES
+from dreamwarp.assets.robot import RobotSpec, default_robot, for_robot
 from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import (
     heading_quat_inverse,
@@ -71,9 +71,11 @@ class TeacherObsConfig:
     """Teacher observation settings; defaults reproduce InterMimic's omomo_train teacher."""
 
     offsets: tuple[int, ...] = (1, 16)  # docs/task.md#teacher-observation: concat(iter(t+1), iter(t+16))
-    key_body_ids: tuple[int, ...] = KEY_BODY_IDS  # B.4 keyBodies (21)
-    contact_body_ids: tuple[int, ...] = CONTACT_BODY_IDS  # B.4 contactBodies (31)
-    no_hand_body_ids: tuple[int, ...] = NO_HAND_BODY_IDS  # D.2 item 8: bodies 0-17, 33-36 (22)
+    # the robot's body sets and count (for_robot; defaults: the default robot, SMPL-X)
+    key_body_ids: tuple[int, ...] = default_robot().key_body_ids  # B.4 keyBodies (21)
+    contact_body_ids: tuple[int, ...] = default_robot().contact_body_ids  # B.4 contactBodies (31)
+    no_hand_body_ids: tuple[int, ...] = default_robot().no_hand_body_ids  # D.2 item 8: bodies 0-17, 33-36 (22)
+    num_bodies: int = default_robot().num_bodies  # 52
     root_height_obs: bool = True  # humanoid.py rootHeightObs (default True)
     local_root_obs: bool = False  # omomo_train.yaml localRootObs: False
     key_pos_from_reference: bool = False  # item 10 quirk: False = InterMimic (sim key bodies)
@@ -92,13 +94,18 @@ class TeacherObsConfig:
             raise ValueError("TeacherObsConfig.offsets must name at least one reference offset")
         for name in ("key_body_ids", "contact_body_ids", "no_hand_body_ids"):
             ids = getattr(self, name)
-            if any(i < 0 or i >= NUM_BODIES for i in ids):
-                raise ValueError(f"TeacherObsConfig.{name} has ids outside [0, {NUM_BODIES}): {ids}")
+            if any(i < 0 or i >= self.num_bodies for i in ids):
+                raise ValueError(f"TeacherObsConfig.{name} has ids outside [0, {self.num_bodies}): {ids}")
+
+    def for_robot(self, robot: RobotSpec) -> TeacherObsConfig:
+        """This config with ``robot``'s body sets and count (see :func:`dreamwarp.assets.robot.for_robot`)."""
+        return for_robot(self, robot, {"key_body_ids": "key_body_ids", "contact_body_ids": "contact_body_ids",
+                                       "no_hand_body_ids": "no_hand_body_ids", "num_bodies": "num_bodies"})
 
 
 def teacher_obs_layout(cfg: TeacherObsConfig = TeacherObsConfig()) -> list[tuple[str, int]]:
     """(name, dim) of each component of ONE iteration, in concatenation order."""
-    nk, nc, nh, nb = len(cfg.key_body_ids), len(cfg.contact_body_ids), len(cfg.no_hand_body_ids), NUM_BODIES
+    nk, nc, nh, nb = len(cfg.key_body_ids), len(cfg.contact_body_ids), len(cfg.no_hand_body_ids), cfg.num_bodies
     return [
         ("root_height", 1),
         ("local_body_pos", (nb - 1) * 3),

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import torch
 
-from dreamwarp.assets.smplx import LEFT_HAND_IDS, RIGHT_HAND_IDS
+from dreamwarp.assets.robot import RobotSpec, default_robot, for_robot
 from dreamwarp.body_index import index_tensor
 
 FAILURE_REASONS = ("fall", "key_body", "object", "ig", "hand_contact", "nonfinite")
@@ -52,8 +52,12 @@ class TerminationConfig:
     rollout_length: int = 300  # omomo_train.yaml rolloutLength
     contact_threshold: float = 0.1  # compute_cg_reward contact_thres
     early_termination: bool = True  # enableEarlyTermination; False disables every failure
-    left_hand_ids: tuple[int, ...] = LEFT_HAND_IDS
-    right_hand_ids: tuple[int, ...] = RIGHT_HAND_IDS
+    left_hand_ids: tuple[int, ...] = default_robot().left_hand_ids  # the robot's (for_robot; default SMPL-X's)
+    right_hand_ids: tuple[int, ...] = default_robot().right_hand_ids
+
+    def for_robot(self, robot: RobotSpec) -> TerminationConfig:
+        """This config with ``robot``'s hands (see :func:`dreamwarp.assets.robot.for_robot`)."""
+        return for_robot(self, robot, {"left_hand_ids": "left_hand_ids", "right_hand_ids": "right_hand_ids"})
 
 
 @dataclass
@@ -91,12 +95,14 @@ def ig_ratios_reference(
 def hand_contact_lost(
     sim_contact: torch.Tensor,
     ref_contact: torch.Tensor,
-    left_ids: Sequence[int] = LEFT_HAND_IDS,
-    right_ids: Sequence[int] = RIGHT_HAND_IDS,
+    left_ids: Sequence[int] | None = None,
+    right_ids: Sequence[int] | None = None,
     threshold: float = 0.1,
 ) -> torch.Tensor:
     """Per hand: the reference hand touches (any label > 0.1) and the sim hand does not: [N, 52] x2 -> [N, 2] bool."""
     out = []
+    left_ids = default_robot().left_hand_ids if left_ids is None else left_ids
+    right_ids = default_robot().right_hand_ids if right_ids is None else right_ids
     for ids in (list(left_ids), list(right_ids)):
         idx = index_tensor(ids, sim_contact.device)
         ref_any = (ref_contact[:, idx] > threshold).any(-1)

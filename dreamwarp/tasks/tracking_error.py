@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import torch
 
-from dreamwarp.assets.smplx import KEY_BODY_IDS
+from dreamwarp.assets.robot import default_robot
 from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import quat_apply
 
@@ -26,10 +26,10 @@ def object_points_world(obj_pos: torch.Tensor, obj_quat: torch.Tensor, local_poi
 
 
 def key_body_error(
-    sim_body_pos: torch.Tensor, ref_body_pos: torch.Tensor, key_body_ids: Sequence[int] = KEY_BODY_IDS
+    sim_body_pos: torch.Tensor, ref_body_pos: torch.Tensor, key_body_ids: Sequence[int] | None = None
 ) -> torch.Tensor:
-    """Mean key-body position error: [N, 52, 3], [N, 52, 3] -> [N] (m)."""
-    ids = index_tensor(key_body_ids, sim_body_pos.device)
+    """Mean key-body position error: [N, B, 3], [N, B, 3] -> [N] (m); key bodies default to the default robot's."""
+    ids = index_tensor(default_robot().key_body_ids if key_body_ids is None else key_body_ids, sim_body_pos.device)
     return (sim_body_pos[:, ids] - ref_body_pos[:, ids]).norm(dim=-1).mean(dim=-1)
 
 
@@ -41,9 +41,11 @@ def object_point_error(sim_points: torch.Tensor, ref_points: torch.Tensor) -> to
 def tracking_errors(
     sim_body_pos: torch.Tensor, ref_body_pos: torch.Tensor, sim_obj_pos: torch.Tensor, sim_obj_quat: torch.Tensor,
     ref_obj_pos: torch.Tensor, ref_obj_quat: torch.Tensor, local_points: torch.Tensor,
+    key_body_ids: Sequence[int] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Key-body error [N] and object surface-point error [N] (m) of a sim state against a reference frame."""
-    kb = key_body_error(sim_body_pos, ref_body_pos)
+    """Key-body error [N] (over ``key_body_ids``, default the default robot's) and object surface-point error [N]
+    (m) of a sim state against a reference frame."""
+    kb = key_body_error(sim_body_pos, ref_body_pos, key_body_ids)
     obj = object_point_error(object_points_world(sim_obj_pos, sim_obj_quat, local_points),
                              object_points_world(ref_obj_pos, ref_obj_quat, local_points))
     return kb, obj

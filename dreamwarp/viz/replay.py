@@ -34,7 +34,7 @@ import torch
 from dreamwarp.assets.fitting import SubjectSkeletons, key_body_error
 from dreamwarp.assets.kinematics import forward_kinematics, joint_coords_from_body_quat, local_quat_from_hinges
 from dreamwarp.assets.objects import ObjectAsset
-from dreamwarp.data.clip import ClipError, HoiClip
+from dreamwarp.data.clip import CLIP_ROBOT, ClipError, HoiClip
 from dreamwarp.viz.rerun_log import (
     DEFAULT_STYLE,
     RerunStyle,
@@ -122,8 +122,8 @@ def replay_blueprint(fps: float = 30.0) -> rrb.Blueprint:
 def fk_poses(clip: HoiClip, offsets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """FK of the humanoid with bone ``offsets`` [52, 3], driven by the clip's root pose and the
     hinge coordinates converted from its body rotations: body_pos [T, 52, 3], body_quat [T, 52, 4]."""
-    local = local_quat_from_hinges(joint_coords_from_body_quat(clip.body_quat))
-    return forward_kinematics(clip.root_pos, clip.root_quat, local, offsets.to(clip.root_pos))
+    local = local_quat_from_hinges(joint_coords_from_body_quat(clip.body_quat, CLIP_ROBOT.parents))
+    return forward_kinematics(clip.root_pos, clip.root_quat, local, offsets.to(clip.root_pos), CLIP_ROBOT.parents)
 
 
 def replay_clips(

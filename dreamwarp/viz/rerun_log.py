@@ -36,7 +36,7 @@ import rerun as rr
 import torch
 import trimesh
 
-from dreamwarp.assets.smplx import NUM_BODIES, SMPLX_BODIES
+from dreamwarp.assets.robot import RobotSpec, default_robot
 
 Rgba = tuple[int, int, int, int]
 ArrayLike = np.ndarray | torch.Tensor | Sequence[float]
@@ -161,11 +161,15 @@ def quat_z_to(direction: np.ndarray) -> tuple[float, float, float, float]:
     return (float(ax[0]), float(ax[1]), float(ax[2]), math.cos(angle / 2))
 
 
-@functools.lru_cache(maxsize=1)
-def humanoid_shapes() -> tuple[BodyShape, ...]:
-    """The 52 SMPL-X bodies' geoms (docs/task.md#humanoid) as Rerun shapes, in body order."""
+def humanoid_shapes(robot: RobotSpec | None = None) -> tuple[BodyShape, ...]:
+    """The robot's body geoms (default robot: the 52 SMPL-X bodies, docs/task.md#humanoid) as Rerun shapes, in body order."""
+    return _humanoid_shapes(robot or default_robot())
+
+
+@functools.lru_cache(maxsize=4)
+def _humanoid_shapes(robot: RobotSpec) -> tuple[BodyShape, ...]:
     shapes = []
-    for b in SMPLX_BODIES:
+    for b in robot.bodies:
         g = b.geom
         if g.kind == "capsule":
             a, e = np.asarray(g.a, float), np.asarray(g.b, float)
@@ -184,13 +188,13 @@ def body_path(root: str, body: str) -> str:
 
 
 def log_humanoid_shapes(rec: rr.RecordingStream, root: str, *, color: Rgba | None = None,
-                        frame: int | None = None, fps: float = 30.0) -> None:
-    """Log the 52 body shapes under ``root/<body>``: static, or at ``frame`` (so a later
+                        frame: int | None = None, fps: float = 30.0, robot: RobotSpec | None = None) -> None:
+    """Log the robot's body shapes (52 for SMPL-X) under ``root/<body>``: static, or at ``frame`` (so a later
     ``Clear`` can remove them). ``color`` fixes their colour (e.g. a ghost); leave it None when
     :func:`log_humanoid_poses` sends contact colours (static colours would override those)."""
     if frame is not None:
         set_time(rec, frame, fps)
-    for s in humanoid_shapes():
+    for s in humanoid_shapes(robot):
         rec.log(body_path(root, s.name), s.to_rerun(color), static=frame is None)
 
 
@@ -206,8 +210,9 @@ def log_humanoid_poses(
     color: Rgba | None = None,
     local_frames: ArrayLike | None = None,
     style: RerunStyle = DEFAULT_STYLE,
+    robot: RobotSpec | None = None,
 ) -> None:
-    """Per-frame body poses (and contact colours) of one humanoid, columnar.
+    """Per-frame body poses (and contact colours) of one humanoid (``robot``, default the default robot), columnar.
 
     body_pos [T, 52, 3] m, body_quat [T, 52, 4] xyzw (world frame), frames [T] ints. contact
     [T, 52] labels in {-1, 0, 1} or bool; without labels, ``color`` (if given) is sent at the
@@ -215,8 +220,9 @@ def log_humanoid_poses(
     """
     pos, quat = _np(body_pos), _np(body_quat)
     t = pos.shape[0]
-    if pos.shape != (t, NUM_BODIES, 3) or quat.shape != (t, NUM_BODIES, 4):
-        raise ValueError(f"expected body_pos [T, {NUM_BODIES}, 3] and body_quat [T, {NUM_BODIES}, 4], "
+    shapes = humanoid_shapes(robot)
+    if pos.shape != (t, len(shapes), 3) or quat.shape != (t, len(shapes), 4):
+        raise ValueError(f"expected body_pos [T, {len(shapes)}, 3] and body_quat [T, {len(shapes)}, 4], "
                          f"got {tuple(pos.shape)} and {tuple(quat.shape)}")
     f = _np(frames, np.int64).reshape(-1)
     if len(f) != t:
@@ -226,9 +232,9 @@ def log_humanoid_poses(
     colors = None
     if contact is not None:
         colors = contact_colors(contact, style)  # [T, 52, 4]
-        if colors.shape[:2] != (t, NUM_BODIES):
-            raise ValueError(f"expected contact [T={t}, {NUM_BODIES}], got {tuple(colors.shape[:2])}")
-    for b, s in enumerate(humanoid_shapes()):
+        if colors.shape[:2] != (t, len(shapes)):
+            raise ValueError(f"expected contact [T={t}, {len(shapes)}], got {tuple(colors.shape[:2])}")
+    for b, s in enumerate(shapes):
         path = body_path(root, s.name)
         rec.send_columns(path, index, rr.Transform3D.columns(translation=pos[:, b], quaternion=quat[:, b]))
         if colors is not None:

@@ -57,7 +57,7 @@ def _f32(s, device="cpu"):
 
 def test_nearest_point_vectors_match_brute_force(device):
     clouds, obj_type, s = _scene(0)
-    ig = InteractionGraph(N, ObjectPoints.from_list(clouds), device=device)
+    ig = InteractionGraph(N, ObjectPoints.from_list(clouds), num_bodies=B, key_body_ids=KEY_BODY_IDS, device=device)
     ig.set_object_types(obj_type)
     f = _f32(s, device)
     world, heading = (x.cpu() for x in ig.nearest(f["body_pos"], f["root_quat"], f["obj_pos"], f["obj_quat"]))
@@ -100,7 +100,7 @@ def _reward_reference(clouds, obj_type, s, cfg: InteractionGraphConfig):
 def test_reward_terms_match_brute_force(block_dim, device):
     clouds, obj_type, s = _scene(1)
     cfg = InteractionGraphConfig(block_dim=block_dim)
-    ig = InteractionGraph(N, ObjectPoints.from_list(clouds), cfg=cfg, device=device)
+    ig = InteractionGraph(N, ObjectPoints.from_list(clouds), num_bodies=B, key_body_ids=KEY_BODY_IDS, cfg=cfg, device=device)
     ig.set_object_types(obj_type)
     f = _f32(s, device)
     out = ig.reward_terms(f["body_pos"], f["obj_pos"], f["obj_quat"], f["ref_body_pos"], f["ref_obj_pos"], f["ref_obj_quat"])
@@ -116,7 +116,7 @@ def test_reward_terms_match_brute_force(block_dim, device):
 
 def test_pair_vectors_debug_output_and_memory_limit(device):
     clouds, obj_type, s = _scene(2)
-    ig = InteractionGraph(N, ObjectPoints.from_list(clouds), device=device)
+    ig = InteractionGraph(N, ObjectPoints.from_list(clouds), num_bodies=B, key_body_ids=KEY_BODY_IDS, device=device)
     ig.set_object_types(obj_type)
     f = _f32(s, device)
     pairs = ig.pair_vectors(f["body_pos"], f["obj_pos"], f["obj_quat"]).cpu()
@@ -129,7 +129,7 @@ def test_pair_vectors_debug_output_and_memory_limit(device):
         if c < pairs.shape[2]:
             assert float(pairs[w, :, c:].abs().max()) == 0.0
     # the full tensor is refused at training sizes ...
-    big = InteractionGraph(8192, ObjectPoints.from_list([clouds[0]]))
+    big = InteractionGraph(8192, ObjectPoints.from_list([clouds[0]]), num_bodies=B, key_body_ids=KEY_BODY_IDS)
     with pytest.raises(ValueError, match="pair_vectors would allocate 2016 MiB"):
         z = torch.zeros(8192, B, 3)
         q = torch.zeros(8192, 4)
@@ -140,7 +140,7 @@ def test_pair_vectors_debug_output_and_memory_limit(device):
 
 def test_bad_inputs_raise_clear_errors():
     clouds, obj_type, s = _scene(3)
-    ig = InteractionGraph(N, ObjectPoints.from_list(clouds))
+    ig = InteractionGraph(N, ObjectPoints.from_list(clouds), num_bodies=B, key_body_ids=KEY_BODY_IDS)
     f = _f32(s)
     with pytest.raises(ValueError, match="body_pos: expected shape"):
         ig.nearest(f["body_pos"][:, :10], f["root_quat"], f["obj_pos"], f["obj_quat"])

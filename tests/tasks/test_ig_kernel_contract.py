@@ -18,7 +18,7 @@ def test_torch_references_match_the_warp_kernels():
 
     g = torch.Generator().manual_seed(0)
     n, pts = 3, torch.randn(40, 3, generator=g) * 0.3
-    graph = InteractionGraph(n, ObjectPoints.from_list([pts.numpy()]))
+    graph = InteractionGraph(n, ObjectPoints.from_list([pts.numpy()]), num_bodies=52, key_body_ids=KEY_BODY_IDS)
     body = torch.randn(n, 52, 3, generator=g)
     root_q = quat_normalize(torch.randn(n, 4, generator=g))
     obj_p, obj_q = torch.randn(n, 3, generator=g) * 0.3, quat_normalize(torch.randn(n, 4, generator=g))

@@ -93,6 +93,19 @@ def rotvec_from_local_quat(local_quat: torch.Tensor) -> torch.Tensor:
     return quat_to_rotvec(local_quat).flatten(-2)
 
 
+def hinges_from_rotvec(dof_rotvec: torch.Tensor) -> torch.Tensor:
+    """The humanoid's hinge angles reproducing the clip's DoF columns exactly, [..., 3 J] -> [..., 3 J]
+    (y in [-pi/2, pi/2], x, z in (-pi, pi]; J = 51 for SMPL-X)."""
+    return hinges_from_local_quat(local_quat_from_rotvec(dof_rotvec))
+
+
+def rotvec_from_hinges(joint_coords: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`hinges_from_rotvec`: the clip's DoF columns (rotation vectors, angle in [0, pi])
+    of the local rotations Rx Ry Rz of the simulator's hinge angles, [..., 3 J] -> [..., 3 J]. Exact for
+    any hinge angles (a hinge beyond the canonical Euler range gives the same rotation, so the same vector)."""
+    return rotvec_from_local_quat(local_quat_from_hinges(joint_coords))
+
+
 def wrap_angle(x: torch.Tensor) -> torch.Tensor:
     """Angles wrapped to [-pi, pi)."""
     return torch.remainder(x + math.pi, 2.0 * math.pi) - math.pi

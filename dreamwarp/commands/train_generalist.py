@@ -7,35 +7,57 @@ import argparse
 import signal
 import sys
 
+from dreamwarp.commands._config_flags import defer_flags
+
+
+def _add_flags(p: argparse.ArgumentParser) -> None:
+    from dreamwarp.commands._args import device, nonneg_int, positive_float, positive_int
+    from dreamwarp.commands._config_flags import Flag, add_config_flags
+    from dreamwarp.learn.distillation import DistillationConfig
+    from dreamwarp.learn.teacher import FLAGS, TeacherRunConfig
+
+    add_config_flags(p, TeacherRunConfig, [
+        Flag("iterations", type=positive_int, required=True, help="total distillation iterations"),
+        Flag("device", type=device, default="cpu"),
+        Flag("num_envs", type=positive_int, help="envs per object (default: each specialist's)"),
+    ], names=FLAGS)
+    add_config_flags(p, DistillationConfig, [
+        Flag("schedule", choices=("dagger", "intermimic"),
+             help="dagger: pure imitation; intermimic: E.1 phases with PPO after imitation"),
+        Flag("beta_start", type=nonneg_int, help="iteration from which teacher-driven rollouts decay (E.1: 500)"),
+        Flag("beta_decay", type=positive_int, help="iterations over which they decay to 0 (E.1: 5000)"),
+    ], field_defaults=True)
+    add_config_flags(p, TeacherRunConfig, [
+        Flag("save_interval", type=positive_int, default=500),
+        Flag("ppo.learning_rate", type=positive_float, help="learning rate (default: the specialists' preset)"),
+    ], names=FLAGS)
+    p.add_argument("--overwrite", action="store_true", help="--out already holds a run: move it aside to OUT.old-<UTC time>")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train-generalist", help="distil specialist teachers (one per object) into one generalist teacher")
     p.add_argument("--teacher", dest="teachers", action="append", required=True, metavar="CKPT",
                    help="a specialist's model_XXXXXX.pt (repeat, one per object)")
     p.add_argument("--out", required=True, help="run folder of the generalist")
-    p.add_argument("--iterations", type=int, required=True)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--num-envs", type=int, default=None, help="envs per object (default: each specialist's)")
-    p.add_argument("--schedule", choices=("dagger", "intermimic"), default="dagger",
-                   help="dagger: pure imitation; intermimic: E.1 phases with PPO after imitation")
-    p.add_argument("--beta-start", type=int, default=500, help="iteration from which teacher-driven rollouts decay (E.1: 500)")
-    p.add_argument("--beta-decay", type=int, default=5000, help="iterations over which they decay to 0 (E.1: 5000)")
-    p.add_argument("--save-interval", type=int, default=500)
-    p.add_argument("--lr", type=float, default=None, help="learning rate (default: the specialists' preset)")
-    p.add_argument("--overwrite", action="store_true", help="--out already holds a run: move it aside to OUT.old-<UTC time>")
+    defer_flags(p, _add_flags)  # TeacherRunConfig's module imports the simulator: only when train-generalist runs
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from dreamwarp.commands._args import emit
+    from dreamwarp.commands._config_flags import overrides_from_args
     from dreamwarp.data.clip import ClipError
+    from dreamwarp.learn.distillation import DistillationConfig
     from dreamwarp.learn.generalist import train_generalist
     from dreamwarp.learn.runner import NonFiniteError
+    from dreamwarp.learn.teacher import TeacherRunConfig
 
+    given = overrides_from_args(args, TeacherRunConfig)
+    dist = overrides_from_args(args, DistillationConfig)  # schedule, beta_start, beta_decay (their defaults: E.1's)
     try:
-        runner = train_generalist(args.teachers, args.out, iterations=args.iterations, device=args.device, num_envs=args.num_envs,
-                                  schedule=args.schedule, beta_start=args.beta_start, beta_decay=args.beta_decay,
-                                  save_interval=args.save_interval, learning_rate=args.lr, overwrite=args.overwrite)
+        runner = train_generalist(args.teachers, args.out, iterations=given["iterations"], device=given["device"],
+                                  num_envs=given.get("num_envs"), save_interval=given["save_interval"],
+                                  learning_rate=given.get("ppo.learning_rate"), overwrite=args.overwrite, **dist)
     except NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -10,83 +10,88 @@ after SIGINT / SIGTERM stopped it (a checkpoint of the last finished iteration i
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import signal
 import sys
-from pathlib import Path
 
+from dreamwarp.commands._config_flags import defer_flags, flag_name
 from dreamwarp.learn.teacher_presets import PRESETS
 
 DEFAULT_PRESET = "tiny"
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train-teacher", help="train a privileged PPO teacher on HOI clips")
-    p.add_argument("--data", default=None, help="clip file or folder (default: the embedded clips)")
-    p.add_argument("--assets", default=None, help="object assets folder (objects/<name>/...)")
-    p.add_argument("--object", dest="object_name", default=None, help="object to train on (one per teacher: a specialist)")
-    p.add_argument("--subject", dest="subjects", action="append", default=None, help="restrict to subject(s), e.g. sub2")
-    p.add_argument("--preset", default=None, choices=sorted(PRESETS), help=f"size and recipe (default: {DEFAULT_PRESET})")
-    p.add_argument("--out", required=True, help="run folder: checkpoints, config.json, TensorBoard events")
-    p.add_argument("--device", default="cpu", help="cpu, cuda:0, ...")
-    p.add_argument("--num-envs", type=int, default=None)
-    p.add_argument("--iterations", type=int, default=None, help="total PPO iterations")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--solver", default=None, help="mujoco_warp (default), steel, ...")
-    p.add_argument("--mass-scale", dest="object_mass_scale", type=float, default=None, help="object mass x K")
-    p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
-                   help="torch.compile the env's task terms (default: on for the gpu presets, off for tiny)")
-    p.add_argument("--lr", type=float, default=None, help="override the preset's PPO learning rate")
-    p.add_argument("--actor-output-gain", type=float, default=None,
-                   help="override the scale of the actor's last layer at initialisation (0.01: start at actions ~ 0)")
-    p.add_argument("--action-mode", choices=("absolute", "residual"), default=None,
-                   help="absolute: B.5 joint-angle targets (default, as InterMimic); residual: targets around the clip's pose")
-    p.add_argument("--residual-scale", type=float, default=None, help="residual mode: action scale as a fraction of B.5's")
-    p.add_argument("--segments", choices=("whole", "still"), default=None,
-                   help="whole clips (default) or only their still phases (root slower than 0.15 m/s for 20+ frames)")
-    p.add_argument("--time-limit", dest="time_limit_s", type=float, default=None,
-                   help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it")
-    p.add_argument("--save-interval", type=int, default=None, help="save a checkpoint every K iterations (default: the preset's)")
-    p.add_argument("--save-every", dest="save_every_s", type=float, default=None,
-                   help="also save when S seconds passed since the last save (default: 600 for the gpu presets)")
+def _flags() -> list:
+    """train-teacher's config flags (TeacherRunConfig fields; names from teacher.FLAGS, help from the fields'
+    comments unless given here)."""
+    from dreamwarp.commands._args import absolute, device, nonneg_float, positive_float, positive_int
+    from dreamwarp.commands._config_flags import Flag
+    from dreamwarp.data.segments import SEGMENT_MODES
+
+    return [
+        Flag("data", type=absolute), Flag("assets", type=absolute), Flag("object_name"), Flag("subjects"),
+        Flag("preset", choices=sorted(PRESETS), help=f"size and recipe (default: {DEFAULT_PRESET})"),
+        Flag("device", type=device, default="cpu"),
+        Flag("num_envs", type=positive_int), Flag("iterations", type=positive_int), Flag("seed"), Flag("solver"),
+        Flag("object_mass_scale", type=positive_float),
+        Flag("compile", help="torch.compile the env's task terms (default: on for the gpu presets, off for tiny)"),
+        Flag("ppo.learning_rate", type=positive_float, help="override the preset's PPO learning rate"),
+        Flag("network.actor_output_gain", type=nonneg_float,
+             help="override the scale of the actor's last layer at initialisation (0.01: start at actions ~ 0)"),
+        Flag("action_mode", choices=("absolute", "residual"),
+             help="absolute: B.5 joint-angle targets (default, as InterMimic); residual: targets around the clip's pose"),
+        Flag("residual_scale", type=positive_float, help="residual mode: action scale as a fraction of B.5's"),
+        Flag("segments", choices=SEGMENT_MODES,
+             help="whole clips (default) or only their still phases (root slower than 0.15 m/s for 20+ frames)"),
+        Flag("time_limit_s", type=nonneg_float,
+             help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it"),
+        Flag("save_interval", type=positive_int, help="save a checkpoint every K iterations (default: the preset's)"),
+        Flag("save_every_s", type=nonneg_float,
+             help="also save when S seconds passed since the last save (default: 600 for the gpu presets)"),
+    ]
+
+
+def _add_flags(p: argparse.ArgumentParser) -> None:
+    from dreamwarp.commands._config_flags import add_config_flags
+    from dreamwarp.learn.teacher import FLAGS, RESUMABLE, TeacherRunConfig
+
+    add_config_flags(p, TeacherRunConfig, _flags(), names=FLAGS)
+    may_change = ", ".join(flag_name(k, FLAGS) for k in RESUMABLE)
     p.add_argument("--resume", action="store_true",
-                   help="continue the run in --out from its newest good checkpoint, with its saved settings "
-                        "(only --iterations, --device, --time-limit, --save-interval, --save-every, --compile may change)")
+                   help=f"continue the run in --out from its newest good checkpoint, with its saved settings (only {may_change} "
+                        "may change)")
     p.add_argument("--overwrite", action="store_true",
                    help="--out already holds a run: move it aside to OUT.old-<UTC time> and start a new one")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train-teacher", help="train a privileged PPO teacher on HOI clips")
+    p.add_argument("--out", required=True, help="run folder: checkpoints, config.json, metrics.jsonl, TensorBoard events")
+    defer_flags(p, _add_flags)  # TeacherRunConfig's module imports the simulator: only when train-teacher runs
     p.set_defaults(func=run)
 
 
-def _given(args: argparse.Namespace) -> dict[str, object]:
-    """The run settings given on the command line (dotted TeacherRunConfig fields; None = not given)."""
-    absolute = lambda p: None if p is None else str(Path(p).expanduser().absolute())  # noqa: E731
-    return {
-        "preset": args.preset, "data": absolute(args.data), "assets": absolute(args.assets), "object_name": args.object_name,
-        "subjects": args.subjects, "device": args.device, "num_envs": args.num_envs, "iterations": args.iterations, "seed": args.seed,
-        "solver": args.solver, "object_mass_scale": args.object_mass_scale, "compile": args.compile, "time_limit_s": args.time_limit_s,
-        "action_mode": args.action_mode, "residual_scale": args.residual_scale, "segments": args.segments,
-        "save_interval": args.save_interval, "save_every_s": args.save_every_s, "ppo.learning_rate": args.lr,
-        "network.actor_output_gain": args.actor_output_gain,
-    }
+def run_config(args: argparse.Namespace):  # -> TeacherRunConfig
+    """The run's config from the parsed flags: the preset with the given settings, or with ``--resume`` the saved
+    run's (:func:`~dreamwarp.learn.teacher.resume_config` refuses flags it cannot honour)."""
+    from dreamwarp.commands._config_flags import overrides_from_args
+    from dreamwarp.config_io import replace_fields
+    from dreamwarp.learn.teacher import TeacherRunConfig, resume_config
+
+    given = overrides_from_args(args, TeacherRunConfig)  # dotted TeacherRunConfig fields given on the command line
+    if args.resume:
+        return resume_config(args.out, given)
+    top = {k: v for k, v in given.items() if "." not in k and k != "preset"}
+    cfg = TeacherRunConfig.from_preset(given.get("preset", DEFAULT_PRESET), **top)
+    return replace_fields(cfg, {k: v for k, v in given.items() if "." in k})
 
 
 def run(args: argparse.Namespace) -> int:
     from dreamwarp.commands._args import emit
     from dreamwarp.data.clip import ClipError
     from dreamwarp.learn.runner import NonFiniteError
-    from dreamwarp.learn.teacher import TeacherRunConfig, resume_config, train_teacher
+    from dreamwarp.learn.teacher import train_teacher
 
-    given = _given(args)
     try:
-        if args.resume:
-            cfg = resume_config(args.out, given)
-        else:
-            top = {k: v for k, v in given.items() if "." not in k and k != "preset"}
-            cfg = TeacherRunConfig.from_preset(args.preset or DEFAULT_PRESET, **top)
-            if args.lr is not None:
-                cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, learning_rate=args.lr))
-            if args.actor_output_gain is not None:
-                cfg = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, actor_output_gain=args.actor_output_gain))
+        cfg = run_config(args)
         runner = train_teacher(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
     except NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -14,48 +14,52 @@ from __future__ import annotations
 
 import argparse
 
-import torch
-
-from dreamwarp.commands._args import (
-    check_in_path,
-    check_out_dir,
-    device,
-    nonneg_int,
-    positive_float,
-    positive_int,
-)
+from dreamwarp.commands._args import positive_int
+from dreamwarp.commands._config_flags import defer_flags
 from dreamwarp.models.wm_config import PRESETS
+
+
+def _add_flags(p: argparse.ArgumentParser) -> None:
+    from dreamwarp.commands._args import device, nonneg_int, positive_float
+    from dreamwarp.commands._config_flags import Flag, add_config_flags
+    from dreamwarp.learn.wm_run import WorldModelRunConfig
+
+    add_config_flags(p, WorldModelRunConfig, [
+        Flag("rollouts", required=True),
+        Flag("preset", choices=sorted(PRESETS)),
+        Flag("device", type=device),
+        Flag("steps", type=positive_int),
+        Flag("seed"),
+        Flag("holdout_envs", type=nonneg_int),
+        Flag("save_every", type=positive_int),
+        Flag("log_every", type=positive_int),
+        Flag("lr", type=positive_float),
+        Flag("compile"),
+    ], field_defaults=True)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train-wm", help="train the world model offline from recorded rollouts",
                        description=__doc__.splitlines()[0])
-    p.add_argument("--rollouts", required=True, help="rollout directory (dreamwarp.learn.rollout_file format)")
-    p.add_argument("--preset", default=None, choices=sorted(PRESETS), help="world-model preset (default: default)")
     p.add_argument("--out", required=True, help="run directory (config.json, checkpoint.pt, metrics.jsonl)")
-    p.add_argument("--device", default="cpu", type=device, help="cpu, cuda, cuda:1, ...")
-    p.add_argument("--steps", type=positive_int, default=10000, help="total gradient steps of the run")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--overwrite", action="store_true", help="--out already holds a run: move it aside to OUT.old-<UTC time>")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--holdout-envs", type=nonneg_int, default=0, help="leave the last K envs out of training; evaluate on them")
-    p.add_argument("--save-every", type=positive_int, default=1000)
-    p.add_argument("--log-every", type=positive_int, default=100)
-    p.add_argument("--lr", type=positive_float, default=None, help="override optim.lr")
-    p.add_argument("--compile", action="store_true", help="torch.compile the loss")
     p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads (default: torch's choice)")
+    defer_flags(p, _add_flags)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from dreamwarp.commands._args import check_in_path, check_out_dir
+    from dreamwarp.commands._config_flags import overrides_from_args
     from dreamwarp.learn.wm_run import WorldModelRunConfig, train_world_model
 
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     check_out_dir(args.out)
     check_in_path(args.rollouts, "--rollouts", kind="dir")
-    cfg = WorldModelRunConfig(rollouts=args.rollouts, preset=args.preset, device=args.device, steps=args.steps, seed=args.seed,
-                              holdout_envs=args.holdout_envs, save_every=args.save_every, log_every=args.log_every, lr=args.lr,
-                              compile=args.compile)
+    cfg = WorldModelRunConfig(**overrides_from_args(args, WorldModelRunConfig))
     train_world_model(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
     return 0

@@ -65,18 +65,18 @@ class ResumeConflictError(ValueError):
 class TeacherRunConfig:
     """Everything a teacher run needs; written as config.json beside the checkpoints."""
 
-    preset: str = "tiny"
-    data: str | None = None  # clip file/folder; None = the embedded default clips
-    assets: str | None = None
-    object_name: str | None = None
-    subjects: list[str] | None = None
-    device: str = "cpu"
-    num_envs: int = 8
-    iterations: int = 40
-    save_interval: int = 20
-    seed: int = 0
-    solver: str = "mujoco_warp"
-    object_mass_scale: float = 1.0
+    preset: str = "tiny"  # size and recipe (dreamwarp.learn.teacher_presets)
+    data: str | None = None  # clip file or folder (default: the embedded clips)
+    assets: str | None = None  # object assets folder (objects/<name>/...)
+    object_name: str | None = None  # object to train on (one per teacher: a specialist)
+    subjects: list[str] | None = None  # restrict to subject(s), e.g. sub2
+    device: str = "cpu"  # cpu, cuda:0, ...
+    num_envs: int = 8  # simulated worlds (per rank under torchrun)
+    iterations: int = 40  # total PPO iterations
+    save_interval: int = 20  # save a checkpoint every K iterations
+    seed: int = 0  # seeds the initial weights, the env and PPO (torchrun rank r: seed + r)
+    solver: str = "mujoco_warp"  # mujoco_warp (default), steel, ...
+    object_mass_scale: float = 1.0  # object mass x K
     compile: bool = False  # torch.compile the env's task terms (same numbers, fewer GPU kernel launches)
     time_limit_s: float | None = None  # stop and save after the iteration that passes this wall time
     save_every_s: float | None = None  # also save when this much wall time passed since the last save

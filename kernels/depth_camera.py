@@ -422,6 +422,27 @@ class DepthCamera:
         self.jitter_offset[ids] = (torch.rand(k, 3, generator=g, device=dev) * 2 - 1) * self.cfg.offset_jitter
         self.jitter_pitch[ids] = (torch.rand(k, generator=g, device=dev) * 2 - 1) * self.cfg.pitch_jitter_rad
 
+    def resample_jitter_where(self, mask: torch.Tensor) -> None:
+        """Redraw the jitter of the worlds where ``mask`` [N] (bool) is set and keep the others' (no host sync).
+
+        The draws are those of :meth:`resample_jitter` for every world, then selected, so the generator
+        advances the same whatever the mask (an env calls this every step with the mask of its resets)."""
+        off, pitch = self.jitter_offset.clone(), self.jitter_pitch.clone()
+        self.resample_jitter()
+        self.jitter_offset.copy_(torch.where(mask[:, None], self.jitter_offset, off))
+        self.jitter_pitch.copy_(torch.where(mask, self.jitter_pitch, pitch))
+
+    def jitter_state(self) -> dict[str, torch.Tensor]:
+        """The per-world jitter and its generator state (for checkpoints)."""
+        return {"jitter_offset": self.jitter_offset.clone(), "jitter_pitch": self.jitter_pitch.clone(),
+                "generator": self._generator.get_state()}
+
+    def load_jitter_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Put back a :meth:`jitter_state`."""
+        self.jitter_offset.copy_(state["jitter_offset"])
+        self.jitter_pitch.copy_(state["jitter_pitch"])
+        self._generator.set_state(state["generator"])
+
     # -------------------------------------------------------------------------------------- render
 
     def render(self, body_q) -> torch.Tensor:

@@ -43,7 +43,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
 
 def run_env(args: argparse.Namespace) -> int:
     from dreamwarp.data.dataset import load_clips
-    from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+    from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 
     wp.config.log_level = wp.LOG_WARNING
     is_cuda = wp.get_device(args.device).is_cuda

@@ -149,6 +149,7 @@ def run_sim(args: argparse.Namespace) -> int:
 
 
 def _bench_worlds(args: argparse.Namespace, obj, n: int, steps: int) -> dict:
+    from dreamwarp.env.actions import PdActionMap
     from dreamwarp.sim.simulator import Simulator
 
     cfg = _config(args, n)
@@ -157,12 +158,13 @@ def _bench_worlds(args: argparse.Namespace, obj, n: int, steps: int) -> dict:
     _sync(args.device)
     build_s = time.perf_counter() - t0
     gen = torch.Generator(device=sim.torch_device).manual_seed(0)
-    acts = torch.zeros(n, 153, device=sim.torch_device)
+    acts = torch.zeros(n, sim.layout.num_dofs, device=sim.torch_device)
+    action_map = PdActionMap(device=sim.torch_device, robot=sim.robot)  # the env's B.5 mapping: actions -> PD targets
 
     def one_step() -> None:
         if args.actions == "random":
             acts.uniform_(-0.1, 0.1, generator=gen)
-        sim.step(acts)
+        sim.step(action_map(acts))
 
     t0 = time.perf_counter()
     one_step()  # JIT load and, on GPU, graph capture
@@ -185,14 +187,14 @@ def _bench_worlds(args: argparse.Namespace, obj, n: int, steps: int) -> dict:
         "root_z_min": float(sim.state.root_pos[:, 2].min()),
     }
     if args.profile:
-        row["profile_ms"] = _profile(sim, args.device, acts)
+        row["profile_ms"] = _profile(sim, args.device, acts, action_map)
     return row
 
 
-def _profile(sim, device: str, acts: torch.Tensor) -> dict:
+def _profile(sim, device: str, acts: torch.Tensor, action_map) -> dict:
     """Milliseconds of the parts of one control step (see the module docstring)."""
     reps = 20 if sim.is_cuda else 3
-    out = {"step": _time(device, lambda: sim.step(acts), reps)}
+    out = {"step": _time(device, lambda: sim.step(action_map(acts)), reps)}
     out["simulate_eager"] = _time(device, sim._simulate, reps)
     s0, s1 = sim.state_0, sim.state_1
     out["solver_substep_eager"] = _time(device, lambda: sim.solver.step(s0, s1, sim.control, sim.contacts, sim.cfg.physics_dt), reps)
@@ -205,7 +207,7 @@ def _profile(sim, device: str, acts: torch.Tensor) -> dict:
             sim._repair(g.check(st.raw_joint_q, st.raw_joint_qd))
 
         out["nan_guard"] = _time(device, guard, reps)
-    out["actions"] = _time(device, lambda: sim.action_map.write(acts, sim.targets), reps)
+    out["actions"] = _time(device, lambda: sim.targets.copy_(action_map(acts)), reps)
     if sim.cfg.solver == "mujoco_warp":
         out.update(_mujoco_phases(sim, device, reps))
     return {k: (round(1e3 * v, 4) if isinstance(v, float) and k not in ("contacts_per_world", "constraint_rows_per_world") else v)

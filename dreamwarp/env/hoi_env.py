@@ -3,7 +3,8 @@
 
 One env = one humanoid + one object tracking one clip of that object. Per control step:
 
-1. the simulator applies the actions (B.5 PD targets) and integrates one control step;
+1. the action term maps the actions to PD targets (B.5 absolute or residual, :mod:`dreamwarp.env.actions`)
+   and the simulator integrates one control step towards them;
 2. Warp kernels compute contact features (forces, flags) and the interaction graph (IG) of the
    simulated state and of the reference frame, and the IG reward energy / termination ratios;
 3. pure torch terms (``dreamwarp.tasks``) give the reward (D.3) with its breakdown, failures and
@@ -32,6 +33,7 @@ from dreamwarp.assets.robot import RobotSpec, default_robot, for_robot
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.dataset import clips_of_object
 from dreamwarp.data.motion_library import MotionLibrary
+from dreamwarp.env.actions import ACTION_MODES, ActionConfig, ActionTerm
 from dreamwarp.kernels.contact_features import ContactFeatures
 from dreamwarp.kernels.depth_camera import DepthCamera, DepthCameraConfig
 from dreamwarp.kernels.interaction_graph import InteractionGraph, ObjectPoints
@@ -51,7 +53,6 @@ from dreamwarp.tasks.tracking_error import tracking_errors
 log = logging.getLogger(__name__)
 
 SKELETONS = ("fitted", "generic")
-ACTION_MODES = ("absolute", "residual")
 
 
 @dataclass
@@ -81,8 +82,11 @@ class HoiEnvConfig:
     # at the frame being stepped to + the B.5 scale x action, so zero actions are PD tracking of the clip
     action_mode: str = "absolute"
     residual_scale: float = 1.0  # residual mode only: target = reference + residual_scale x B.5 scale x action
+    actions: ActionConfig = field(default_factory=ActionConfig)  # the B.5 mapping (dreamwarp.env.actions)
 
     def __post_init__(self) -> None:
+        if isinstance(self.actions, dict):
+            self.actions = ActionConfig(**self.actions)
         if self.skeleton not in SKELETONS:
             raise ValueError(f"skeleton must be one of {SKELETONS}, got {self.skeleton!r}")
         if self.num_envs < 1:
@@ -150,7 +154,7 @@ class HoiEnv:
         self.episode_return, self.episode_length = z(torch.float32), z()
         self.prev: BodyState | None = None
         self._obs: dict[str, torch.Tensor] | None = None
-        self._residual_scale = cfg.residual_scale * self.sim.action_map.scale  # [153]
+        self.action_term = ActionTerm(cfg.action_mode, cfg.actions, robot, self.device, cfg.residual_scale)
         self.timer = PhaseTimer(self.device)  # ``env.timer.enabled = True``: per-phase times (bench env --profile)
 
         def c(fn):  # noqa: ANN001, ANN202
@@ -205,7 +209,7 @@ class HoiEnv:
         if "privileged" in groups:
             obs["privileged"] = self._privileged_obs(sim)
         if self.camera is not None:
-            # [record-rollouts helper] clone: render() returns the camera's output buffer, which the next render
+            # observations own their memory: render() returns the camera's output buffer, which the next render
             # overwrites (the pre-reset info["final_obs"] image and any kept observation would change under the caller)
             obs["image"] = self.camera.render(self.sim.state_0.body_q).clone()
         return obs
@@ -226,12 +230,9 @@ class HoiEnv:
         self.episode_return = torch.where(mask, torch.zeros_like(self.episode_return), self.episode_return)
         self.episode_length = torch.where(mask, torch.zeros_like(self.episode_length), self.episode_length)
         if self.camera is not None:
-            # [record-rollouts helper] redraw the jitter only of the worlds in ``mask``: this runs every step (with
-            # an all-False mask most of the time), and an unmasked redraw moved every camera at every control step
-            off, pitch = self.camera.jitter_offset.clone(), self.camera.jitter_pitch.clone()
-            self.camera.resample_jitter()
-            self.camera.jitter_offset.copy_(torch.where(mask[:, None], self.camera.jitter_offset, off))
-            self.camera.jitter_pitch.copy_(torch.where(mask, self.camera.jitter_pitch, pitch))
+            # episodes that restart get a new camera jitter, the others keep theirs (this runs every step, with an
+            # all-False mask most of the time)
+            self.camera.resample_jitter_where(mask)
 
     def _refresh_features(self) -> None:
         """Contact features of the last step (IG is computed inside :meth:`sim_state`)."""
@@ -270,11 +271,8 @@ class HoiEnv:
             raise RuntimeError("call reset() before step()")
         t = self.timer
         with t("sim_step"):
-            if self.cfg.action_mode == "residual":
-                ref_q = self.motion.joint_q_at(self.clip, self.progress + 1)
-                self.sim.step(targets=torch.addcmul(ref_q, self._residual_scale, actions.clamp(-1.0, 1.0)))
-            else:
-                self.sim.step(actions.clamp(-1.0, 1.0))
+            ref_q = self.motion.joint_q_at(self.clip, self.progress + 1) if self.action_term.needs_reference else None
+            self.sim.step(self.action_term(actions, ref_q))
         self.progress = self.progress + 1
         with t("contact_features"):
             self._refresh_features()
@@ -357,8 +355,7 @@ class HoiEnv:
             "prev": {k: getattr(self.prev, k).clone() for k in self.prev.__dataclass_fields__}, "obs": self._obs,
         }
         if self.camera is not None:
-            state["camera"] = {"jitter_offset": self.camera.jitter_offset.clone(), "jitter_pitch": self.camera.jitter_pitch.clone(),
-                               "generator": self.camera._generator.get_state()}
+            state["camera"] = self.camera.jitter_state()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -375,9 +372,7 @@ class HoiEnv:
             raise ValueError(f"env state {'has no' if cam is None else 'has a'} camera state, this env's camera is "
                              f"{'on' if self.camera is not None else 'off'}")
         if cam is not None:
-            self.camera.jitter_offset.copy_(cam["jitter_offset"])
-            self.camera.jitter_pitch.copy_(cam["jitter_pitch"])
-            self.camera._generator.set_state(cam["generator"])
+            self.camera.load_jitter_state(cam)
         self._refresh_features()  # contact buffers are not saved: recomputed from the restored state's last contacts
 
     def observation_dims(self) -> dict[str, tuple[int, ...]]:

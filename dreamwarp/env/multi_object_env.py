@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 
-from dreamwarp.tasks.hoi_env import HoiEnv
+from dreamwarp.env.hoi_env import HoiEnv
 
 
 def _cat(parts: Sequence[Any]) -> Any:

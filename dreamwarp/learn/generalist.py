@@ -2,7 +2,7 @@
 """Specialist teachers -> one generalist teacher (docs/training.md#generalist-distillation), on HoiEnv.
 
 Each specialist was trained by ``train-teacher`` on one object (or subject). The generalist sees
-every specialist's object at once through :class:`~dreamwarp.tasks.multi_object_env.MultiObjectEnv`
+every specialist's object at once through :class:`~dreamwarp.env.multi_object_env.MultiObjectEnv`
 and is distilled with :class:`~dreamwarp.learn.distillation.Distillation`: each env is supervised by
 its own object's specialist (batched with vmap), beta-mixed rollouts, loss schedule ``dagger``
 (pure imitation) or ``intermimic`` (the E.1 phases). The generalist reads the same privileged
@@ -21,7 +21,7 @@ from dreamwarp.learn.checkpoint import prepare_run_folder
 from dreamwarp.learn.distillation import Distillation, DistillationConfig, TeacherEnsemble
 from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
 from dreamwarp.learn.teacher import load_teacher, make_env, make_policy
-from dreamwarp.tasks.multi_object_env import MultiObjectEnv
+from dreamwarp.env.multi_object_env import MultiObjectEnv
 
 
 def train_generalist(

@@ -48,7 +48,7 @@ from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.learn.rollout_file import RolloutFormatError, RolloutWriter
 from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, select_clips
 from dreamwarp.models.wm_batch import FIELD_ORDER
-from dreamwarp.tasks.hoi_env import HoiEnv
+from dreamwarp.env.hoi_env import HoiEnv
 from dreamwarp.tasks.student_observation import PRIVILEGED_DIM
 from dreamwarp.tasks.terminations import TerminationConfig
 

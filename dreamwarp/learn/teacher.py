@@ -39,7 +39,7 @@ from dreamwarp.learn.ppo import PPO, PPOConfig
 from dreamwarp.learn.runner import CHECKPOINT_KEYS, OnPolicyRunner, RunnerConfig, seed_everything
 from dreamwarp.learn.teacher_presets import get_preset
 from dreamwarp.sim.config import SimConfig
-from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.teacher_observation import teacher_obs_dim
 from dreamwarp.tasks.terminations import TerminationConfig

@@ -10,25 +10,9 @@ solvers and marked as such.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 SOLVERS = ("mujoco_warp", "mujoco_cpu", "steel", "xpbd")
-
-
-@dataclass
-class ActionConfig:
-    """PD action mapping (docs/task.md#actions; InterMimic ``_build_pd_action_offset_scale``): target = offset + scale * a.
-
-    The two quirks of the reference are on by default so that a policy's action distribution
-    means what it meant in InterMimic.
-    """
-
-    clip: float = 1.0  # B.5: actions clamped to [-1, 1] (VecTask wrapper and rl_games)
-    offset_quirk: bool = True  # B.5: |offset| > 0.1 -> offset 0, scale = scale[0] (= pi)
-    offset_quirk_threshold: float = 0.1  # B.5
-    knee_quirk: bool = True  # B.5: DoF 5 (L_Knee_z) and 17 (R_Knee_z) get scale 5 (ASE leftover)
-    knee_scale: float = 5.0  # B.5
-    knee_dofs: tuple[int, ...] | None = None  # B.5: None = the robot's knee_quirk_dofs (SMPL-X: 5 L_Knee_z, 17 R_Knee_z)
 
 
 @dataclass
@@ -79,11 +63,7 @@ class SimConfig:
     overflow_check: bool = True  # MuJoCo-Warp per-world capacity overflow bitmask (docs/simulator.md#capacities)
     contact_forces: bool = True  # export contacts + the contact_f observable (contact features, docs/simulator.md#contacts)
 
-    actions: ActionConfig = field(default_factory=ActionConfig)
-
     def __post_init__(self) -> None:
-        if isinstance(self.actions, dict):
-            self.actions = ActionConfig(**self.actions)
         if self.solver not in SOLVERS:
             raise ValueError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
         if self.num_worlds < 1:

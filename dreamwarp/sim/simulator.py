@@ -4,9 +4,9 @@
 * Worlds come from ``ModelBuilder.replicate`` of one template (:func:`dreamwarp.sim.world.build_world`)
   and never collide with each other; one ground plane is shared (world -1). All worlds share one
   humanoid template: the generic skeleton or the fitted offsets of one subject, chosen at build.
-* ``step(actions)`` maps actions in [-1, 1] to PD position targets (docs/task.md#actions,
-  :mod:`dreamwarp.sim.actions`) written in place into ``control.joint_target_q`` (coordinate layout,
-  docs/simulator.md#pitfalls), then runs one control step of ``substeps`` physics steps. On CUDA that control step
+* ``step(targets)`` writes PD position targets [N, D] (rad) in place into ``control.joint_target_q``
+  (coordinate layout, docs/simulator.md#pitfalls; actions are the env's business: :mod:`dreamwarp.env.actions`),
+  then runs one control step of ``substeps`` physics steps. On CUDA that control step
   is captured once in a CUDA graph and replayed; on CPU the same code runs uncaptured (MuJoCo-Warp
   cannot be captured on CPU, docs/simulator.md#cuda-graph).
 * ``reset(env_ids, state)`` writes the given worlds' generalized state, re-runs forward kinematics
@@ -32,7 +32,6 @@ import newton
 from dreamwarp.assets.objects import ObjectAsset
 from dreamwarp.assets.robot import RobotSpec, default_robot
 from dreamwarp.rotations import quat_apply
-from dreamwarp.sim.actions import PdActionMap
 from dreamwarp.sim.config import SimConfig
 from dreamwarp.sim.nan_guard import NanGuard
 from dreamwarp.sim.state import ResetState, SimState, origin_velocity_kernel
@@ -126,7 +125,6 @@ class Simulator:
         self.state = SimState.from_newton(self.state_0, self._origin_vel, L, n)
         self._target_q = wp.to_torch(self.control.joint_target_q).view(n, L.coords)
         self.targets = self._target_q[:, L.hinge_coords]  # [N, D], zero copy
-        self.action_map = PdActionMap(cfg.actions, self.torch_device, robot=robot)
         self.overflow = (
             wp.to_torch(self.observables.overflow) if cfg.overflow_check and cfg.solver == "mujoco_warp" else None
         )  # [N] bitmask
@@ -228,16 +226,10 @@ class Simulator:
             return
         wp.capture_launch(self._graph)
 
-    def step(self, actions: torch.Tensor | None = None, *, targets: torch.Tensor | None = None) -> None:
-        """One control step. actions [N, D] in [-1, 1] (B.5 mapping) or targets [N, D] (rad);
-        neither: keep the current targets."""
-        if actions is not None and targets is not None:
-            raise ValueError("pass actions or targets, not both")
+    def step(self, targets: torch.Tensor | None = None) -> None:
+        """One control step towards PD position targets [N, D] (rad); None keeps the current targets."""
         with self._on_sim_stream():
-            if actions is not None:
-                self._check_rows(actions, "actions")
-                self.action_map.write(actions, self.targets)
-            elif targets is not None:
+            if targets is not None:
                 self._check_rows(targets, "targets")
                 self.targets.copy_(targets)
             if self.nan_guard is not None:

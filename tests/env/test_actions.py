@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from dreamwarp.assets.smplx import DOF_NAMES
-from dreamwarp.sim.actions import PdActionMap, actions_to_targets, pd_action_offset_scale
-from dreamwarp.sim.config import ActionConfig
+from dreamwarp.env.actions import PdActionMap, actions_to_targets, pd_action_offset_scale
+from dreamwarp.env.actions import ActionConfig
 
 D = {n: i for i, n in enumerate(DOF_NAMES)}
 

@@ -11,7 +11,7 @@ import torch
 
 from dreamwarp.data.clip import ClipError
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.student_observation import PRIVILEGED_DIM, PROPRIO_DIM
 from dreamwarp.tasks.teacher_observation import teacher_obs_dim
 from dreamwarp.tasks.terminations import TerminationConfig
@@ -148,13 +148,13 @@ def test_residual_actions_target_the_next_reference_frame():
     a[:, 7] = 0.5
     env.step(a)
     expect = env.motion.data["joint_q"][clip, frame + 1].clone()
-    expect[:, 7] += 0.5 * 0.5 * env.sim.action_map.scale[7]
+    expect[:, 7] += 0.5 * 0.5 * env.action_term.map.scale[7]
     torch.testing.assert_close(env.sim.targets, expect)
     # absolute mode (B.5): zero actions target the offsets (all zero with the reference's quirks)
     env_abs = HoiEnv(HoiEnvConfig(num_envs=2, object_name="box", groups=("teacher",)), clips)
     env_abs.reset()
     env_abs.step(torch.zeros(2, 153))
-    assert torch.equal(env_abs.sim.targets, env_abs.sim.action_map.offset.expand(2, -1))
+    assert torch.equal(env_abs.sim.targets, env_abs.action_term.map.offset.expand(2, -1))
 
 
 def test_unknown_action_mode_is_rejected():

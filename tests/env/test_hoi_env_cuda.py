@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 
 pytestmark = pytest.mark.gpu

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import torch
 
-import dreamwarp.tasks.hoi_env as hoi_env
+import dreamwarp.env.hoi_env as hoi_env
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 
 
 def test_only_repaired_worlds_are_rewarded_zero(monkeypatch):

@@ -22,7 +22,7 @@ import torch
 from dreamwarp.assets.objects import get_object
 from dreamwarp.assets.smplx import BODY_NAMES
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -18,7 +18,7 @@ import torch
 from dreamwarp.assets.robot import RobotSpec, sphere
 from dreamwarp.assets.smplx import SMPLX
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.student_observation import goal_dim_per_horizon, privileged_dim, proprio_dim
 from dreamwarp.tasks.teacher_observation import TeacherObsConfig, teacher_obs_dim
 

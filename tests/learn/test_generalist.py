@@ -10,7 +10,7 @@ from dreamwarp.cli import main
 from dreamwarp.learn.checkpoint import latest_checkpoint
 from dreamwarp.learn.generalist import train_generalist
 from dreamwarp.learn.teacher import load_teacher, make_env
-from dreamwarp.tasks.multi_object_env import MultiObjectEnv
+from dreamwarp.env.multi_object_env import MultiObjectEnv
 
 pytestmark = pytest.mark.slow  # every test needs two trained specialists and their envs
 

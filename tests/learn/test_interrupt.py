@@ -105,7 +105,7 @@ def tiny_cli(monkeypatch):
 
 
 def test_cli_sigterm_saves_and_exits_143_then_overwrite_moves_the_run_aside(tmp_path, tiny_cli, monkeypatch, capsys):
-    from dreamwarp.tasks.hoi_env import HoiEnv
+    from dreamwarp.env.hoi_env import HoiEnv
 
     step, calls = HoiEnv.step, []
 
@@ -130,7 +130,7 @@ def test_cli_sigterm_saves_and_exits_143_then_overwrite_moves_the_run_aside(tmp_
 
 
 def test_cli_nan_reward_term_exits_1_naming_term_and_iteration(tmp_path, tiny_cli, monkeypatch, capsys):
-    import dreamwarp.tasks.hoi_env as hoi_env
+    import dreamwarp.env.hoi_env as hoi_env
 
     reward = hoi_env.compute_reward
 

@@ -21,7 +21,7 @@ from dreamwarp.learn.rollout_file import RolloutReader, RolloutWriter
 from dreamwarp.learn.teacher import TeacherRunConfig
 from dreamwarp.models.wm_batch import fields_for
 from dreamwarp.models.wm_config import WorldModelConfig
-from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 

@@ -17,7 +17,7 @@ import torch
 
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.learn.checkpoint import load_checkpoint
-from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 
 # train-teacher with the tiny preset shrunk to 2 envs x 4 steps, one checkpoint per iteration

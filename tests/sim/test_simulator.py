@@ -22,7 +22,7 @@ def test_pd_hold_of_t_pose_keeps_pelvis_up(chair_sim):
     repairs0 = int(sim.nan_guard.count)  # the fixture is shared: other tests may have poisoned worlds
     zero = torch.zeros(3, 153)
     for _ in range(30):  # 1 s at 30 Hz
-        sim.step(zero)  # every B.5 offset is 0: action 0 = T-pose target
+        sim.step(zero)  # PD targets 0: the T-pose
         assert torch.all(sim.state.root_pos[:, 2] > 0.85)
     assert (sim.state.root_pos[:, 2] - z0).abs().max() < 0.03
     assert (sim.state.root_pos[:, :2]).abs().max() < 0.06
@@ -34,12 +34,12 @@ def test_pd_hold_of_t_pose_keeps_pelvis_up(chair_sim):
 
 def test_step_and_reset_make_no_host_sync(chair_sim, no_host_sync):
     sim = chair_sim
-    actions = torch.zeros(3, 153)
+    targets = torch.zeros(3, 153)
     ids = torch.tensor([1])
     state = sim.default_state_for(1)
-    sim.step(actions)
+    sim.step(targets)
     with no_host_sync():
-        sim.step(actions)
+        sim.step(targets)
         sim.step(targets=sim.targets.clone())
         sim.reset(ids, state)
         sim.step()
@@ -88,7 +88,7 @@ def test_object_mass_scale_per_world(chair_sim):
 
 
 def test_bad_inputs_are_named(chair_sim):
-    with pytest.raises(ValueError, match=r"actions must be \[3, 153\]"):
+    with pytest.raises(ValueError, match=r"targets must be \[3, 153\]"):
         chair_sim.step(torch.zeros(3, 152))
     with pytest.raises(ValueError, match="1-D long"):
         chair_sim.reset(torch.tensor([0.0]), chair_sim.default_state_for(1))
@@ -112,7 +112,7 @@ def test_reset_where_matches_reset_by_ids_without_host_sync(chair_sim, no_host_s
     sim = chair_sim
     sim.reset(ALL, sim.default_state_for(3))
     for _ in range(3):
-        sim.step(torch.full((3, 153), 0.05))
+        sim.step(torch.full((3, 153), 0.05))  # PD targets (rad)
     before = sim.state.raw_joint_q.clone()
     target = sim.default_state_for(3)
     shifted = type(target)(target.root_pos + torch.tensor([0.3, 0.0, 0.0]), target.root_quat, target.joint_q + 0.02,

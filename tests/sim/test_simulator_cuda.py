@@ -17,7 +17,7 @@ def _run(device: str, graph: bool, steps: int) -> tuple[object, dict]:
     sim = Simulator(SimConfig(device=device, num_worlds=4, capture_graph=graph), get_object("box"))
     g = torch.Generator(device=device).manual_seed(0)
     for _ in range(steps):
-        sim.step(torch.rand(4, 153, device=device, generator=g) * 0.2 - 0.1)
+        sim.step(torch.rand(4, 153, device=device, generator=g) * 0.2 - 0.1)  # PD targets (rad)
     return sim, sim.state.snapshot()
 
 

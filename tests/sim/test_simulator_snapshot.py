@@ -11,9 +11,9 @@ import torch
 ALL = torch.arange(3)
 
 
-def _run(sim, actions) -> list[torch.Tensor]:
+def _run(sim, targets) -> list[torch.Tensor]:
     out = []
-    for a in actions:
+    for a in targets:
         sim.step(a)
         out.append(torch.cat([sim.state.raw_joint_q, sim.state.raw_joint_qd], dim=1).clone())
     return out
@@ -23,7 +23,7 @@ def test_restore_continues_bit_for_bit_and_old_snapshots_warn(chair_sim, caplog)
     sim = chair_sim
     sim.reset(ALL, sim.default_state_for(3))
     g = torch.Generator().manual_seed(0)
-    actions = [0.02 * torch.randn(3, 153, generator=g) for _ in range(6)]
+    actions = [0.02 * torch.randn(3, 153, generator=g) for _ in range(6)]  # PD targets (rad)
     _run(sim, actions[:3])
     snap = sim.snapshot()
     assert {"solver/qacc_warmstart", "solver/time", "nan_guard/fallback"} <= set(snap)

@@ -10,7 +10,7 @@ import torch
 
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.tasks.compiled import maybe_compile
-from dreamwarp.tasks.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 
 
 def test_maybe_compile_off_returns_the_function():

@@ -208,7 +208,7 @@ def _profile(sim, device: str, acts: torch.Tensor, action_map) -> dict:
 
         out["nan_guard"] = _time(device, guard, reps)
     out["actions"] = _time(device, lambda: sim.targets.copy_(action_map(acts)), reps)
-    if sim.cfg.solver == "mujoco_warp":
+    if getattr(sim.solver, "mjw_data", None) is not None:  # MuJoCo-Warp's own phases
         out.update(_mujoco_phases(sim, device, reps))
     return {k: (round(1e3 * v, 4) if isinstance(v, float) and k not in ("contacts_per_world", "constraint_rows_per_world") else v)
             for k, v in out.items()}

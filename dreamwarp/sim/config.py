@@ -12,7 +12,10 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-SOLVERS = ("mujoco_warp", "mujoco_cpu", "steel", "xpbd")
+from dreamwarp.sim.solvers import SOLVERS as _SOLVER_TABLE
+from dreamwarp.sim.solvers import solver_spec
+
+SOLVERS = tuple(_SOLVER_TABLE)  # names of the rows of dreamwarp.sim.solvers.SOLVERS
 
 
 @dataclass
@@ -64,16 +67,17 @@ class SimConfig:
     contact_forces: bool = True  # export contacts + the contact_f observable (contact features, docs/simulator.md#contacts)
 
     def __post_init__(self) -> None:
-        if self.solver not in SOLVERS:
-            raise ValueError(f"unknown solver {self.solver!r}; choose one of {', '.join(SOLVERS)}")
+        spec = solver_spec(self.solver)  # ValueError naming the choices
         if self.num_worlds < 1:
             raise ValueError(f"num_worlds must be >= 1, got {self.num_worlds}")
         if self.substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
         if not (self.control_dt > 0 and math.isfinite(self.control_dt)):
             raise ValueError(f"control_dt must be a positive finite number, got {self.control_dt}")
-        if self.solver == "mujoco_cpu" and self.num_worlds != 1:
-            raise ValueError("solver 'mujoco_cpu' (MuJoCo C) simulates one world only (NEWTON.md §3); use mujoco_warp")
+        if spec.max_worlds is not None and self.num_worlds > spec.max_worlds:
+            worlds = "one world" if spec.max_worlds == 1 else f"{spec.max_worlds} worlds"
+            raise ValueError(f"solver {self.solver!r} ({spec.description}) simulates {worlds} only "
+                             f"(docs/simulator.md#solvers); use one of {', '.join(n for n, s in _SOLVER_TABLE.items() if s.max_worlds is None)}")
         if not self.object_mass_scale > 0:
             raise ValueError(f"object_mass_scale must be > 0, got {self.object_mass_scale}")
 

@@ -15,9 +15,9 @@
 * Torch and Warp share one CUDA stream per step/reset: work is fenced against the caller's current
   torch stream on entry and exit (GPU-side waits, no host sync).
 
-Solvers (``SimConfig.solver``): "mujoco_warp" (default), "mujoco_cpu" (MuJoCo C, one world),
-"steel" (Newton's reduced-coordinate solver, stands the humanoid) and "xpbd" (maximal coordinates;
-constructs and steps, but the humanoid collapses with it, docs/simulator.md#solvers).
+Solvers (``SimConfig.solver``) are rows of :data:`dreamwarp.sim.solvers.SOLVERS`: the factory, the coordinate
+kind, the contact pipeline, the overflow check and the persistent buffers come from the row, never from a
+branch on the name (docs/simulator.md#solvers).
 """
 
 from __future__ import annotations
@@ -34,40 +34,11 @@ from dreamwarp.assets.robot import RobotSpec, default_robot
 from dreamwarp.rotations import quat_apply
 from dreamwarp.sim.config import SimConfig
 from dreamwarp.sim.nan_guard import NanGuard
+from dreamwarp.sim.solvers import solver_spec
 from dreamwarp.sim.state import ResetState, SimState, origin_velocity_kernel
 from dreamwarp.sim.world import build_world
 
 log = logging.getLogger(__name__)
-
-# MuJoCo data that carries over between steps (Newton's SolverMuJoCo.reset clears the first five)
-_MUJOCO_BUFFERS = ("qacc_warmstart", "act", "ctrl", "qfrc_applied", "xfrc_applied", "time")
-
-
-def make_solver(cfg: SimConfig, model: newton.Model) -> newton.solvers.SolverBase:
-    """The solver named by ``cfg.solver`` with the settings of :class:`SimConfig`."""
-    if cfg.solver in ("mujoco_warp", "mujoco_cpu"):
-        return newton.solvers.SolverMuJoCo(
-            model,
-            use_mujoco_cpu=cfg.solver == "mujoco_cpu",
-            njmax=cfg.njmax,
-            nconmax=cfg.nconmax,
-            iterations=cfg.iterations,
-            ls_iterations=cfg.ls_iterations,
-            integrator=cfg.integrator,
-            cone=cfg.cone,
-            impratio=cfg.impratio,
-        )
-    if cfg.solver == "steel":
-        return newton.solvers.SolverSteel(
-            model,
-            articulation_constraint_max=cfg.steel_constraint_max,
-            enable_joint_limits=True,
-            joint_limit_activation_gap=cfg.steel_limit_gap,
-        )
-    if cfg.solver == "xpbd":
-        return newton.solvers.SolverXPBD(model, iterations=4)
-    raise ValueError(f"unknown solver {cfg.solver!r}")
-
 
 class Simulator:
     """N humanoid + object worlds; see the module docstring.
@@ -102,10 +73,9 @@ class Simulator:
 
         self.state_0, self.state_1 = m.state(), m.state()
         self.control = m.control()
-        self.solver = make_solver(cfg, m)
-        self._maximal = cfg.solver == "xpbd"  # integrates body_q/body_qd: joint coordinates come from IK
-        self._newton_contacts = cfg.solver in ("steel", "xpbd")
-        self.pipeline = newton.CollisionPipeline(m) if self._newton_contacts else None
+        self.solver_spec = spec = solver_spec(cfg.solver)
+        self.solver = spec.factory(cfg, m)
+        self.pipeline = newton.CollisionPipeline(m) if spec.newton_contacts else None
         if self.pipeline is None and cfg.contact_forces:
             # MuJoCo detects contacts itself and exports them into this buffer with their forces (docs/simulator.md#contacts)
             self._export_pipeline = newton.CollisionPipeline(m, rigid_contact_max=self.solver.get_max_contact_count())
@@ -113,7 +83,8 @@ class Simulator:
         else:
             self.contacts = self.pipeline.contacts() if self.pipeline is not None else None
         kinds = set()
-        if cfg.overflow_check and cfg.solver == "mujoco_warp":
+        overflow = cfg.overflow_check and spec.overflow_check
+        if overflow:
             kinds.add(self.solver.ObservableKind.OVERFLOW)
         if cfg.contact_forces:
             kinds.add(self.solver.ObservableKind.CONTACT_F)
@@ -125,9 +96,7 @@ class Simulator:
         self.state = SimState.from_newton(self.state_0, self._origin_vel, L, n)
         self._target_q = wp.to_torch(self.control.joint_target_q).view(n, L.coords)
         self.targets = self._target_q[:, L.hinge_coords]  # [N, D], zero copy
-        self.overflow = (
-            wp.to_torch(self.observables.overflow) if cfg.overflow_check and cfg.solver == "mujoco_warp" else None
-        )  # [N] bitmask
+        self.overflow = wp.to_torch(self.observables.overflow) if overflow else None  # [N] bitmask
 
         # reset bookkeeping: per-articulation FK mask and per-world solver mask, preallocated
         self._art_mask_t = torch.zeros(n * L.articulations, dtype=torch.bool, device=self.torch_device)
@@ -201,7 +170,7 @@ class Simulator:
             self.solver.step(s_in, s_out, self.control, self.contacts, dt, observables=self.observables if last else None)
         if cfg.substeps % 2 == 1:
             self.state_0.assign(self.state_1)  # views point into state_0
-        if self._maximal:
+        if self.solver_spec.maximal:  # integrates body_q/body_qd: joint coordinates come from IK
             newton.eval_ik(self.model, self.state_0, self.state_0.joint_q, self.state_0.joint_qd)
         self._update_origin_velocity()
 
@@ -376,18 +345,10 @@ class Simulator:
 
     def _solver_buffers(self) -> dict[str, torch.Tensor]:
         """Torch views of the solver state that persists from one step to the next (what ``solver.reset``
-        clears), by name. MuJoCo-Warp: ``qacc_warmstart`` (the constraint solver starts from the last
-        accelerations: dropping it changed the next step's joint_q by ~3e-7 and the weights after one PPO
-        iteration by ~4e-4), ``act``, ``ctrl``, ``qfrc_applied``, ``xfrc_applied`` and ``time``; MuJoCo C the
-        same arrays of its one MjData (its ``time`` is a host scalar, left alone). Newton's own solvers (steel, xpbd) keep their warm starts in
-        private buffers that are not captured here: an empty dict, and their restores start cold."""
-        if self.cfg.solver == "mujoco_warp":
-            d = self.solver.mjw_data
-            return {name: wp.to_torch(getattr(d, name)) for name in _MUJOCO_BUFFERS}
-        if self.cfg.solver == "mujoco_cpu":
-            d = self.solver.mj_data
-            return {name: torch.from_numpy(getattr(d, name).reshape(-1)) for name in _MUJOCO_BUFFERS if name != "time"}
-        return {}
+        clears), by name: the solver row's ``buffers`` (:mod:`dreamwarp.sim.solvers`; MuJoCo's warm start,
+        actuation, applied forces and time). Empty for solvers whose warm start is private (steel, xpbd): their
+        restores start cold."""
+        return self.solver_spec.buffers(self.solver)
 
     # ------------------------------------------------------------------ model edits
     def set_object_mass_scale(self, scale: float | torch.Tensor) -> None:

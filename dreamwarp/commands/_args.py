@@ -99,7 +99,8 @@ def _nearest_existing(path: Path) -> Path:
 
 
 def _check_writable_parent(path: Path, what: str) -> None:
-    base = _nearest_existing(path.parent if not path.exists() else path)
+    """The nearest existing folder of ``path`` (itself when it is an existing folder) must be writable."""
+    base = path if path.is_dir() else _nearest_existing(path.parent)
     if not base.is_dir():
         raise UserError(f"{what} {path}: {base} is a file, not a folder")
     if not os.access(base, os.W_OK | os.X_OK):

@@ -13,13 +13,32 @@ from pathlib import Path
 import pytest
 import torch
 
+from dreamwarp.cli import main
 from dreamwarp.models.wm_config import preset
 
 
-def dreamwarp(*args: str, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+def subprocess_dreamwarp(*args: str, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    """The real command line in a fresh process (for what only a process shows: stdout's file descriptor)."""
     env = {**os.environ, "CI": "1"}
     return subprocess.run([sys.executable, "-m", "dreamwarp.cli", *args], capture_output=True, text=True, timeout=timeout,
                           cwd=cwd, env=env)
+
+
+@pytest.fixture
+def dreamwarp(capsys):
+    """``dreamwarp(*argv)`` runs the CLI's ``main`` in this process (seconds faster than a subprocess) and
+    returns a CompletedProcess-like result with its exit status and captured stdout / stderr."""
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        capsys.readouterr()
+        try:
+            code = main(list(args))
+        except SystemExit as e:  # argparse usage errors
+            code = e.code if isinstance(e.code, int) else 2
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(list(args), code, out, err)
+
+    return run
 
 
 def assert_user_error(proc: subprocess.CompletedProcess, *needles: str, code: int = 2) -> str:
@@ -52,7 +71,7 @@ def wm_run(tmp_path_factory) -> Path:
 
 # ------------------------------------------------------------------ devices and numbers
 @pytest.mark.parametrize("value", ["nonsense", "cuda:0", "cuda:99"])
-def test_bad_device_is_one_line(value):
+def test_bad_device_is_one_line(value, dreamwarp):
     if value == "cuda:0" and torch.cuda.is_available():
         pytest.skip("this machine has a CUDA device")
     proc = dreamwarp("bench", "sim", "--device", value, "--worlds", "1")
@@ -66,12 +85,12 @@ def test_bad_device_is_one_line(value):
     (["bench", "env", "--num-envs", "0"], "--num-envs"),
     (["record-rollouts", "--out", "o", "--steps", "ten"], "--steps"),
 ])
-def test_bad_numbers_are_usage_errors(argv, flag):
+def test_bad_numbers_are_usage_errors(argv, flag, dreamwarp):
     assert_user_error(dreamwarp(*argv), flag)
 
 
 # ------------------------------------------------------------------ clips
-def test_empty_clip_file_is_named_by_every_clip_command(clips_with_empty_file, tmp_path):
+def test_empty_clip_file_is_named_by_every_clip_command(clips_with_empty_file, tmp_path, dreamwarp):
     bad = clips_with_empty_file / "sub8_largebox_001.pt"
     check = dreamwarp("data", "check", str(clips_with_empty_file))
     assert check.returncode == 1 and "Traceback" not in check.stderr
@@ -87,13 +106,13 @@ def test_empty_clip_file_is_named_by_every_clip_command(clips_with_empty_file, t
     assert out.is_file() and not list(tmp_path.glob(".*partial*"))
 
 
-def test_missing_data_path(tmp_path):
+def test_missing_data_path(tmp_path, dreamwarp):
     assert_user_error(dreamwarp("replay", str(tmp_path / "nope"), "--out", str(tmp_path / "a.rrd")), "nope")
     assert not (tmp_path / "a.rrd").exists()
 
 
 # ------------------------------------------------------------------ output paths
-def test_out_that_cannot_be_written(tmp_path):
+def test_out_that_cannot_be_written(tmp_path, dreamwarp):
     a_file = tmp_path / "file.txt"
     a_file.write_text("x")
     assert_user_error(dreamwarp("replay", "--out", str(tmp_path)), "is a folder")
@@ -108,7 +127,7 @@ def test_out_that_cannot_be_written(tmp_path):
 
 
 @pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root can write into read-only folders")
-def test_out_in_read_only_folder(tmp_path):
+def test_out_in_read_only_folder(tmp_path, dreamwarp):
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o500)
@@ -119,17 +138,19 @@ def test_out_in_read_only_folder(tmp_path):
         ro.chmod(0o700)
 
 
-def test_scene_author_writes_atomically(tmp_path):
+def test_scene_author_writes_atomically(tmp_path, dreamwarp):
     out = tmp_path / "scene.usda"
     proc = dreamwarp("scene", "author", "--object", "box", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert out.read_text().startswith("#usda")
+    again = dreamwarp("scene", "author", "--object", "box", "--out", str(out))  # an existing output file is replaced
+    assert again.returncode == 0, again.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.usda"]
     assert_user_error(dreamwarp("scene", "check", str(tmp_path / "missing.usda")), "missing.usda", "no such file")
 
 
 # ------------------------------------------------------------------ checkpoints and run folders
-def test_world_model_run_given_as_policy_checkpoint(wm_run, tmp_path):
+def test_world_model_run_given_as_policy_checkpoint(wm_run, tmp_path, dreamwarp):
     for target in (wm_run, wm_run / "checkpoint.pt"):
         assert_user_error(dreamwarp("eval", str(target)), "world-model run")
         assert_user_error(dreamwarp("record-rollouts", str(target), "--out", str(tmp_path / "r"), "--steps", "2"),
@@ -137,7 +158,7 @@ def test_world_model_run_given_as_policy_checkpoint(wm_run, tmp_path):
     assert not (tmp_path / "r").exists()
 
 
-def test_malformed_config_and_empty_run_folder(tmp_path):
+def test_malformed_config_and_empty_run_folder(tmp_path, dreamwarp):
     run = tmp_path / "run"
     run.mkdir()
     assert_user_error(dreamwarp("eval", str(run)), "holds no model_")
@@ -148,7 +169,7 @@ def test_malformed_config_and_empty_run_folder(tmp_path):
     assert_user_error(dreamwarp("eval", str(run / "model_000001.pt")), "config.json")
 
 
-def test_world_model_commands(tmp_path, wm_run):
+def test_world_model_commands(tmp_path, wm_run, dreamwarp):
     assert_user_error(dreamwarp("train-wm", "--rollouts", str(tmp_path / "none"), "--out", str(tmp_path / "o")), "--rollouts", "none")
     (tmp_path / "notrollouts").mkdir()
     assert_user_error(dreamwarp("train-wm", "--rollouts", str(tmp_path / "notrollouts"), "--out", str(tmp_path / "o")),
@@ -160,11 +181,15 @@ def test_world_model_commands(tmp_path, wm_run):
 
 
 # ------------------------------------------------------------------ stdout is the document
+@pytest.mark.slow
 def test_json_stdout_is_only_the_document(tmp_path):
     """Warp's banner and module-load lines (it compiles kernels here) go to stderr, not stdout."""
-    proc = dreamwarp("bench", "render", "--device", "cpu", "--worlds", "1", "--json")
+    proc = subprocess_dreamwarp("bench", "render", "--device", "cpu", "--worlds", "1", "--json")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert isinstance(doc, dict)
-    verbose = dreamwarp("-v", "data", "check", "--json")
+    verbose = subprocess_dreamwarp("-v", "data", "check", "--json")
     assert json.loads(verbose.stdout)["valid"] is True
+    bad = subprocess_dreamwarp("eval", str(tmp_path / "missing.pt"))  # the error path of a real process
+    assert_user_error(bad, "missing.pt")
+    assert bad.stdout == ""

@@ -85,10 +85,11 @@ def run_env(args: argparse.Namespace) -> int:
         if args.profile:
             env.timer.reset()
             env.timer.enabled = True
-            for _ in range(max(3, steps // 4)):
+            profiled = max(3, steps // 4)
+            for _ in range(profiled):
                 obs, *_ = env.step(act(obs))
             env.timer.enabled = False
-            phases = env.timer.mean_ms()
+            phases = env.timer.per_step_ms(profiled)
             row["profile_ms"] = {k: round(v, 3) for k, v in sorted(phases.items(), key=lambda kv: -kv[1])}
             row["profiled_step_ms"] = round(sum(phases.values()), 3)
         rows.append(row)

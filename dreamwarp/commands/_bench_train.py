@@ -165,7 +165,7 @@ def run_train(args: argparse.Namespace) -> int:
         row["profiled_iteration_s"] = round(time.perf_counter() - t0, 4)
         timer.enabled = env.timer.enabled = False
         row["profile_s"] = {k: round(v, 4) for k, v in sorted(timer.seconds.items(), key=lambda kv: -kv[1])}
-        row["env_step_phases_ms"] = {k: round(v, 3) for k, v in sorted(env.timer.mean_ms().items(), key=lambda kv: -kv[1])}
+        row["env_step_phases_ms"] = {k: round(v, 3) for k, v in sorted(env.timer.per_step_ms(horizon).items(), key=lambda kv: -kv[1])}
     info = device_info(args.device)
     if args.json:
         emit(json.dumps({"bench": "train", **info, "results": [row]}, indent=2))

@@ -53,3 +53,8 @@ class PhaseTimer:
     def mean_ms(self) -> dict[str, float]:
         """Milliseconds per call of each phase."""
         return {k: 1e3 * v / max(self.calls[k], 1) for k, v in self.seconds.items()}
+
+    def per_step_ms(self, steps: int) -> dict[str, float]:
+        """Milliseconds of each phase per step over ``steps`` profiled steps (a phase timed in several
+        pieces of one step counts all of them, so the values add up to the profiled step)."""
+        return {k: 1e3 * v / max(steps, 1) for k, v in self.seconds.items()}

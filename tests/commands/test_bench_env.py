@@ -49,10 +49,10 @@ def test_bench_env_json_with_profile(capsys, monkeypatch):
     assert row["build_s"] == 1.5 and row["warmup_s"] == 3.0
     assert row["step_ms"] == pytest.approx(250.0) and row["env_steps_per_s"] == pytest.approx(8.0)
     assert 0.0 <= row["resets_per_step"] <= 2.0
-    # every phase of HoiEnv.step is timed, 2 ms per call
+    # every phase of HoiEnv.step is timed, 2 ms per call; "terminations" is timed in two pieces per step
     prof = row["profile_ms"]
     assert set(prof) == set(PHASES), sorted(prof)
     for phase in PHASES:
-        assert prof[phase] == pytest.approx(2.0), phase
-    # 10 phases x 2 ms; "terminations" is timed in two pieces per step, which a per-step sum would count twice
-    assert row["profiled_step_ms"] in (pytest.approx(20.0), pytest.approx(22.0))
+        assert prof[phase] == pytest.approx(4.0 if phase == "terminations" else 2.0), phase
+    # ms per step add up to the profiled step: 9 phases x 2 ms + terminations 2 x 2 ms
+    assert row["profiled_step_ms"] == pytest.approx(22.0)

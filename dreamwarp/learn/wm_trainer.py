@@ -20,6 +20,7 @@ from typing import Any
 
 import torch
 
+from dreamwarp.learn.distributed import all_reduce_gradients, is_distributed
 from dreamwarp.learn.sequence_replay import SequenceReplay
 from dreamwarp.learn.wm_filter import WorldModelFilter
 from dreamwarp.models.world_model import WMLoss, WorldModel
@@ -101,7 +102,7 @@ class WMTrainer:
         it can touch the target normalisers or the weights (two host syncs per update for these checks).
         """
         finite = torch.stack([torch.isfinite(v).all() for v in batch.values() if v.is_floating_point()]).all()
-        if not bool(finite):
+        if not _all_ranks(finite):  # torchrun: every rank skips together, or none does (no one waits in an all-reduce)
             self.skipped += 1
             return {}
         self.model.train()
@@ -109,10 +110,11 @@ class WMTrainer:
         out = self._loss(batch)
         self.opt.zero_grad(set_to_none=True)
         out.loss.backward()
+        all_reduce_gradients(self.model.parameters())  # torchrun: the mean gradient of all ranks (no-op otherwise)
         gnorm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.optim.grad_clip)
         terms = dict(out.terms)
         terms["grad_norm"] = gnorm.detach()
-        if not bool(torch.isfinite(out.loss.detach()) & torch.isfinite(gnorm)):
+        if not _all_ranks(torch.isfinite(out.loss.detach()) & torch.isfinite(gnorm)):
             self.opt.zero_grad(set_to_none=True)
             self.skipped += 1
             return terms
@@ -160,3 +162,12 @@ class WMTrainer:
         self.opt.load_state_dict(state["optim"])
         self.updates, self.skipped = int(state["updates"]), int(state["skipped"])
         self.schedule.load_state_dict(state["schedule"])
+
+
+def _all_ranks(flag: torch.Tensor) -> bool:
+    """``flag`` (a 0-d bool tensor) holds on every rank (a MIN all-reduce under torchrun); one host read."""
+    if is_distributed():
+        f = flag.to(torch.float32).reshape(1)
+        torch.distributed.all_reduce(f, op=torch.distributed.ReduceOp.MIN)
+        return bool(f.item() > 0.5)
+    return bool(flag)

@@ -15,6 +15,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from dreamwarp.learn.distributed import all_reduce_moments, is_distributed
+
 
 class RunningNormalizer(nn.Module):
     """Per-dimension running mean / variance (Chan et al. parallel update) over the last dim of the data.
@@ -51,11 +53,17 @@ class RunningNormalizer(nn.Module):
         if self.frozen:
             return
         flat = x.reshape(-1, self.dim).to(torch.float64)
-        n = float(flat.shape[0])
+        if is_distributed():  # torchrun: the batch is every rank's rows, so all ranks keep equal statistics
+            n_t, b_mean, b_var = all_reduce_moments(flat)
+            n = float(n_t)  # one host read per update of the (offline / periodic) world-model trainer
+        else:
+            n = float(flat.shape[0])
+            if n == 0:
+                return
+            b_mean = flat.mean(0)
+            b_var = flat.var(0, unbiased=False)
         if n == 0:
             return
-        b_mean = flat.mean(0)
-        b_var = flat.var(0, unbiased=False)
         total = self.count + n
         delta = b_mean - self.mean
         new_mean = self.mean + delta * (n / total)

@@ -1,0 +1,121 @@
+# SPDX-License-Identifier: MIT
+"""``dreamwarp view CHECKPOINT``: a teacher's rollout in Rerun (a .rrd file or a live viewer).
+
+    dreamwarp view RUN/model_XXXXXX.pt [--clip NAME ...] [--steps K] [--auto-reset] [--num-envs N] [--out F.rrd | --spawn | --connect [URL] | --serve]
+
+The simulated humanoid and object, the reference as a translucent ghost, contacts as colours, the interaction
+graph's lines, the camera's depth and segmentation images, the reward terms and tracking errors per step,
+episode ends with their reasons. Without --auto-reset each env runs one clip from its first frame as
+``dreamwarp eval`` does; with it, K steps (default 300) of training-style episodes with automatic resets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import time
+from pathlib import Path
+
+from dreamwarp.commands._args import (
+    absolute,
+    assets_near,
+    atomic_output,
+    check_in_path,
+    check_out_file,
+    device,
+    emit,
+    positive_int,
+)
+from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
+from dreamwarp.errors import UserError
+
+DEFAULT_OUT = "view.rrd"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("view", help="a teacher's rollout in Rerun: sim vs reference ghost, contacts, IG, camera, rewards",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("checkpoint", help="model_<iteration>.pt of a teacher run (config.json beside it), or the run folder (its newest)")
+    p.add_argument("--out", default=None, help=f"write a .rrd file (default {DEFAULT_OUT} when no viewer option is given)")
+    live = p.add_mutually_exclusive_group()
+    live.add_argument("--spawn", action="store_true", help="start a native Rerun viewer and stream to it")
+    live.add_argument("--connect", nargs="?", const="", default=None, metavar="URL",
+                      help="stream to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
+    live.add_argument("--serve", action="store_true", help="serve a web viewer (gRPC :9876, web :9090) until Ctrl-C")
+    p.add_argument("--clip", action="append", default=None, metavar="NAME",
+                   help="roll out this clip (repeatable; one env each; default: the run's first clip)")
+    p.add_argument("--steps", type=positive_int, default=None, metavar="K",
+                   help="control steps (default: to the clip's end, at most 1000; 300 with --auto-reset)")
+    p.add_argument("--auto-reset", action="store_true",
+                   help="training-style episodes (the run's RSI) with automatic resets for K steps, instead of each clip from frame 0")
+    p.add_argument("--num-envs", type=positive_int, default=None, metavar="N",
+                   help="envs side by side (--auto-reset; without it, the run's first N clips); default 1")
+    p.add_argument("--no-camera", dest="camera", action="store_false", help="leave out the depth / segmentation images")
+    p.add_argument("--no-ig", dest="ig", action="store_false", help="leave out the interaction-graph lines")
+    p.add_argument("--data", default=None, help="clips (default: the run's data)")
+    p.add_argument("--assets", default=None, help="object assets folder (default: the run's, or one next to the data)")
+    p.add_argument("--object", dest="object_name", default=None, help="object (default: the run's)")
+    p.add_argument("--device", default="cpu", type=device)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dreamwarp.viz.rerun_log import (
+        DEFAULT_GRPC_URL,
+        ViewerUnavailable,
+        close_recording,
+        open_recording,
+    )
+    from dreamwarp.viz.rollout_view import (
+        RolloutViewConfig,
+        log_rollout,
+        rollout_blueprint,
+    )
+    from dreamwarp.viz.teacher_rollout import check_teacher_run, view_teacher
+
+    out = args.out
+    if out is None and not (args.spawn or args.connect is not None or args.serve):
+        out = DEFAULT_OUT
+    if out is not None:
+        check_out_file(out, (".rrd",))
+    check_teacher_run(args.checkpoint)  # a student run: a clear "not supported yet" first
+    ckpt = resolve_policy_checkpoint(args.checkpoint)
+    if args.data is not None:
+        check_in_path(args.data, "--data")
+    view_cfg = RolloutViewConfig(ig=args.ig)
+    with contextlib.ExitStack() as stack:
+        target = stack.enter_context(atomic_output(out)) if out is not None else None  # renamed to --out when complete
+        try:  # viewers are checked before the rollout, so a missing display costs no simulation
+            rec = open_recording("dreamwarp_view", out=None if target is None else str(target), spawn=args.spawn,
+                                 connect=args.connect,
+                                 serve=args.serve)
+        except ViewerUnavailable as e:
+            raise UserError(f"dreamwarp view: {e}") from e
+        t0 = time.perf_counter()
+        view = view_teacher(ckpt, clip_names=args.clip, steps=args.steps, auto_reset=args.auto_reset, num_envs=args.num_envs,
+                            camera=args.camera, device=args.device, data=absolute(args.data),
+                            assets=assets_near(args.assets, args.data), object_name=args.object_name)
+        t1 = time.perf_counter()
+        rec.send_blueprint(rollout_blueprint(view.record.num_envs, camera=args.camera, fps=view.record.fps, cfg=view_cfg))
+        summary = log_rollout(rec, view.record, object_mesh=view.env.asset.mesh, cfg=view_cfg)
+        rec.flush()
+        t2 = time.perf_counter()
+        if args.serve:
+            from rerun import serve_web_viewer
+
+            serve_web_viewer(open_browser=False, connect_to=DEFAULT_GRPC_URL)
+            emit(f"serving: open http://localhost:9090/?url={DEFAULT_GRPC_URL} (or `rerun --connect {DEFAULT_GRPC_URL}`); Ctrl-C stops")
+            try:
+                while True:
+                    time.sleep(1.0)
+            except KeyboardInterrupt:
+                pass
+        close_recording(rec)
+    r = view.record
+    msg = (f"{ckpt}: {r.num_envs} env(s), {r.frames - 1} steps ({'auto-reset' if args.auto_reset else 'from each clip start'}), "
+           f"{summary.episode_ends} episode end(s); rollout {t1 - t0:.2f} s, logging {t2 - t1:.2f} s")
+    if out is not None:
+        msg += f"; wrote {Path(out)} ({os.path.getsize(out) / 1e6:.2f} MB)"
+    emit(msg)
+    return 0

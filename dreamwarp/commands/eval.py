@@ -31,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="folder for per-clip CSV and summary JSON (default: beside the checkpoint)")
     p.add_argument("--segments", choices=("whole", "still"), default=None,
                    help="evaluate on whole clips or their still phases (default: as the run was trained)")
+    p.add_argument("--scene", default=None, help="USD stage of one world to evaluate in (default: the run's scene)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -44,8 +45,11 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(out)  # before the evaluation runs, not after
     if args.data is not None:
         check_in_path(args.data, "--data")
+    if args.scene is not None:
+        check_in_path(args.scene, "--scene", kind="file")
     rep = evaluate_checkpoint(str(ckpt), data=absolute(args.data), assets=assets_near(args.assets, args.data), device=args.device, mass_scale=args.mass_scale,
-                              repeats=args.repeats, object_name=args.object_name, segments=args.segments)
+                              repeats=args.repeats, object_name=args.object_name, segments=args.segments,
+                              scene=absolute(args.scene))
     out.mkdir(parents=True, exist_ok=True)
     write_clip_csv(rep.results, out / "clips.csv")
     meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": args.repeats, "env_steps": rep.env_steps}

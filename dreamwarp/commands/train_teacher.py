@@ -27,7 +27,8 @@ def _flags() -> list:
     from dreamwarp.data.segments import SEGMENT_MODES
 
     return [
-        Flag("data", type=absolute), Flag("assets", type=absolute), Flag("object_name"), Flag("subjects"),
+        Flag("data", type=absolute), Flag("assets", type=absolute), Flag("scene", type=absolute), Flag("object_name"),
+        Flag("subjects"),
         Flag("preset", choices=sorted(PRESETS), help=f"size and recipe (default: {DEFAULT_PRESET})"),
         Flag("device", type=device, default="cpu"),
         Flag("num_envs", type=positive_int), Flag("iterations", type=positive_int), Flag("seed"), Flag("solver"),

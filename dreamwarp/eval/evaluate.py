@@ -72,13 +72,15 @@ def evaluate_policy(
 
 def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | None = None, device: str = "cpu",
                         mass_scale: float = 1.0, repeats: int = 1, object_name: str | None = None,
-                        compile: bool = False, segments: str | None = None) -> EvalReport:
+                        compile: bool = False, segments: str | None = None, scene: str | None = None) -> EvalReport:
     """Load a teacher checkpoint and evaluate it on ``data`` (default: the data it was trained on).
     ``segments``: "whole" or "still" clips (default: as the run was trained).
+    ``scene``: the USD stage of one world (default: the run's, ``TeacherRunConfig.scene``).
     ``compile``: torch.compile the env's task terms (off: an evaluation is too short to repay the compile)."""
     policy, cfg = load_teacher(path, device)
     cfg = dataclasses.replace(cfg, device=device, object_mass_scale=mass_scale, data=data if data is not None else cfg.data,
                               assets=assets if assets is not None else cfg.assets,
                               object_name=object_name if object_name is not None else cfg.object_name, compile=compile,
-                              segments=segments if segments is not None else cfg.segments)
+                              segments=segments if segments is not None else cfg.segments,
+                              scene=scene if scene is not None else cfg.scene)
     return evaluate_policy(policy, cfg, repeats=repeats)

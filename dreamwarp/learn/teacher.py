@@ -54,7 +54,7 @@ FLAGS = {"object_name": "--object", "subjects": "--subject", "object_mass_scale"
          "save_every_s": "--save-every", "ppo.learning_rate": "--lr", "network.actor_output_gain": "--actor-output-gain"}
 
 
-PATH_FIELDS = ("data", "assets")  # stored as absolute paths by the command line
+PATH_FIELDS = ("data", "assets", "scene")  # stored as absolute paths by the command line
 
 
 class ResumeConflictError(ValueError):
@@ -68,6 +68,7 @@ class TeacherRunConfig:
     preset: str = "tiny"  # size and recipe (dreamwarp.learn.teacher_presets)
     data: str | None = None  # clip file or folder (default: the embedded clips)
     assets: str | None = None  # object assets folder (objects/<name>/...)
+    scene: str | None = None  # USD stage of one world to train in (humanoid, object, ground; default: the object's shipped or authored scene)
     object_name: str | None = None  # object to train on (one per teacher: a specialist)
     subjects: list[str] | None = None  # restrict to subject(s), e.g. sub2
     device: str = "cpu"  # cpu, cuda:0, ...
@@ -110,7 +111,7 @@ class TeacherRunConfig:
 
     def env_config(self, *, num_envs: int | None = None, init: ReferenceInitConfig | None = None,
                    terminations: TerminationConfig | None = None) -> HoiEnvConfig:
-        sim = SimConfig(solver=self.solver, object_mass_scale=self.object_mass_scale)
+        sim = SimConfig(solver=self.solver, object_mass_scale=self.object_mass_scale, scene=self.scene)
         return HoiEnvConfig(
             num_envs=num_envs or self.num_envs, device=self.device, object_name=self.object_name, sim=sim,
             init=init or self.init, terminations=terminations or TerminationConfig(), seed=self.seed, groups=("teacher",),

@@ -25,6 +25,9 @@ class SimConfig:
     device: str = "cpu"  # "cpu", "cuda:0", ...: reaches Newton, Warp and torch alike (docs/conventions.md#device-rules)
     num_worlds: int = 1
     solver: str = "mujoco_warp"  # docs/simulator.md#solvers: MuJoCo-Warp default; alternatives in SOLVERS
+    # the USD stage of one world (humanoid, object, ground, obstacles: dreamwarp.sim.world); None: the default stage
+    # (scenes/humanoid_<object>.usda, or the same stage authored for these settings)
+    scene: str | None = None
 
     # timing (InterMimic omomo_train; docs/simulator.md#timing)
     control_dt: float = 1.0 / 30.0  # D.1: sim dt 1/60 x controlFrequencyInv 2 -> policy at 30 Hz = data fps

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: MIT
 """Scenes in USD (issue 3 §1): author a world (humanoid + one object + ground) as a UsdPhysics
-stage, and load any such stage, checked first, into a Newton builder for one world.
+stage, and load any such stage, checked first, into a Newton builder for one world. The simulator builds its
+worlds this way only (:func:`dreamwarp.sim.world.build_world`).
 
 Authored layout (``/World`` is the default prim)::
 
@@ -13,12 +14,12 @@ Authored layout (``/World`` is the default prim)::
                                (or its single hull) as Mesh with MeshCollisionAPI "convexHull"
     /World/object/visual       the scan (mesh objects; no collision)
 
-Materials (the same numbers as :class:`dreamwarp.sim.config.SimConfig`, i.e. the direct builder
-path): humanoid friction 1.0 (omomo.xml gives none: MuJoCo's default), object friction 0.6 and
+Materials (the numbers of :class:`dreamwarp.sim.config.SimConfig`, the same as the Newton humanoid builder
+:func:`dreamwarp.assets.humanoid_newton.add_humanoid`): humanoid friction 1.0 (omomo.xml gives none: MuJoCo's default), object friction 0.6 and
 restitution 0.05 (InterMimic ``_build_target``, docs/task.md#objects), ground friction 0.9 static and dynamic and
 restitution 0.7 (InterMimic omomo_train, docs/task.md#objects). Newton reads the dynamic friction; MuJoCo ignores
 restitution. Every collider has Newton contact margin 0 and gap ``SimConfig.contact_gap`` (0.02 m,
-InterMimic's contact_offset, docs/simulator.md#contacts), as the direct path. Object mass is density (200, docs/task.md#objects) x the volume of its collision pieces,
+InterMimic's contact_offset, docs/simulator.md#contacts). Object mass is density (200, docs/task.md#objects) x the volume of its collision pieces,
 as Isaac Gym applied the density to the V-HACD pieces.
 
 :func:`load_scene` brings the ground back as :class:`GroundInfo` (not a builder shape), because
@@ -77,8 +78,7 @@ class SceneInfo:
     """What :func:`load_scene` found: names and builder indices of one world.
 
     body_paths/body_names: per builder body (names are the prims' names, the humanoid's are its
-    RobotSpec's body names). layout: the same WorldLayout the direct builder
-    path returns (None when the stage holds no object).
+    RobotSpec's body names). layout: the world's WorldLayout (None when the stage holds no object).
     """
 
     source: str
@@ -195,7 +195,7 @@ def author_scene(obj: ObjectAsset | str, *, cfg: SimConfig | None = None, assets
                  object_pose=None, collision: str = "auto", coacd_params: CoacdParams | None = None,
                  cache_dir=None, visual: bool = True, robot: RobotSpec | None = None):
     """A stage (in memory) holding the default world for ``obj``: humanoid standing at the origin,
-    the object upright on the floor ``cfg.object_start_x`` in front (as the direct builder path).
+    the object upright on the floor ``cfg.object_start_x`` in front.
 
     collision: "auto" (procedural: boxes, points proxy: its hull, mesh: CoACD), "hull", "coacd".
     """
@@ -308,7 +308,7 @@ def _ensure_newton_usd():
 
 
 def _post_check(b, found: _Found, robot: RobotSpec) -> None:
-    """Newton's result must be the direct path's layout: bodies/joints in table order, FREE + D6 x,y,z."""
+    """Newton's result must be the simulator's layout: bodies/joints in table order, FREE + D6 x,y,z."""
     import newton
 
     BODY_NAMES, PARENTS = robot.body_names, robot.parents  # noqa: N806
@@ -341,10 +341,10 @@ def _post_check(b, found: _Found, robot: RobotSpec) -> None:
 
 
 def _fix_collisions(b, nh: int, object_body: int | None) -> None:
-    """Self-collision as the direct path does it: humanoid shapes in the negative group, no pair list.
+    """Self-collision as add_humanoid does it: humanoid shapes in the negative group, no pair list.
 
     Newton's USD importer realises ``newton:selfCollisionEnabled = false`` as explicit filter pairs
-    between all humanoid shapes; the direct path uses group -1 instead. Parent-child pairs (joint
+    between all humanoid shapes; add_humanoid uses group -1 instead. Parent-child pairs (joint
     collision filtering, as add_joint does) are kept.
     """
     from dreamwarp.assets.humanoid_newton import HUMANOID_COLLISION_GROUP
@@ -368,40 +368,6 @@ def _fix_collisions(b, nh: int, object_body: int | None) -> None:
         seen.add(key)
         keep.append((s0, s1))
     b.shape_collision_filter_pairs[:] = keep
-
-
-def _layout(b, found: _Found, obj_body: int | None, obj_name: str | None, robot: RobotSpec):
-    import newton
-    import torch
-
-    from dreamwarp.assets.humanoid_newton import HumanoidInfo
-    from dreamwarp.sim.world import WorldLayout
-
-    NUM_BODIES = robot.num_bodies  # noqa: N806
-
-    offsets = torch.tensor([list(b.joint_X_p[j])[:3] for j in range(NUM_BODIES)], dtype=torch.float32)
-    offsets[0] = 0.0
-    shape_ids = []
-    for body in range(NUM_BODIES):
-        ids = [s for s in range(b.shape_count) if b.shape_body[s] == body]
-        shape_ids.append(ids[0] if len(ids) == 1 else -1)
-    hum = HumanoidInfo(label=found.humanoid_root, body_start=0, joint_start=0, coord_start=0, dof_start=0,
-                       shape_ids=tuple(shape_ids), articulation=b.joint_articulation[0], offsets=offsets,
-                       root_height=float(b.joint_q[2]), mass=float(sum(b.body_mass[:NUM_BODIES])), robot=robot)
-    if obj_body is None:
-        return hum, None
-    q = list(b.body_q[obj_body])
-    layout = WorldLayout(
-        humanoid=hum, object_name=obj_name, object_body=obj_body,
-        object_shapes=tuple(s for s in range(b.shape_count)
-                            if b.shape_body[s] == obj_body and b.shape_flags[s] & int(newton.ShapeFlags.COLLIDE_SHAPES)),
-        bodies=b.body_count, joints=b.joint_count, coords=b.joint_coord_count, dofs=b.joint_dof_count,
-        shapes=b.shape_count, articulations=b.articulation_count,
-        object_start_pos=tuple(float(v) for v in q[:3]), object_start_quat=tuple(float(v) for v in q[3:7]))
-    if (layout.bodies, layout.coords, layout.dofs, layout.articulations) != layout.expected_counts():
-        raise SceneError(f"{found.object_body}: the object did not load as one free body: world layout has "
-                         f"{layout.bodies} bodies, {layout.dofs} DoFs, {layout.articulations} articulations")
-    return hum, layout
 
 
 def load_scene(source, *, include_ground: bool = False, verbose: bool = False, robot: RobotSpec | None = None):
@@ -449,7 +415,9 @@ def load_scene(source, *, include_ground: bool = False, verbose: bool = False, r
         attr = op.GetAttribute(OBJECT_NAME_ATTR)
         obj_name = str(attr.Get()) if attr and attr.HasValue() else op.GetName()
     _fix_collisions(b, len(BODY_NAMES), obj_body)
-    hum, layout = _layout(b, found, obj_body, obj_name, robot)
+    from dreamwarp.sim.world import world_layout
+
+    hum, layout = world_layout(b, robot, found.humanoid_root, obj_body, obj_name, found.object_body or name)
     labels = tuple(b.body_label)
     names = tuple(BODY_NAMES) + tuple(obj_name if i == obj_body else labels[i].rsplit("/", 1)[-1]
                                       for i in range(len(BODY_NAMES), b.body_count))

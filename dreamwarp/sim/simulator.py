@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: MIT
 """The simulator: N worlds (humanoid + one object each) in one Newton model on one device.
 
-* Worlds come from ``ModelBuilder.replicate`` of one template (:func:`dreamwarp.sim.world.build_world`)
-  and never collide with each other; one ground plane is shared (world -1). All worlds share one
+* Worlds come from ``ModelBuilder.replicate`` of one template built from a USD stage
+  (:func:`dreamwarp.sim.world.build_world`: ``SimConfig.scene`` or the default stage) and never collide with
+  each other; one ground plane, the stage's, is shared (world -1). All worlds share one
   humanoid template: the generic skeleton or the fitted offsets of one subject, chosen at build.
 * ``step(targets)`` writes PD position targets [N, D] (rad) in place into ``control.joint_target_q``
   (coordinate layout, docs/simulator.md#pitfalls; actions are the env's business: :mod:`dreamwarp.env.actions`),
@@ -57,14 +58,16 @@ class Simulator:
         self.obj = obj
         self.robot = robot = robot or default_robot()
 
-        template, self.layout = build_world(cfg, obj, offsets, robot)
-        L = self.layout
-        scene = newton.ModelBuilder(gravity=(0.0, 0.0, cfg.gravity))
+        template, info = build_world(cfg, obj, offsets, robot)
+        self.layout = L = info.layout
+        self.scene_source = info.source  # the stage the worlds were built from
+        scene = newton.ModelBuilder(gravity=tuple(float(g) for g in template.gravity))
         scene.replicate(template, n)
+        g = info.ground  # the stage's ground plane, shared by all worlds
         ground = newton.ModelBuilder.ShapeConfig(
-            mu=cfg.ground_friction, restitution=cfg.ground_restitution, margin=0.0, gap=cfg.contact_gap
+            mu=g.friction, restitution=g.restitution, margin=0.0, gap=cfg.contact_gap if g.gap is None else g.gap
         )
-        scene.add_ground_plane(cfg=ground)
+        scene.add_ground_plane(height=g.height, cfg=ground)
         with wp.ScopedDevice(self.wp_device):
             self.model = scene.finalize(device=self.wp_device)
         m = self.model

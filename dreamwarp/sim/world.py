@@ -1,14 +1,24 @@
 # SPDX-License-Identifier: MIT
-"""One world's content: the humanoid and one object, nothing else (the ground is added to the
-scene after ``replicate``, as a global shape shared by all worlds; docs/simulator.md#model).
+"""One world's content, built from a USD stage (issue 12 §4): the simulator's single world builder.
+
+:func:`build_world` takes the stage ``SimConfig.scene`` names (a stage the user authored: ``train-teacher
+--scene F.usda``, ``eval --scene``), or else the default stage of the object: the shipped
+``scenes/humanoid_<object>.usda`` where that file is the stage these settings give (generic skeleton, the
+default robot, :class:`SimConfig`'s default materials and placement), otherwise the same stage authored in
+memory by :func:`dreamwarp.sim.scene_usd.author_scene` (with the run's skeleton, robot and settings;
+procedural objects collide through their boxes, other objects through their convex hull(s)). The stage is
+checked and loaded by :func:`dreamwarp.sim.scene_usd.load_scene`; :func:`world_layout` reads the indices of
+the loaded world. The ground comes back as a description (the simulator adds one shared plane after
+``replicate``, docs/simulator.md#model); static obstacles stay in the template and are copied into every world.
+
+A user's stage is simulated as authored: its humanoid (which must be the run's robot), the object's placement,
+mass, materials and colliders, obstacles and ground; SimConfig's material, density and placement fields only
+shape the default stage.
 
 Per-world layout (identical in every world, :class:`WorldLayout`), for a humanoid of B bodies and
 D = 3 (B - 1) hinges (SMPL-X: B = 52, D = 153): bodies 0..B-1 humanoid, B the object; joints 0
 humanoid free root, 1..B-1 D6, B object free joint; coordinates 0..6 root, 7..7+D-1 hinges, then 7
 object; DoFs 0..5 root, 6..6+D-1 hinges, then 6 object (SMPL-X: 53 bodies, 167 coordinates, 165 DoFs).
-
-The object collides through its ObjectAsset's pieces: boxes for procedural objects, otherwise its
-convex hull(s) (``ObjectAsset.collision_hulls``), mass = density x hull volume (docs/task.md#objects).
 One object type per simulator: MuJoCo-Warp batches worlds of a single MjModel, so all worlds must
 have the same shapes.
 """
@@ -17,19 +27,32 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import logging
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
-import warp as wp
 
-import newton
-from dreamwarp.assets.humanoid_newton import FREE_COORDS, FREE_DOFS, HumanoidInfo, add_humanoid
+from dreamwarp.assets.humanoid_newton import FREE_COORDS, FREE_DOFS, HumanoidInfo
 from dreamwarp.assets.objects import ObjectAsset
-from dreamwarp.assets.robot import RobotSpec
+from dreamwarp.assets.robot import RobotSpec, default_robot
 from dreamwarp.rotations import quat_apply
 from dreamwarp.sim.config import SimConfig
 
+if TYPE_CHECKING:
+    import newton
+
+    from dreamwarp.sim.scene_usd import SceneInfo
+
+log = logging.getLogger(__name__)
+
 OBJECT_GROUP = 1  # positive collision group: collides with the humanoid (negative group) and the ground
 Y_UP_TO_Z_UP = (float(np.sin(np.pi / 4)), 0.0, 0.0, float(np.cos(np.pi / 4)))  # +90 deg about x (xyzw)
+SCENES = Path(__file__).resolve().parents[2] / "scenes"  # the shipped default scenes (a source checkout)
+# SimConfig fields that shape the default stage (author_scene); the shipped scenes were written with their defaults
+AUTHORED_FIELDS = ("gravity", "humanoid_friction", "ground_friction", "ground_restitution", "object_friction",
+                   "object_restitution", "object_density", "object_start_x", "object_max_hull_vertices", "contact_gap")
 
 
 @dataclass(frozen=True)
@@ -97,62 +120,99 @@ def object_rest_pose(obj: ObjectAsset, x: float) -> tuple[tuple[float, float, fl
     return (float(x), 0.0, float(-z.min()) + 1e-3), quat
 
 
-def add_object(builder: newton.ModelBuilder, obj: ObjectAsset, cfg: SimConfig) -> tuple[int, tuple[int, ...], tuple, tuple]:
-    """Add the object as a free body; returns (body, shapes, start position, start quaternion)."""
-    density = cfg.object_density if cfg.object_density is not None else obj.density
-    if not density > 0:
-        raise ValueError(f"object {obj.name!r}: density must be > 0, got {density}")
-    pos, quat = object_rest_pose(obj, cfg.object_start_x)
-    body = builder.add_body(xform=wp.transform(pos, wp.quat(*quat)), label=f"object/{obj.name}")
-    shape_cfg = newton.ModelBuilder.ShapeConfig(
-        density=density, mu=cfg.object_friction, restitution=cfg.object_restitution, margin=0.0, gap=cfg.contact_gap,
-        collision_group=OBJECT_GROUP,
-    )
-    shapes = []
-    if obj.primitives is not None:
-        for i, p in enumerate(obj.primitives):
-            hx, hy, hz = p.half_extents
-            xf = wp.transform(tuple(p.center), wp.quat(*p.quat_xyzw))
-            shapes.append(builder.add_shape_box(body, xform=xf, hx=hx, hy=hy, hz=hz, cfg=shape_cfg, label=f"object/{obj.name}/box{i}"))
-    else:
-        for i, hull in enumerate(obj.collision_hulls()):
-            mesh = newton.Mesh(
-                np.asarray(hull.vertices, dtype=np.float32),
-                np.asarray(hull.faces, dtype=np.int32).ravel(),
-                maxhullvert=cfg.object_max_hull_vertices,
-            )
-            shapes.append(builder.add_shape_convex_hull(body, mesh=mesh, cfg=shape_cfg, label=f"object/{obj.name}/hull{i}"))
-    if not builder.body_mass[body] > 0:
-        raise ValueError(f"object {obj.name!r}: its collision pieces have no volume (mass {builder.body_mass[body]})")
-    return body, tuple(shapes), pos, quat
+def world_layout(b: newton.ModelBuilder, robot: RobotSpec, humanoid_path: str, object_body: int | None,
+                 object_name: str | None, where: str) -> tuple[HumanoidInfo, WorldLayout | None]:
+    """The humanoid's and the world's indices in a loaded one-world builder (the humanoid's bodies first, in
+    table order: :func:`dreamwarp.sim.scene_usd.load_scene` checks that). ``where`` names the stage in errors."""
+    import newton
+
+    from dreamwarp.sim.scene_check import SceneError
+
+    nb = robot.num_bodies
+    offsets = torch.tensor([list(b.joint_X_p[j])[:3] for j in range(nb)], dtype=torch.float32)
+    offsets[0] = 0.0
+    shape_ids = []
+    for body in range(nb):
+        ids = [s for s in range(b.shape_count) if b.shape_body[s] == body]
+        shape_ids.append(ids[0] if len(ids) == 1 else -1)
+    hum = HumanoidInfo(label=humanoid_path, body_start=0, joint_start=0, coord_start=0, dof_start=0,
+                       shape_ids=tuple(shape_ids), articulation=b.joint_articulation[0], offsets=offsets,
+                       root_height=float(b.joint_q[2]), mass=float(sum(b.body_mass[:nb])), robot=robot)
+    if np.abs(np.array(b.body_com[0])).max() > 1e-6:
+        raise SceneError(f"{where}: the humanoid root's centre of mass is not at its origin (root_lin_vel would not "
+                         "be the origin's velocity)")
+    if object_body is None:
+        return hum, None
+    q = list(b.body_q[object_body])
+    layout = WorldLayout(
+        humanoid=hum, object_name=object_name, object_body=object_body,
+        object_shapes=tuple(s for s in range(b.shape_count)
+                            if b.shape_body[s] == object_body and b.shape_flags[s] & int(newton.ShapeFlags.COLLIDE_SHAPES)),
+        bodies=b.body_count, joints=b.joint_count, coords=b.joint_coord_count, dofs=b.joint_dof_count,
+        shapes=b.shape_count, articulations=b.articulation_count,
+        object_start_pos=tuple(float(v) for v in q[:3]), object_start_quat=tuple(float(v) for v in q[3:7]))
+    if object_body != nb or (layout.bodies, layout.coords, layout.dofs, layout.articulations) != layout.expected_counts():
+        raise SceneError(f"{where}: the object did not load as one free body after the humanoid: world layout has "
+                         f"{layout.bodies} bodies, {layout.dofs} DoFs, {layout.articulations} articulations, object body "
+                         f"{object_body}")
+    return hum, layout
+
+
+def _is_builtin_procedural(obj: ObjectAsset) -> bool:
+    """``obj`` is one of the embedded procedural objects, unchanged (what the shipped scenes hold)."""
+    from dreamwarp.assets.objects import get_object
+
+    if obj.kind != "procedural":
+        return False
+    try:
+        ref = get_object(obj.name)
+    except Exception:  # noqa: BLE001 (not an embedded object name)
+        return False
+    return ref.kind == "procedural" and ref.primitives == obj.primitives and ref.density == obj.density
+
+
+def default_scene(cfg: SimConfig, obj: ObjectAsset, offsets: torch.Tensor | None = None, robot: RobotSpec | None = None):
+    """The default stage of one world (see the module docstring): the shipped scene's path where it applies,
+    else the stage authored in memory."""
+    from dreamwarp.sim.scene_usd import author_scene
+
+    robot = robot or default_robot()
+    shipped = SCENES / f"humanoid_{obj.name}.usda"
+    base = SimConfig()
+    if (offsets is None and robot == default_robot() and _is_builtin_procedural(obj) and shipped.is_file()
+            and all(getattr(cfg, f) == getattr(base, f) for f in AUTHORED_FIELDS)):
+        return shipped
+    collision = "primitives" if obj.primitives is not None else "hull"
+    return author_scene(obj, cfg=cfg, offsets=offsets, collision=collision, visual=False, robot=robot)
 
 
 def build_world(cfg: SimConfig, obj: ObjectAsset, offsets: torch.Tensor | None = None,
-                robot: RobotSpec | None = None) -> tuple[newton.ModelBuilder, WorldLayout]:
-    """The template builder of one world (humanoid ``robot``, default the default robot, + object) and its layout.
+                robot: RobotSpec | None = None) -> tuple[newton.ModelBuilder, SceneInfo]:
+    """The template builder of one world and what it holds (``info.layout``: :class:`WorldLayout`, ``info.ground``:
+    the ground plane, ``info.source``: the stage), from ``cfg.scene`` or the default stage (module docstring).
 
-    offsets: the humanoid's joint offsets [B, 3] (generic if None); every world shares them.
+    obj: the object the run tracks (a user's stage must hold it). offsets: the humanoid's joint offsets [B, 3]
+    for the default stage (None: the table's skeleton); a user's stage keeps its own skeleton.
     """
-    b = newton.ModelBuilder(gravity=(0.0, 0.0, cfg.gravity))
-    info = add_humanoid(b, offsets, label="humanoid", friction=cfg.humanoid_friction, gap=cfg.contact_gap, robot=robot)
-    if np.abs(np.array(b.body_com[info.body_start])).max() > 1e-9:
-        raise RuntimeError("the pelvis centre of mass is not at its origin: root_lin_vel would not be the origin's velocity")
-    body, shapes, pos, quat = add_object(b, obj, cfg)
-    if body != info.body_start + info.num_bodies:
-        raise RuntimeError("object body is not right after the humanoid")
-    layout = WorldLayout(
-        humanoid=info,
-        object_name=obj.name,
-        object_body=body,
-        object_shapes=shapes,
-        bodies=b.body_count,
-        joints=b.joint_count,
-        coords=b.joint_coord_count,
-        dofs=b.joint_dof_count,
-        shapes=b.shape_count,
-        articulations=b.articulation_count,
-        object_start_pos=pos,
-        object_start_quat=quat,
-    )
-    layout.check("build_world")
-    return b, layout
+    from dreamwarp.sim.scene_check import SceneError
+    from dreamwarp.sim.scene_usd import load_scene
+
+    robot = robot or default_robot()
+    if cfg.scene is not None:
+        if offsets is not None:
+            log.warning("scene %s: its humanoid is simulated as authored (its own skeleton), not with the skeleton "
+                        "fitted to the clips' subject", cfg.scene)
+        source = Path(cfg.scene)
+    else:
+        source = default_scene(cfg, obj, offsets, robot)
+    b, info = load_scene(source, robot=robot)
+    if info.layout is None:
+        raise SceneError(f"{info.source}: no object (a rigid body besides the humanoid): a world holds the humanoid "
+                         "and one object")
+    if info.object_name != obj.name:
+        raise SceneError(f"{info.source}: its object is {info.object_name!r}, the run tracks {obj.name!r} (the clips' "
+                         "object): author the scene for that object (dreamwarp scene author --object NAME)")
+    if info.ground is None:
+        raise SceneError(f"{info.source}: no ground plane (a UsdGeom.Plane collider without a rigid body)")
+    info.layout.check(str(info.source))
+    return b, info

@@ -1,11 +1,12 @@
 # SPDX-License-Identifier: MIT
-"""USD scenes: the committed scenes are current, load into the same model as the direct builder
-path, hand-authored variants load, malformed stages fail naming the prim, and a 2-world replicate
-stands under SolverMuJoCo."""
+"""USD scenes: the committed scenes are current, load into the same model as a world built directly in
+Newton code (tests/sim/direct_world.py, the independent reference), hand-authored variants load, malformed
+stages fail naming the prim, and a 2-world replicate stands under SolverMuJoCo."""
 
 from __future__ import annotations
 
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,8 @@ from dreamwarp.assets.smplx import BODY_NAMES
 from dreamwarp.commands.scene import DEFAULT_SCENES, write_default_scene
 from dreamwarp.sim.config import SimConfig
 from dreamwarp.sim.scene_usd import SceneError, author_scene, check_stage, load_scene, open_stage
-from dreamwarp.sim.world import build_world
+sys.path.insert(0, str(Path(__file__).parent))  # the reference builder lives beside the tests (import-mode=importlib)
+from direct_world import direct_world  # noqa: E402
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 
@@ -138,7 +140,7 @@ def assert_same_world(bu, bd, layout_u, layout_d):
 @pytest.mark.parametrize("obj", ["box", "chair"])
 def test_committed_scene_loads_as_the_direct_world(obj):
     bu, info = load_scene(SCENES / f"humanoid_{obj}.usda")
-    bd, layout = build_world(SimConfig(), get_object(obj))
+    bd, layout = direct_world(SimConfig(), get_object(obj))
     assert_same_world(bu, bd, info.layout, layout)
     assert info.object_name == obj and info.object_body == 52 and info.obstacle_shapes == ()
     assert info.body_names == (*BODY_NAMES, obj)
@@ -160,7 +162,7 @@ def test_real_objects_load_as_the_direct_world(assets_dir):
         obj = get_object(name, assets_dir)
         stage = author_scene(obj, collision="hull", visual=False)
         bu, info = load_scene(stage)
-        bd, layout = build_world(SimConfig(), obj)
+        bd, layout = direct_world(SimConfig(), obj)
         assert_same_world(bu, bd, info.layout, layout)
 
 

@@ -65,8 +65,8 @@ def test_no_self_collision_but_ground_and_object(chair_sim):
     mm = chair_sim.solver.mj_model
     ct, ca, body = mm.geom_contype, mm.geom_conaffinity, mm.geom_bodyid
     names = [mm.body(int(b)).name for b in body]
-    hum = np.array([n.startswith("humanoid") for n in names])
-    obj = np.array([n.startswith("object") for n in names])
+    hum = np.array([n.startswith("_World_humanoid") for n in names])  # body labels are the stage's prim paths
+    obj = np.array([n.startswith("_World_object") for n in names])
     ground = body == 0
     pair = ((ct[:, None] & ca[None, :]) | (ct[None, :] & ca[:, None])) != 0
     assert hum.sum() == 52 and obj.sum() == 6 and ground.sum() == 1

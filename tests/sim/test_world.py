@@ -79,5 +79,5 @@ def test_a_users_stage_must_hold_the_tracked_object_and_a_ground(tmp_path):
     stage.GetRootLayer().Export(str(bare))
     with pytest.raises(SceneError, match="no ground plane"):
         build_world(SimConfig(scene=str(bare)), get_object("chair"))
-    b, info = build_world(SimConfig(scene=str(chair)), get_object("chair"), generic_offsets() * 1.1)  # its own skeleton
+    _, info = build_world(SimConfig(scene=str(chair)), get_object("chair"), generic_offsets() * 1.1)  # its own skeleton
     torch.testing.assert_close(info.layout.humanoid.offsets, generic_offsets(), atol=1e-6, rtol=0)

@@ -266,7 +266,12 @@ class HoiEnv:
         return self._obs
 
     # ------------------------------------------------------------------ step
-    def step(self, actions: torch.Tensor, *, auto_reset: bool = True) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
+    def step(self, actions: torch.Tensor, *, auto_reset: bool = True, psi_eligible: torch.Tensor | None = None
+             ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
+        """One control step of every env (see the class docstring). ``psi_eligible`` [N] bool (the student's
+        reference-buffer curriculum, STUDENT.md 6.7): with ``cfg.init.student_only`` only the ended episodes of these
+        envs update the PSI slots (all envs keep sampling from them); without it the mask is not used and every ended
+        episode updates them, as for a teacher."""
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
         t = self.timer
@@ -328,7 +333,8 @@ class HoiEnv:
         self.prev = sim.clone()
         if auto_reset:
             with t("reset"):
-                self.psi.update(done, self.clip, self.start, self.progress)
+                eligible = psi_eligible if self.cfg.init.student_only else None
+                self.psi.update(done, self.clip, self.start, self.progress, eligible=eligible)
                 self._sample_resets(done)
             # contact flags of reset worlds come from the last physics step until the next one
             # (as in InterMimic, whose contact buffer is refreshed by the simulation step)

@@ -56,10 +56,13 @@ class MultiObjectEnv:
     def reset(self) -> dict[str, torch.Tensor]:
         return self._with_index(_cat([e.reset() for e in self.envs]))
 
-    def step(self, actions: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
+    def step(self, actions: torch.Tensor, *, psi_eligible: torch.Tensor | None = None
+             ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
+        """Step every HoiEnv on its rows of ``actions`` [N, A] (and of ``psi_eligible`` [N] bool, see HoiEnv.step)."""
         if tuple(actions.shape) != (self.num_envs, self.num_actions):
             raise ValueError(f"actions must be [{self.num_envs}, {self.num_actions}], got {list(actions.shape)}")
-        outs = [e.step(a) for e, a in zip(self.envs, torch.split(actions, self.sizes))]
+        masks = [None] * len(self.envs) if psi_eligible is None else torch.split(psi_eligible, self.sizes)
+        outs = [e.step(a, psi_eligible=m) for e, a, m in zip(self.envs, torch.split(actions, self.sizes), masks)]
         obs, reward, term, trunc = (_cat([o[i] for o in outs]) for i in range(4))
         infos = [o[4] for o in outs]
         info = {k: _cat([i[k] for i in infos]) for k in infos[0]}

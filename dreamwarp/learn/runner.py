@@ -16,6 +16,10 @@ and after the iteration during which SIGINT or SIGTERM arrived (a second signal 
 ``learn()`` returns with ``interrupted`` naming the signal. A non-finite reward term, reward or loss
 stops training with :class:`NonFiniteError` naming it and the iteration (nothing is saved from it).
 
+An algorithm with a ``psi_eligible`` attribute ([N] bool, the student's: STUDENT.md 6.7) gets it passed as
+``env.step(actions, psi_eligible=...)`` every step, read after ``act`` (the roles of the running episodes), when the
+env's ``step`` takes that keyword (HoiEnv, MultiObjectEnv); other envs are stepped as before.
+
 The algorithm (:class:`dreamwarp.learn.ppo.PPO`, :class:`dreamwarp.learn.distillation.Distillation`)
 chooses which observation groups it reads through its own config. Statistics stay on the device
 during a rollout; one host transfer per iteration feeds the log (``metrics.jsonl`` and TensorBoard events
@@ -25,6 +29,7 @@ in ``log_dir``, :class:`~dreamwarp.learn.metrics_sink.MetricsSink`) and the tqdm
 from __future__ import annotations
 
 import contextlib
+import inspect
 import logging
 import math
 import random
@@ -115,6 +120,15 @@ class RunnerConfig:
     stop_on_signals: bool = True  # SIGINT/SIGTERM: save after the current iteration and return (main thread only)
 
 
+def _takes_keyword(fn: Any, name: str) -> bool:
+    """Whether the callable ``fn`` accepts the keyword argument ``name`` (by name or through ``**kwargs``)."""
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.name == name or p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
+
+
 def seed_everything(seed: int, deterministic: bool = False) -> None:
     """Seed Python, NumPy and torch (all devices). Call it before building networks (their initial
     weights come from the global RNG); the runner calls it again when it starts."""
@@ -152,6 +166,7 @@ class OnPolicyRunner:
         self.last_saved: Path | None = None
         self._signal: int | None = None
         self._rolling: Path | None = None  # the last time-based checkpoint, replaced by the next save
+        self._pass_psi = hasattr(algorithm, "psi_eligible") and _takes_keyword(env.step, "psi_eligible")
 
     @property
     def iteration(self) -> int:
@@ -262,7 +277,10 @@ class OnPolicyRunner:
             for _ in range(horizon):
                 actions = self.alg.act(obs)
                 env_actions = actions.clamp(-self.cfg.clip_actions, self.cfg.clip_actions) if self.cfg.clip_actions else actions
-                obs, reward, terminated, truncated, info = self.env.step(env_actions)
+                if self._pass_psi:  # only the algorithm's eligible (student-driven) episodes update the PSI slots
+                    obs, reward, terminated, truncated, info = self.env.step(env_actions, psi_eligible=self.alg.psi_eligible)
+                else:
+                    obs, reward, terminated, truncated, info = self.env.step(env_actions)
                 self.alg.process_env_step(obs, reward, terminated, truncated, info)
                 done = terminated | truncated
                 self.ep_return += reward

@@ -86,7 +86,6 @@ def run_config(args: argparse.Namespace):  # -> TeacherRunConfig
 
 
 def run(args: argparse.Namespace) -> int:
-    from dreamwarp.commands._args import emit
     from dreamwarp.data.clip import ClipError
     from dreamwarp.learn.runner import NonFiniteError
     from dreamwarp.learn.teacher import train_teacher
@@ -100,6 +99,14 @@ def run(args: argparse.Namespace) -> int:
     except (ClipError, FileNotFoundError, FileExistsError, ValueError) as e:  # bad input: one line, exit 2
         print(f"error: {e}", file=sys.stderr)
         return 2
+    return finished(runner)
+
+
+def finished(runner) -> int:  # runner: an OnPolicyRunner after learn()
+    """The exit status and last line of a training run (train-teacher, train-student): 0 and the last iteration's
+    statistics, or 128 + the signal number and where it saved when SIGINT / SIGTERM stopped it."""
+    from dreamwarp.commands._args import emit
+
     last = runner.history[-1] if runner.history else {}
     if runner.interrupted is not None:
         where = f"; saved {runner.last_saved}" if runner.last_saved is not None else ""

@@ -166,55 +166,59 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _flag(field: str) -> str:
-    return FLAGS.get(field, "--" + field.split(".")[-1].replace("_", "-"))
+def _flag(field: str, flags: dict[str, str] | None = None) -> str:
+    return (FLAGS if flags is None else flags).get(field, "--" + field.split(".")[-1].replace("_", "-"))
 
 
-def _config_from(d: Any, where: str | Path) -> TeacherRunConfig:
-    return TeacherRunConfig.from_dict(d, where)
+def _config_from(d: Any, where: str | Path, cls: type = TeacherRunConfig) -> Any:
+    return config_from_dict(cls, d, where=where or cls.__name__)
 
 
-def saved_config(out: str | Path) -> TeacherRunConfig:
-    """The settings of the run in ``out``: its config.json, else the config its newest good checkpoint carries."""
+def saved_config(out: str | Path, cls: type = TeacherRunConfig) -> Any:
+    """The settings of the run in ``out``: its config.json, else the config its newest good checkpoint carries
+    (read as ``cls``: the teacher's run config, or another run type's, e.g. the student's)."""
     out = Path(out)
     path = out / "config.json"
     if path.is_file():
         try:
-            return _config_from(json.loads(path.read_text()), path)
+            return _config_from(json.loads(path.read_text()), path, cls)
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}: malformed JSON ({e})") from e
     found = load_latest_good(out, "cpu", move_corrupt=False)
     if found is None or found[1].get("config") is None:
         raise NoCheckpointError(f"{out}: no config.json and no checkpoint that carries its run's config")
     log.warning("%s has no config.json: using the config saved in %s", out, found[0].name)
-    return _config_from(found[1]["config"], found[0])
+    return _config_from(found[1]["config"], found[0], cls)
 
 
-def resume_config(out: str | Path, given: dict[str, Any]) -> TeacherRunConfig:
+def resume_config(out: str | Path, given: dict[str, Any], *, cls: type = TeacherRunConfig,
+                  resumable: tuple[str, ...] = RESUMABLE, flags: dict[str, str] | None = None,
+                  path_fields: tuple[str, ...] = PATH_FIELDS) -> Any:
     """The saved config of the run in ``out`` with the caller's explicit settings ``given`` (dotted field ->
     value, e.g. ``{"iterations": 500, "ppo.learning_rate": 1e-4}``). Only :data:`RESUMABLE` fields may differ
-    from the saved ones: any other that differs is a :class:`ResumeConflictError` naming its flag."""
+    from the saved ones: any other that differs is a :class:`ResumeConflictError` naming its flag. Other run types
+    pass their config class, resumable fields, flag names and path fields (the student run does)."""
     prepare_run_folder(out, resume=True, write=False)  # NoCheckpointError naming the folder first
-    saved = saved_config(out)
+    saved = saved_config(out, cls)
     flat = _flatten(json.loads(json.dumps(config_to_dict(saved))))  # every saved field, dotted
-    for k in PATH_FIELDS:  # a relative path of an older run compares as the absolute path it names from here
+    for k in path_fields:  # a relative path of an older run compares as the absolute path it names from here
         if flat.get(k) is not None:
             flat[k] = str(Path(flat[k]).expanduser().absolute())
     conflicts = []
     for k, v in given.items():
-        if v is None or k in RESUMABLE:
+        if v is None or k in resumable:
             continue
         if k not in flat:
-            raise KeyError(f"resume_config: {k!r} is not a TeacherRunConfig field")
+            raise KeyError(f"resume_config: {k!r} is not a {cls.__name__} field")
         mine = json.loads(json.dumps(config_to_dict(v)))
         if mine != flat[k]:
             conflicts.append((k, flat[k], mine))
     if conflicts:
-        shown = "; ".join(f"{_flag(k)} {new!r} (the run has {old!r})" for k, old, new in conflicts)
+        shown = "; ".join(f"{_flag(k, flags)} {new!r} (the run has {old!r})" for k, old, new in conflicts)
         raise ResumeConflictError(f"--resume continues {out} with its own settings and cannot change {shown}: drop "
                                   f"{'that flag' if len(conflicts) == 1 else 'those flags'}, or start a new run (another --out, "
                                   "or --overwrite)")
-    return dataclasses.replace(saved, **{k: given[k] for k in RESUMABLE if given.get(k) is not None})
+    return dataclasses.replace(saved, **{k: given[k] for k in resumable if given.get(k) is not None})
 
 
 def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = False, overwrite: bool = False) -> OnPolicyRunner:

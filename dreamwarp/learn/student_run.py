@@ -1,0 +1,422 @@
+# SPDX-License-Identifier: MIT
+"""The vision student's run (``dreamwarp train-student``; STUDENT.md 4, 6.1-6.7), composed as the teacher run is.
+
+A run folder holds ``config.json`` (the resolved :class:`StudentRunConfig`), ``model_<it>.pt`` checkpoints (policy
+with its normaliser, optimiser, PCG roles and ratio, the world model with its normalisers, optimiser, replay and
+filter state, the env, the RNGs: :meth:`StudentDistillation.state_dict` through :class:`OnPolicyRunner`) and
+``metrics.jsonl`` / TensorBoard events. ``train_student(cfg, out)`` refuses a folder that already holds a run unless
+``resume`` (continue exactly, with the saved settings; only :data:`RESUMABLE` may change) or ``overwrite``.
+
+Pieces (one env group per teacher):
+
+* teachers: one ``train-teacher`` / ``train-generalist`` checkpoint, or several (one per object or subject). Each
+  teacher gets its own :class:`HoiEnv` of ``num_envs / K`` worlds on the clips it was trained on (its object and
+  subjects unless the run names others), concatenated by :class:`MultiObjectEnv`, whose ``specialist`` index picks
+  each env's teacher in the :class:`TeacherEnsemble`. The student env is the teacher's (its solver, action mapping,
+  scene) with the camera on and the groups teacher, proprio, goal, privileged.
+* world model: warm-started from a ``train-wm`` run (``world_model``; its head normalisers frozen from the start,
+  STUDENT.md 6.6), or a new one of ``wm_preset`` with the env's sizes; :class:`OnlineWorldModel` trains it online
+  (``wm_mode="online"``) or keeps it frozen. A new world model hands the student its head predictions in raw target
+  units and keeps its normalisers updating (ours): frozen after its first update they hold the statistics of one
+  batch of a few envs (std floored at 1 cm), and its privileged and object-state losses then grew from ~200 to
+  ~4,500 within two updates on the tiny preset, while raw predictions keep their meaning however the statistics move.
+* observation roles: student = [proprio | goal | phi] (phi from the world model's filter of [proprio | goal], the
+  image and the executed action); teacher = the ``teacher`` group; the world model's head targets = ``privileged``.
+* the reference-buffer curriculum (STUDENT.md 6.7): ``init.student_only`` (on by default) lets only student-driven
+  envs update the PSI slots (the runner passes ``alg.psi_eligible`` to ``HoiEnv.step``); all envs sample from them.
+
+Presets: ``tiny`` (CPU, embedded clips, minutes: small networks, the c_RL warm-up and ramp and the world model's
+warm-up scaled so that every phase runs within a few iterations) and ``gpu-1k`` (E.2: 1024 envs, horizon 16,
+minibatch 4096, 6 mini-epochs, Adam 2e-5, c_RL 0 up to iteration 5000 then a 2000-iteration ramp to 0.1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dreamwarp.config_io import load_config_json
+from dreamwarp.data.clip import HoiClip
+from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.env.multi_object_env import MultiObjectEnv
+from dreamwarp.errors import UserError
+from dreamwarp.kernels.depth_camera import DepthCameraConfig
+from dreamwarp.learn.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    load_latest_good,
+    prepare_run_folder,
+    require_keys,
+)
+from dreamwarp.learn.distillation import TeacherEnsemble
+from dreamwarp.learn.ppo import PPOConfig
+from dreamwarp.learn.runner import (
+    CHECKPOINT_KEYS,
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.learn.student import StudentDistillation, StudentDistillationConfig
+from dreamwarp.learn.student_schedule import RLCoefSchedule
+from dreamwarp.learn.student_wm import OnlineWMConfig
+from dreamwarp.learn.teacher import (
+    ResumeConflictError,
+    TeacherRunConfig,
+    config_differences,
+    load_teacher,
+    saved_config,
+)
+from dreamwarp.learn.teacher import select_clips as teacher_clips
+from dreamwarp.models.student_policy import StudentPolicy, StudentPolicyConfig
+from dreamwarp.models.wm_config import WorldModelConfig, preset
+from dreamwarp.models.world_model import WorldModel
+from dreamwarp.tasks.reference_init import ReferenceInitConfig
+from dreamwarp.tasks.student_observation import (
+    GOAL_DIM_PER_HORIZON,
+    PRIVILEGED_DIM,
+    PROPRIO_DIM,
+    StudentObsConfig,
+)
+from dreamwarp.tasks.terminations import TerminationConfig
+
+log = logging.getLogger(__name__)
+
+# settings a resumed run may take from the caller (loop and execution only), as the teacher run's
+RESUMABLE = ("iterations", "device", "time_limit_s", "save_interval", "save_every_s", "compile")
+# command-line flag of a config field, where it is not "--" + the field name with dashes
+FLAGS = {"teachers": "--teacher", "world_model": "--world-model", "object_name": "--object", "subjects": "--subject",
+         "object_mass_scale": "--mass-scale", "time_limit_s": "--time-limit", "save_every_s": "--save-every",
+         "wm_mode": "--wm", "algorithm.pcg.mode": "--schedule", "algorithm.ppo.learning_rate": "--lr",
+         "init.student_only": "--psi-student-only"}
+PATH_FIELDS = ("data", "assets", "scene", "world_model")  # stored as absolute paths by the command line
+WM_MODES = ("online", "frozen")
+TRAIN_GROUPS = ("teacher", "proprio", "goal", "privileged")  # STUDENT.md 6.2 (the image group comes with the camera)
+EVAL_GROUPS = ("proprio", "goal")  # what the student reads (+ image); no teacher or privileged group is built
+GOAL_DIM = len(StudentObsConfig().goal_offsets) * GOAL_DIM_PER_HORIZON  # E.2: 2 x 77 = 154
+IG_DIM = PRIVILEGED_DIM - 13 - 1  # G.2: 52 bodies x 3 = 156 (privileged = obj_state 13 | IG | contact 1)
+
+
+@dataclass
+class StudentRunConfig:
+    """Everything a student run needs; written as config.json beside the checkpoints. Fields left None are taken
+    from the teacher(s) or the world model when the run starts (:func:`resolve_config`), so config.json is complete."""
+
+    preset: str = "tiny"  # size and recipe (STUDENT_PRESETS)
+    teachers: list[str] = field(default_factory=list)  # teacher checkpoint(s) model_<it>.pt; several: one env group each
+    world_model: str | None = None  # train-wm run folder to warm-start the world model from (default: a new one)
+    wm_preset: str = "tiny"  # world-model preset of a new world model (tiny, default, gpu)
+    wm_mode: str = "online"  # online: the world model keeps training on the student's experience (G.3); frozen
+    data: str | None = None  # clip file or folder (default: the teachers' data)
+    assets: str | None = None  # object assets folder (objects/<name>/...; default: the teachers')
+    scene: str | None = None  # USD stage of one world (default: the teachers' when they share one, else each its own)
+    object_name: str | None = None  # object (default: the teacher's; several teachers: each its own)
+    subjects: list[str] | None = None  # restrict to subject(s) (default: each teacher's own)
+    device: str = "cpu"  # cpu, cuda:0, ...
+    num_envs: int = 4  # simulated worlds in all, split evenly over the teachers
+    iterations: int = 16  # total iterations (one rollout of horizon steps + one update each)
+    save_interval: int = 8  # save a checkpoint every K iterations
+    seed: int = 0  # seeds the initial weights, the envs (teacher k's: seed + k), PCG and the world model's replay
+    solver: str | None = None  # physics solver (default: the teachers')
+    object_mass_scale: float = 1.0  # object mass x K
+    compile: bool = False  # torch.compile the env's task terms
+    time_limit_s: float | None = None  # stop and save after the iteration that passes this wall time
+    save_every_s: float | None = None  # also save when this much wall time passed since the last save
+    action_mode: str | None = None  # HoiEnvConfig.action_mode (default: the teachers'; must be theirs)
+    residual_scale: float | None = None  # HoiEnvConfig.residual_scale (default: the teachers')
+    segments: str = "whole"  # whole clips or their still phases (dreamwarp.data.segments)
+    still_max_speed: float = STILL_MAX_SPEED
+    still_min_frames: int = STILL_MIN_FRAMES
+    episode_length: int = 300  # D.4 rolloutLength: the episode cap, and the PSI window (ReferenceInitConfig)
+    init: ReferenceInitConfig = field(default_factory=lambda: ReferenceInitConfig(student_only=True))  # 6.7
+    policy: StudentPolicyConfig = field(default_factory=StudentPolicyConfig)  # E.2 (dims set from the world model)
+    algorithm: StudentDistillationConfig = field(default_factory=StudentDistillationConfig)  # E.2, G.3, G.4
+    wm_config: WorldModelConfig | None = None  # the world model's config (resolved: the WM run's or the preset's)
+
+    def __post_init__(self) -> None:
+        if self.wm_mode not in WM_MODES:
+            raise ValueError(f"wm_mode must be one of {WM_MODES}, got {self.wm_mode!r}")
+        if self.segments not in SEGMENT_MODES:
+            raise ValueError(f"segments must be one of {SEGMENT_MODES}, got {self.segments!r}")
+        for name in ("num_envs", "iterations", "save_interval", "episode_length"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        # one setting, one place: wm_mode decides algorithm.wm.train, episode_length the PSI window
+        train = self.wm_mode == "online"
+        if self.algorithm.wm.train != train:
+            self.algorithm = dataclasses.replace(self.algorithm, wm=dataclasses.replace(self.algorithm.wm, train=train))
+        if self.init.rollout_length != self.episode_length:
+            self.init = dataclasses.replace(self.init, rollout_length=self.episode_length)
+
+    @classmethod
+    def from_preset(cls, name: str, **overrides: Any) -> StudentRunConfig:
+        if name not in STUDENT_PRESETS:
+            raise KeyError(f"unknown student preset {name!r}; choose one of {', '.join(STUDENT_PRESETS)}")
+        base = cls(preset=name, **STUDENT_PRESETS[name]())
+        return dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})
+
+    def task_config(self, teacher: TeacherRunConfig | None = None, *, num_envs: int | None = None,
+                    seed_offset: int = 0) -> TeacherRunConfig:
+        """The teacher-run config describing this run's task (clips, solver, actions): the teacher's own (its scene
+        and other env settings) with this run's data, clips, device and sizes."""
+        base = teacher if teacher is not None else TeacherRunConfig()
+        obj = self.object_name if self.object_name is not None else base.object_name
+        mine = {"data": self.data, "assets": self.assets, "object_name": obj, "device": self.device,
+                "seed": self.seed + seed_offset, "num_envs": num_envs or self.num_envs,
+                "subjects": self.subjects if self.subjects is not None else base.subjects,
+                "scene": self.scene or base.scene, "solver": self.solver or base.solver,
+                "object_mass_scale": self.object_mass_scale, "compile": self.compile,
+                "action_mode": self.action_mode or base.action_mode,
+                "residual_scale": self.residual_scale or base.residual_scale, "segments": self.segments,
+                "still_max_speed": self.still_max_speed, "still_min_frames": self.still_min_frames}
+        return dataclasses.replace(base, **mine)
+
+    def env_config(self, teacher: TeacherRunConfig | None = None, *, num_envs: int | None = None, seed_offset: int = 0,
+                   groups: tuple[str, ...] = TRAIN_GROUPS, init: ReferenceInitConfig | None = None,
+                   terminations: TerminationConfig | None = None) -> HoiEnvConfig:
+        """HoiEnv settings: the task's, camera on, the given groups, episodes capped at ``episode_length``."""
+        term = terminations or TerminationConfig(rollout_length=self.episode_length)
+        init = init or self.init
+        env = self.task_config(teacher, num_envs=num_envs, seed_offset=seed_offset).env_config(terminations=term)
+        return dataclasses.replace(env, camera=True, groups=groups, init=init)
+
+
+def _tiny() -> dict[str, Any]:
+    # ours: CPU tests in minutes. 4 envs x 16 steps per iteration; c_RL 0 up to iteration 8, then a 3-iteration ramp
+    # (G.4's 5000 / 2000 x 0.0016); world-model updates after 128 env-steps (2 iterations; G.3: 8192); episodes of at
+    # most 100 steps so that the embedded clips (185-261 frames) take part in the PSI curriculum (D.6: longer than
+    # the rollout). Small networks and lr 1e-3, the scale of the tiny teacher's.
+    return {"num_envs": 4, "iterations": 16, "save_interval": 8, "episode_length": 100, "wm_preset": "tiny",
+            "policy": StudentPolicyConfig(prop_hidden=(64,), token_dim=32, layers=1, heads=2, ff_dim=64,
+                                          actor_hidden=(64,), critic_hidden=(64,)),
+            "algorithm": StudentDistillationConfig(
+                ppo=PPOConfig.student(horizon=16, minibatch_size=32, mini_epochs=4, learning_rate=1e-3),
+                rl=RLCoefSchedule().scaled(0.0016), wm=OnlineWMConfig(warmup_env_steps=128))}
+
+
+def _gpu_1k() -> dict[str, Any]:
+    # E.2 (DreamMimic's student): 1024 envs, horizon 16, minibatch 4096, 6 mini-epochs, Adam 2e-5, c_RL 5000 / 2000
+    # (StudentDistillationConfig's defaults), the DreamMimic world model (G.1). Iterations and save cadence ours (as
+    # the gpu-1k teacher: 20,000 iterations, a checkpoint every 500 and every 10 minutes).
+    return {"num_envs": 1024, "iterations": 20_000, "save_interval": 500, "save_every_s": 600.0, "compile": True,
+            "wm_preset": "default", "policy": StudentPolicyConfig(), "algorithm": StudentDistillationConfig()}
+
+
+STUDENT_PRESETS = {"tiny": _tiny, "gpu-1k": _gpu_1k}
+
+
+# ------------------------------------------------------------------------------------------ resolution
+def world_model_dims() -> dict[str, Any]:
+    """The sizes the student env gives the world model: prop = proprio + goal, actions, image [C, H, W], IG."""
+    cam = DepthCameraConfig()
+    return {"prop_dim": PROPRIO_DIM + GOAL_DIM, "action_dim": HoiEnv.num_actions,
+            "image_shape": (2, cam.out_height, cam.out_width), "ig_dim": IG_DIM, "obj_state_dim": 13}
+
+
+def new_world_model_config(name: str) -> WorldModelConfig:
+    """World-model preset ``name`` with the student env's sizes (as train-wm fits a preset to its rollouts)."""
+    cfg, d = preset(name), world_model_dims()
+    c, h, w = d["image_shape"]
+    if h != w:
+        raise UserError(f"the student camera's images are {h} x {w}; the world model's encoder needs square ones")
+    enc = dataclasses.replace(cfg.encoder, use_image=True, image_channels=c, image_size=h)
+    heads = dataclasses.replace(cfg.heads, ig_dim=d["ig_dim"], obj_state_dim=d["obj_state_dim"])
+    return dataclasses.replace(cfg, prop_dim=d["prop_dim"], action_dim=d["action_dim"], encoder=enc, heads=heads)
+
+
+def check_world_model(cfg: WorldModelConfig, where: str) -> None:
+    """UserError naming ``where`` when a world model cannot filter the student env's observations."""
+    d = world_model_dims()
+    have = {"prop_dim": cfg.prop_dim, "action_dim": cfg.action_dim, "image_shape": cfg.image_shape,
+            "ig_dim": cfg.heads.ig_dim, "obj_state_dim": cfg.heads.obj_state_dim}
+    bad = {k: (have[k], v) for k, v in d.items() if have[k] != v}
+    if bad:
+        shown = ", ".join(f"{k} {a} (the env gives {b})" for k, (a, b) in bad.items())
+        raise UserError(f"{where}: the world model does not fit the student env: {shown}")
+
+
+def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) -> StudentRunConfig:
+    """``cfg`` with every None field taken from the teachers' configs or the world model (idempotent)."""
+    if not teachers:
+        raise UserError("a student run needs at least one teacher checkpoint (--teacher)")
+    where = ", ".join(cfg.teachers) if cfg.teachers else "the teachers"
+
+    def common(name: str) -> Any:
+        values = {json.dumps(getattr(t, name)) for t in teachers}
+        if len(values) > 1:
+            raise UserError(f"the teachers ({where}) differ in {name} ({', '.join(sorted(values))}): give the "
+                            f"student's own with --{name.replace('_', '-')}")
+        return getattr(teachers[0], name)
+
+    ch: dict[str, Any] = {}
+    for name in ("action_mode", "residual_scale"):  # the student acts in the teachers' action space
+        mine, theirs = getattr(cfg, name), common(name)
+        if mine is not None and mine != theirs:
+            raise UserError(f"{name} {mine!r} differs from the teachers' {theirs!r}: the student's actions must mean "
+                            "what the teachers' mean")
+        ch[name] = theirs
+    for name in ("data", "assets", "solver"):
+        if getattr(cfg, name) is None:
+            ch[name] = common(name)
+    scenes = {t.scene for t in teachers}
+    if cfg.scene is None and len(scenes) == 1:
+        ch["scene"] = scenes.pop()
+    objects = [t.object_name for t in teachers]
+    if cfg.object_name is not None and len(teachers) > 1:
+        raise UserError(f"--object with {len(teachers)} teachers: each teacher's env tracks its own object ({objects})")
+    if cfg.object_name is not None and objects[0] is not None and cfg.object_name != objects[0]:
+        raise UserError(f"--object {cfg.object_name!r}: the teacher was trained on object {objects[0]!r}")
+    if cfg.object_name is None and len(set(objects)) == 1:
+        ch["object_name"] = objects[0]
+    wm = cfg.wm_config
+    if wm is None:
+        if cfg.world_model is not None:
+            from dreamwarp.learn.wm_run import saved_config as saved_wm_config
+
+            wm = saved_wm_config(cfg.world_model)
+        else:  # raw predictions: see the module docstring
+            if cfg.wm_mode == "frozen":
+                log.warning("--wm frozen without --world-model: the student reads a world model that never trains")
+            wm = new_world_model_config(cfg.wm_preset)
+            wm = dataclasses.replace(wm, feature=dataclasses.replace(wm.feature, predictions="raw"))
+        ch["wm_config"] = wm
+    check_world_model(wm, cfg.world_model or f"world-model preset {cfg.wm_preset}")
+    dims = StudentPolicyConfig.for_world_model(wm)
+    ch["policy"] = cfg.policy.replace(action_dim=dims.action_dim, latent_source=dims.latent_source,
+                                      latent_dim=dims.latent_dim, pred_dim=dims.pred_dim)
+    if cfg.world_model is None and cfg.algorithm.wm.freeze_head_normalizers == "start":
+        # a new world model has no head statistics to freeze: they keep updating (see the module docstring)
+        a = cfg.algorithm
+        ch["algorithm"] = dataclasses.replace(a, wm=dataclasses.replace(a.wm, freeze_head_normalizers="never"))
+    return dataclasses.replace(cfg, **ch)
+
+
+# ------------------------------------------------------------------------------------------ building
+def select_clips(cfg: StudentRunConfig, teacher: TeacherRunConfig | None = None) -> list[HoiClip]:
+    """The clips of one env: the run's data, of the teacher's object and subjects (or the run's own)."""
+    return teacher_clips(cfg.task_config(teacher))
+
+
+def make_env(cfg: StudentRunConfig, *, num_envs: int | None = None, init: ReferenceInitConfig | None = None,
+             terminations: TerminationConfig | None = None, clips: list[HoiClip] | None = None,
+             groups: tuple[str, ...] = EVAL_GROUPS) -> HoiEnv:
+    """One student HoiEnv of the run's object (evaluation; camera on, ``groups`` plus the image)."""
+    clips = select_clips(cfg) if clips is None else clips
+    env_cfg = cfg.env_config(num_envs=num_envs, groups=groups, init=init, terminations=terminations)
+    return HoiEnv(env_cfg, clips, assets_dir=cfg.assets)
+
+
+def split_envs(total: int, parts: int) -> list[int]:
+    """``total`` envs over ``parts`` teachers, as evenly as possible (the first ones get the remainder)."""
+    if total < parts:
+        raise UserError(f"--num-envs {total} is fewer than the {parts} teachers (one env group each)")
+    return [total // parts + (1 if i < total % parts else 0) for i in range(parts)]
+
+
+def make_train_env(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) -> HoiEnv | MultiObjectEnv:
+    """The training env: one HoiEnv per teacher (its clips, camera on, TRAIN_GROUPS); several in a MultiObjectEnv."""
+    envs = []
+    for k, (t, n) in enumerate(zip(teachers, split_envs(cfg.num_envs, len(teachers)))):
+        env_cfg = cfg.env_config(t, num_envs=n, seed_offset=k)
+        envs.append(HoiEnv(env_cfg, select_clips(cfg, t), assets_dir=cfg.assets))
+    return envs[0] if len(envs) == 1 else MultiObjectEnv(envs)
+
+
+def load_warm_start(cfg: StudentRunConfig, model: WorldModel) -> None:
+    """Load the weights (and head normalisers) of the train-wm run ``cfg.world_model`` into ``model``."""
+    from dreamwarp.learn.wm_run import load_world_model
+
+    trained, _ = load_world_model(cfg.world_model, "cpu")
+    diffs = config_differences(trained.cfg, cfg.wm_config, ignore=("compile",))
+    if diffs:
+        shown = "; ".join(f"{k}: {b!r} (the run has {a!r})" for k, a, b in diffs[:5])
+        raise UserError(f"{cfg.world_model}: its config differs from the run's world model ({shown})")
+    model.load_state_dict(trained.state_dict())
+
+
+def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = False,
+                  overwrite: bool = False) -> OnPolicyRunner:
+    """Train (or continue) a student in ``out``; returns the runner (``history``, ``interrupted``, ``last_saved``).
+
+    A fresh run refuses a folder that already holds one (``overwrite`` moves that aside). ``resume`` continues from
+    the newest good checkpoint with the saved settings: ``cfg`` must agree with them except in :data:`RESUMABLE`
+    (:class:`~dreamwarp.learn.teacher.ResumeConflictError` otherwise)."""
+    out = Path(out)
+    prepare_run_folder(out, resume=resume, overwrite=overwrite, write=False)  # cheap refusals first
+    saved = saved_config(out, StudentRunConfig) if resume else None
+    if saved is not None and not cfg.teachers:
+        cfg = dataclasses.replace(cfg, teachers=saved.teachers)
+    loaded = [load_teacher(p, cfg.device) for p in cfg.teachers]
+    teacher_cfgs = [c for _, c in loaded]
+    cfg = resolve_config(cfg, teacher_cfgs)
+    found = None
+    if saved is not None:
+        diffs = config_differences(saved, cfg, ignore=RESUMABLE)
+        if diffs:
+            shown = "; ".join(f"{k}: {new!r} (the run has {old!r})" for k, old, new in diffs[:5])
+            raise ResumeConflictError(f"resume of {out}: the given config differs from the run's own in {shown}")
+        cfg = dataclasses.replace(saved, **{k: getattr(cfg, k) for k in RESUMABLE})
+        found = load_latest_good(out, cfg.device, CHECKPOINT_KEYS)
+        if found is None:
+            raise UserError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
+    seed_everything(cfg.seed)
+    assert cfg.wm_config is not None  # resolved
+    world_model = WorldModel(cfg.wm_config)
+    if cfg.world_model is not None and found is None:
+        load_warm_start(cfg, world_model)
+    policy = StudentPolicy(cfg.policy)
+    env = make_train_env(cfg, teacher_cfgs)
+    ensemble = TeacherEnsemble([p for p, _ in loaded])
+    alg = StudentDistillation(policy, world_model, ensemble, cfg.algorithm, env.num_envs, env.device)
+    prepare_run_folder(out, resume=resume, overwrite=overwrite)
+    runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval,
+                                                   seed=cfg.seed, progress_bar=os.environ.get("CI") is None,
+                                                   time_limit_s=cfg.time_limit_s, save_every_s=cfg.save_every_s),
+                            log_dir=out, run_config=cfg)
+    if found is not None:
+        runner.load(found[0], found[1])
+        log.info("resumed %s from %s at iteration %d", out, found[0].name, runner.iteration)
+    runner.learn(cfg.iterations)
+    return runner
+
+
+def read_run_config(path: str | Path) -> StudentRunConfig:
+    """The StudentRunConfig of a checkpoint's run folder (its config.json, read strictly)."""
+    cfg_file = Path(path).parent / "config.json"
+    if not cfg_file.is_file():
+        raise FileNotFoundError(f"{cfg_file}: a student checkpoint needs the run's config.json beside it")
+    return load_config_json(StudentRunConfig, cfg_file)
+
+
+def load_student(path: str | Path, device: str = "cpu") -> tuple[StudentPolicy, WorldModel, StudentRunConfig]:
+    """Policy, world model (eval mode) and run config of a student checkpoint ``model_<it>.pt``. The checkpoint's own
+    config must agree with config.json beside it (except :data:`RESUMABLE`), else a :class:`CheckpointError`."""
+    path = Path(path)
+    cfg = dataclasses.replace(read_run_config(path), device=device)
+    state = load_checkpoint(path, map_location=device)
+    require_keys(state, path, "algorithm")
+    if state.get("config") is not None:
+        diffs = config_differences(state["config"], cfg, ignore=RESUMABLE)
+        if diffs:
+            shown = "; ".join(f"{k}: {a!r} in the checkpoint, {b!r} in config.json" for k, a, b in diffs[:5])
+            raise CheckpointError(f"{path} was trained with other settings than its folder's config.json ({shown})")
+    if cfg.wm_config is None:
+        raise CheckpointError(f"{path.parent / 'config.json'}: no wm_config (not a resolved student run config)")
+    policy, model = StudentPolicy(cfg.policy), WorldModel(cfg.wm_config)
+    try:
+        alg = state["algorithm"]
+        policy.load_state_dict(alg["policy"])
+        wm = alg["student"]["wm"]
+        model.load_state_dict(wm["trainer"]["model"] if wm.get("trainer") is not None else wm["model"])
+    except (KeyError, RuntimeError, TypeError) as e:
+        raise CheckpointError(f"{path}: its policy or world model does not fit {path.parent / 'config.json'} "
+                              f"({type(e).__name__}: {str(e).strip().splitlines()[0][:300]})") from e
+    return policy.to(device).eval(), model.to(device).eval(), cfg
+
+

@@ -29,7 +29,10 @@ def read_run_config(path: Path) -> dict[str, Any]:
 
 
 def run_kind(cfg: dict[str, Any]) -> str:
-    """"policy" (teacher / generalist / student runs: PPO settings) or "world-model" (train-wm runs)."""
+    """"policy" (teacher / generalist runs: PPO settings), "student" (train-student runs: teacher checkpoints and
+    the student algorithm's settings) or "world-model" (train-wm runs)."""
+    if "teachers" in cfg and "algorithm" in cfg:
+        return "student"
     if "ppo" in cfg:
         return "policy"
     if "rssm" in cfg or "encoder" in cfg:
@@ -37,8 +40,9 @@ def run_kind(cfg: dict[str, Any]) -> str:
     return "unknown"
 
 
-def resolve_policy_checkpoint(path: str | Path, what: str = "checkpoint") -> Path:
-    """``model_<it>.pt`` of a policy run, or the newest one of a run folder; the run's config.json must read."""
+def resolve_policy_checkpoint(path: str | Path, what: str = "checkpoint", kinds: tuple[str, ...] = ("policy",)) -> Path:
+    """``model_<it>.pt`` of a policy run, or the newest one of a run folder; the run's config.json must read and
+    its kind be one of ``kinds`` ("policy": teacher / generalist; "student": train-student)."""
     p = Path(path)
     if not p.exists():
         raise UserError(f"{what} {p}: no such file or folder")
@@ -55,6 +59,9 @@ def resolve_policy_checkpoint(path: str | Path, what: str = "checkpoint") -> Pat
         p = found
     if kind is None:
         raise UserError(f"{what} {p}: no {CONFIG_NAME} beside it (a policy checkpoint needs its run's config.json)")
-    if kind != "policy":
+    if kind == "student" and kind not in kinds:
+        raise UserError(f"{what} {p}: is a student run (train-student); this command takes a teacher checkpoint "
+                        "model_<iteration>.pt of train-teacher / train-generalist (or its run folder)")
+    if kind not in kinds:
         raise UserError(f"{what} {p}: {cfg_file} is not the config of a policy run (no PPO settings)")
     return p

@@ -1,5 +1,9 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp eval CHECKPOINT``: Succ / Time / E_r / E_o per clip, per object and overall (docs/task.md#evaluation)."""
+"""``dreamwarp eval CHECKPOINT``: Succ / Time / E_r / E_o per clip, per object and overall (docs/task.md#evaluation).
+
+A teacher or generalist checkpoint is evaluated on its ``teacher`` observation; a student checkpoint (train-student)
+through its world model and camera (STUDENT.md 6.11): deterministic mu_S, the filter reset at each clip's start, a
+camera jitter of its own per (clip, repeat). The run kind comes from the config.json beside the checkpoint."""
 
 from __future__ import annotations
 
@@ -20,14 +24,16 @@ from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("eval", help="evaluate a teacher checkpoint: success, time, E_r, E_o (paper layout)")
-    p.add_argument("checkpoint", help="model_<iteration>.pt of a train-teacher run (config.json beside it), or the run folder (its newest)")
+    p = sub.add_parser("eval", help="evaluate a teacher or student checkpoint: success, time, E_r, E_o (paper layout)")
+    p.add_argument("checkpoint", help="model_<iteration>.pt of a train-teacher / train-generalist / train-student run "
+                                      "(config.json beside it), or the run folder (its newest)")
     p.add_argument("--data", default=None, help="clips to evaluate on (default: the run's data)")
     p.add_argument("--assets", default=None)
     p.add_argument("--object", dest="object_name", default=None)
     p.add_argument("--device", default="cpu", type=device)
     p.add_argument("--mass-scale", type=positive_float, default=1.0, help="object mass x K (stress test: 2, 5)")
-    p.add_argument("--repeats", type=positive_int, default=1, help="runs per clip; the best is kept")
+    p.add_argument("--repeats", type=positive_int, default=1,
+                   help="runs per clip; the best is kept (students: each with its own camera jitter)")
     p.add_argument("--out", default=None, help="folder for per-clip CSV and summary JSON (default: beside the checkpoint)")
     p.add_argument("--segments", choices=("whole", "still"), default=None,
                    help="evaluate on whole clips or their still phases (default: as the run was trained)")
@@ -40,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     from dreamwarp.eval.evaluate import evaluate_checkpoint
     from dreamwarp.eval.tables import format_table, write_clip_csv, write_json
 
-    ckpt = resolve_policy_checkpoint(args.checkpoint)
+    ckpt = resolve_policy_checkpoint(args.checkpoint, kinds=("policy", "student"))
     out = Path(args.out) if args.out else ckpt.parent / f"eval_{ckpt.stem}_mass{args.mass_scale:g}"
     check_out_dir(out)  # before the evaluation runs, not after
     if args.data is not None:

@@ -1,21 +1,30 @@
 # SPDX-License-Identifier: MIT
-"""Evaluation of a teacher checkpoint exactly as docs/task.md#evaluation.
+"""Evaluation of a teacher or student checkpoint exactly as docs/task.md#evaluation.
 
 Every clip starts at its first frame (stateInit Start), actions are the policy's deterministic mean,
 each clip runs ``repeats`` times and keeps its best run (most execution steps, ties to the smaller
 human + object error); errors of failed clips are averaged over the frames executed. One env per
 (clip, repeat); envs run until they fail or time out and are not reset (auto_reset off).
+
+The policy comes in through an adapter of its run kind (:mod:`dreamwarp.eval.policy_adapter`): a teacher's
+ActorCritic reads the ``teacher`` group; a student (STUDENT.md 6.11) runs its world model's filter (reset at the
+episode start) and its deterministic mu_S on proprio + goal + phi, with the camera on, each (clip, repeat) env
+drawing its own camera offset and pitch jitter.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
 from dreamwarp.eval.metrics import ClipResult, EvalTracker, MetricsConfig, SummaryRow, summarize
+from dreamwarp.eval.policy_adapter import PolicyAdapter, StudentAdapter, TeacherAdapter
+from dreamwarp.learn import student_run
 from dreamwarp.learn.actor_critic import ActorCritic
+from dreamwarp.learn.student_run import StudentRunConfig, load_student
 from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, make_env, select_clips
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig
@@ -32,21 +41,26 @@ class EvalReport:
 
 @torch.no_grad()
 def evaluate_policy(
-    policy: ActorCritic | None,
-    cfg: TeacherRunConfig,
+    policy: ActorCritic | PolicyAdapter | None,
+    cfg: TeacherRunConfig | StudentRunConfig,
     *,
     repeats: int = 1,
     max_steps: int = 1000,
     metrics: MetricsConfig = MetricsConfig(),
 ) -> EvalReport:
-    """Run every clip of ``cfg``'s data ``repeats`` times; ``policy=None`` evaluates zero actions."""
+    """Run every clip of ``cfg``'s data ``repeats`` times with ``policy``: a teacher's ActorCritic (None: zero
+    actions) or a :class:`PolicyAdapter`; ``cfg`` (a teacher's or a student's run config) builds the env."""
+    adapter = TeacherAdapter(policy) if policy is None or isinstance(policy, ActorCritic) else policy
     init = ReferenceInitConfig(mode="start", psi=1)  # F: stateInit Start, no PSI
     term = TerminationConfig(rollout_length=EVAL_ROLLOUT_LENGTH)
-    clips = select_clips(cfg)
+    student = isinstance(cfg, StudentRunConfig)
+    clips = student_run.select_clips(cfg) if student else select_clips(cfg)
     m = len(clips)
     n = m * repeats
-    env = make_env(cfg, num_envs=n, init=init, terminations=term, clips=clips)
+    build = student_run.make_env if student else make_env
+    env = build(cfg, num_envs=n, init=init, terminations=term, clips=clips)
     dev = env.device
+    adapter.reset(n, env.num_actions, dev)  # every env starts its episode (a student's filter restarts)
     clip_ids = torch.arange(m, device=dev).repeat(repeats)
     # the success rule needs the rollout length only in its DreamMimic variant; timeouts follow the env
     tracker = EvalTracker(n, env.motion.lengths, dev, metrics)
@@ -56,8 +70,7 @@ def evaluate_policy(
     steps = 0
     limit = min(max_steps, int(env.motion.lengths.max()))
     for _ in range(limit):
-        act = torch.zeros(n, env.num_actions, device=dev) if policy is None else policy.act(obs["teacher"], deterministic=True).mu
-        obs, _, term, trunc, info = env.step(act, auto_reset=False)
+        obs, _, term, trunc, info = env.step(adapter.act(obs), auto_reset=False)
         steps += n
         tracker.record(torch.where(alive, info["progress"], torch.zeros_like(info["progress"])), info["key_body_error"], info["object_error"])
         done = (term | trunc) & alive
@@ -73,11 +86,20 @@ def evaluate_policy(
 def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | None = None, device: str = "cpu",
                         mass_scale: float = 1.0, repeats: int = 1, object_name: str | None = None,
                         compile: bool = False, segments: str | None = None, scene: str | None = None) -> EvalReport:
-    """Load a teacher checkpoint and evaluate it on ``data`` (default: the data it was trained on).
+    """Load a teacher or student checkpoint (the kind from its run's config.json) and evaluate it on ``data``
+    (default: the data it was trained on).
     ``segments``: "whole" or "still" clips (default: as the run was trained).
     ``scene``: the USD stage of one world (default: the run's, ``TeacherRunConfig.scene``).
     ``compile``: torch.compile the env's task terms (off: an evaluation is too short to repay the compile)."""
-    policy, cfg = load_teacher(path, device)
+    from dreamwarp.commands._checkpoints import read_run_config, run_kind
+
+    kind = run_kind(read_run_config(Path(path).parent / "config.json"))
+    policy: ActorCritic | PolicyAdapter
+    if kind == "student":
+        student, model, cfg = load_student(path, device)
+        policy = StudentAdapter(student, model)
+    else:
+        policy, cfg = load_teacher(path, device)
     cfg = dataclasses.replace(cfg, device=device, object_mass_scale=mass_scale, data=data if data is not None else cfg.data,
                               assets=assets if assets is not None else cfg.assets,
                               object_name=object_name if object_name is not None else cfg.object_name, compile=compile,

@@ -300,7 +300,6 @@ def load_teacher(path: str | Path, device: str = "cpu") -> tuple[ActorCritic, Te
     return policy, cfg
 
 
-@torch.no_grad()
 def rollout_returns(env: HoiEnv, policy: ActorCritic | None, steps: int, *, seed: int = 0) -> dict[str, float]:
     """Mean per-step reward, mean episode length and mean episode return of ``policy`` (deterministic
     mean; None = zero actions) over ``steps`` control steps from a reset; episodes still running count
@@ -308,24 +307,9 @@ def rollout_returns(env: HoiEnv, policy: ActorCritic | None, steps: int, *, seed
 
     Every call starts from the same states: the env's generator is reseeded with ``seed`` and its
     physical-state buffer (which rollouts update, changing later start states) is restored afterwards,
-    so calls with different policies on one env compare them on identical episode starts.
+    so calls with different policies on one env compare them on identical episode starts
+    (:func:`dreamwarp.eval.policy_adapter.policy_returns` with the teacher's adapter).
     """
-    psi = env.psi.state_dict()
-    env.generator.manual_seed(seed)
-    total = torch.zeros((), device=env.device)
-    lengths, returns, count = (torch.zeros((), device=env.device) for _ in range(3))
-    try:
-        obs = env.reset()
-        for _ in range(steps):
-            act = torch.zeros(env.num_envs, env.num_actions, device=env.device) if policy is None else policy.act(obs["teacher"], deterministic=True).mu
-            obs, r, term, trunc, info = env.step(act)
-            total += r.mean()
-            done = term | trunc
-            lengths += (info["episode_length"] * done).sum()
-            returns += (info["episode_return"] * done).sum()
-            count += done.sum()
-    finally:
-        env.psi.load_state_dict(psi)
-    n = count + env.num_envs
-    return {"reward_per_step": float(total / steps), "episode_length": float((lengths + env.episode_length.float().sum()) / n),
-            "episode_return": float((returns + env.episode_return.sum()) / n)}
+    from dreamwarp.eval.policy_adapter import TeacherAdapter, policy_returns
+
+    return policy_returns(env, TeacherAdapter(policy), steps, seed=seed)

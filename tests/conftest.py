@@ -55,14 +55,14 @@ def _tiny_teacher_config(object_name: str = "box", **overrides):
     """The smallest teacher run: tiny preset, 2 envs, horizon 4, one 8-sample minibatch, a checkpoint per iteration."""
     import dataclasses
 
-    from dreamwarp.learn.teacher import TeacherRunConfig
+    from dreamwarp.learn.runners.teacher import TeacherRunConfig
 
     cfg = TeacherRunConfig.from_preset("tiny", object_name=object_name, num_envs=2, save_interval=1, **overrides)
     return dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, horizon=4, minibatch_size=8, mini_epochs=1))
 
 
 def _train_tiny(root: Path, object_name: str) -> Path:
-    from dreamwarp.learn.teacher import train_teacher
+    from dreamwarp.learn.runners.teacher import train_teacher
 
     out = root / object_name
     train_teacher(_tiny_teacher_config(object_name, iterations=1), out)

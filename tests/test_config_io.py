@@ -140,7 +140,7 @@ def test_field_help_and_defaults():
 
 
 def test_the_project_run_configs_round_trip(tmp_path):
-    from dreamwarp.learn.teacher import TeacherRunConfig
+    from dreamwarp.learn.runners.teacher import TeacherRunConfig
     from dreamwarp.models.wm_config import preset
 
     teacher = TeacherRunConfig.from_preset("gpu", object_name="largebox", subjects=["sub2"], time_limit_s=60.0)

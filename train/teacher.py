@@ -6,7 +6,7 @@ Same options as ``dreamwarp train-teacher``. Several GPUs of one host::
     torchrun --standalone --nproc-per-node 4 train/teacher.py --preset gpu --device cuda --out runs/t
 
 Each rank runs its own simulator on ``cuda:$LOCAL_RANK`` with its own seed; gradients and
-observation statistics are averaged over ranks (:mod:`dreamwarp.learn.distributed`); rank 0 writes
+observation statistics are averaged over ranks (:mod:`dreamwarp.distributed`); rank 0 writes
 checkpoints and TensorBoard events. ``--num-envs`` is per rank.
 """
 
@@ -18,7 +18,7 @@ from dreamwarp.cli import main
 
 if __name__ == "__main__":
     code = main(["train-teacher", *sys.argv[1:]])
-    from dreamwarp.learn.distributed import cleanup
+    from dreamwarp.distributed import cleanup
 
     cleanup()
     sys.exit(code)

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """``dreamwarp bench student``: student training throughput and where an iteration's time goes.
 
-Builds the student run of ``--preset`` as ``train-student`` does (:mod:`dreamwarp.learn.student_run`: the env with
+Builds the student run of ``--preset`` as ``train-student`` does (:mod:`dreamwarp.learn.runners.student`: the env with
 the camera on, the teacher, a new world model trained online, PCG), then:
 
 1. ``train``: whole iterations (rollout of ``horizon`` steps + update) as train-student runs them, unprofiled, as
@@ -59,9 +59,13 @@ def _teacher(preset: str, teacher: str | None, folder: Path) -> str:
     """A teacher checkpoint: the given one, or an untrained teacher network saved as a one-checkpoint run."""
     if teacher is not None:
         return teacher
-    from dreamwarp.learn.checkpoint import checkpoint_path, save_checkpoint, save_config
-    from dreamwarp.learn.teacher import TeacherRunConfig, make_policy
-    from dreamwarp.learn.teacher_presets import PRESETS
+    from dreamwarp.learn.runners.checkpoint import (
+        checkpoint_path,
+        save_checkpoint,
+        save_config,
+    )
+    from dreamwarp.learn.runners.teacher import TeacherRunConfig, make_policy
+    from dreamwarp.learn.runners.teacher_presets import PRESETS
 
     cfg = TeacherRunConfig.from_preset(preset if preset in PRESETS else "tiny", object_name="box")
     save_config(folder, cfg)
@@ -72,15 +76,19 @@ def _teacher(preset: str, teacher: str | None, folder: Path) -> str:
 
 def run_student(args: argparse.Namespace) -> int:
     from dreamwarp.commands._bench_sim import device_info
-    from dreamwarp.learn.distillation import TeacherEnsemble
-    from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
-    from dreamwarp.learn.student import StudentDistillation
-    from dreamwarp.learn.student_run import (
+    from dreamwarp.learn.algorithms.distillation import TeacherEnsemble
+    from dreamwarp.learn.algorithms.student_distillation import StudentDistillation
+    from dreamwarp.learn.runners.on_policy import (
+        OnPolicyRunner,
+        RunnerConfig,
+        seed_everything,
+    )
+    from dreamwarp.learn.runners.student import (
         StudentRunConfig,
         make_train_env,
         resolve_config,
     )
-    from dreamwarp.learn.teacher import load_teacher
+    from dreamwarp.learn.runners.teacher import load_teacher
     from dreamwarp.models.student_policy import StudentPolicy
     from dreamwarp.models.world_model import WorldModel
 

@@ -106,9 +106,9 @@ def _sync(dev: torch.device) -> None:
 
 def run_train(args: argparse.Namespace) -> int:
     from dreamwarp.commands._bench_sim import device_info
-    from dreamwarp.learn.ppo import PPO
-    from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig
-    from dreamwarp.learn.teacher import TeacherRunConfig, make_env, make_policy
+    from dreamwarp.learn.algorithms.ppo import PPO
+    from dreamwarp.learn.runners.on_policy import OnPolicyRunner, RunnerConfig
+    from dreamwarp.learn.runners.teacher import TeacherRunConfig, make_env, make_policy
 
     is_cuda = torch.device(args.device).type == "cuda"
     preset = args.preset or ("gpu-1k" if is_cuda else "tiny")

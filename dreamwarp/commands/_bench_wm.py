@@ -23,8 +23,8 @@ from typing import Any, Callable
 import torch
 
 from dreamwarp.commands._args import device, emit, positive_int
-from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
-from dreamwarp.learn.wm_trainer import WMTrainer, WorldModelFilter
+from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
+from dreamwarp.learn.world_model.trainer import WMTrainer, WorldModelFilter
 from dreamwarp.models.wm_config import PRESETS, preset
 from dreamwarp.models.world_model import WorldModel
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from dreamwarp.errors import UserError
-from dreamwarp.learn.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
 
 CONFIG_NAME = "config.json"
 

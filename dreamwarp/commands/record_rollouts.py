@@ -33,7 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.splitlines()[0])
     p.add_argument("checkpoint", nargs="?", default=None,
                    help="model_<it>.pt of a train-teacher run (config.json beside it); omitted: zero actions + noise")
-    p.add_argument("--out", required=True, help="rollout directory to write (dreamwarp.learn.rollout_file format)")
+    p.add_argument("--out", required=True, help="rollout directory to write (dreamwarp.learn.rollouts.file format)")
     p.add_argument("--steps", type=positive_int, required=True, help="rows per env: the reset plus K - 1 control steps")
     p.add_argument("--num-envs", type=positive_int, default=8)
     p.add_argument("--device", default="cpu", type=device, help="cpu, cuda, cuda:1, ...")
@@ -51,8 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from dreamwarp.data.clip import ClipError
-    from dreamwarp.learn.record_rollouts import record_teacher_rollouts
-    from dreamwarp.learn.rollout_file import RolloutFormatError
+    from dreamwarp.learn.rollouts.file import RolloutFormatError
+    from dreamwarp.learn.rollouts.record import record_teacher_rollouts
     from dreamwarp.tasks.terminations import TerminationConfig
 
     ckpt = None if args.checkpoint is None else str(resolve_policy_checkpoint(args.checkpoint))

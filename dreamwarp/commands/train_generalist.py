@@ -11,10 +11,15 @@ from dreamwarp.commands._config_flags import defer_flags
 
 
 def _add_flags(p: argparse.ArgumentParser) -> None:
-    from dreamwarp.commands._args import device, nonneg_int, positive_float, positive_int
+    from dreamwarp.commands._args import (
+        device,
+        nonneg_int,
+        positive_float,
+        positive_int,
+    )
     from dreamwarp.commands._config_flags import Flag, add_config_flags
-    from dreamwarp.learn.distillation import DistillationConfig
-    from dreamwarp.learn.teacher import FLAGS, TeacherRunConfig
+    from dreamwarp.learn.algorithms.distillation import DistillationConfig
+    from dreamwarp.learn.runners.teacher import FLAGS, TeacherRunConfig
 
     add_config_flags(p, TeacherRunConfig, [
         Flag("iterations", type=positive_int, required=True, help="total distillation iterations"),
@@ -47,10 +52,10 @@ def run(args: argparse.Namespace) -> int:
     from dreamwarp.commands._args import emit
     from dreamwarp.commands._config_flags import overrides_from_args
     from dreamwarp.data.clip import ClipError
-    from dreamwarp.learn.distillation import DistillationConfig
-    from dreamwarp.learn.generalist import train_generalist
-    from dreamwarp.learn.runner import NonFiniteError
-    from dreamwarp.learn.teacher import TeacherRunConfig
+    from dreamwarp.learn.algorithms.distillation import DistillationConfig
+    from dreamwarp.learn.runners.generalist import train_generalist
+    from dreamwarp.learn.runners.on_policy import NonFiniteError
+    from dreamwarp.learn.runners.teacher import TeacherRunConfig
 
     given = overrides_from_args(args, TeacherRunConfig)
     dist = overrides_from_args(args, DistillationConfig)  # schedule, beta_start, beta_decay (their defaults: E.1's)

@@ -6,7 +6,7 @@
                             [--overwrite] [--schedule pcg|anneal|fixed] [--wm online|frozen]
 
 RUN gets ``model_<iteration>.pt``, ``config.json``, ``metrics.jsonl`` and TensorBoard events as train-teacher's
-(:func:`dreamwarp.learn.student_run.train_student` on the same runner, folder rules and resume checks). Exit status:
+(:func:`dreamwarp.learn.runners.student.train_student` on the same runner, folder rules and resume checks). Exit status:
 0 trained to the target (or the time limit), 2 bad input (one ``error:`` line), 1 a training failure (a NaN reward
 term or loss), 128 + the signal number after SIGINT / SIGTERM stopped it (a checkpoint of the last finished iteration
 is saved).
@@ -34,8 +34,8 @@ def _flags() -> list:
     )
     from dreamwarp.commands._config_flags import Flag
     from dreamwarp.data.segments import SEGMENT_MODES
-    from dreamwarp.learn.pcg import PCG_MODES
-    from dreamwarp.learn.student_run import STUDENT_PRESETS, WM_MODES
+    from dreamwarp.learn.algorithms.pcg import PCG_MODES
+    from dreamwarp.learn.runners.student import STUDENT_PRESETS, WM_MODES
     from dreamwarp.models.wm_config import PRESETS as WM_PRESETS
 
     return [
@@ -69,7 +69,7 @@ def _flags() -> list:
 
 def _add_flags(p: argparse.ArgumentParser) -> None:
     from dreamwarp.commands._config_flags import add_config_flags
-    from dreamwarp.learn.student_run import FLAGS, RESUMABLE, StudentRunConfig
+    from dreamwarp.learn.runners.student import FLAGS, RESUMABLE, StudentRunConfig
 
     add_config_flags(p, StudentRunConfig, _flags(), names=FLAGS)
     may_change = ", ".join(flag_name(k, FLAGS) for k in RESUMABLE)
@@ -89,18 +89,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_config(args: argparse.Namespace):  # -> StudentRunConfig
     """The run's config from the parsed flags: the preset with the given settings, or with ``--resume`` the saved
-    run's (:func:`~dreamwarp.learn.teacher.resume_config` refuses flags it cannot honour). Each ``--teacher`` is
+    run's (:func:`~dreamwarp.learn.runners.teacher.resume_config` refuses flags it cannot honour). Each ``--teacher`` is
     checked (a teacher run's checkpoint, or its folder: its newest) before anything is built."""
     from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
     from dreamwarp.commands._config_flags import overrides_from_args
     from dreamwarp.config_io import replace_fields
-    from dreamwarp.learn.student_run import (
+    from dreamwarp.learn.runners.student import (
         FLAGS,
         PATH_FIELDS,
         RESUMABLE,
         StudentRunConfig,
     )
-    from dreamwarp.learn.teacher import resume_config
+    from dreamwarp.learn.runners.teacher import resume_config
 
     given = overrides_from_args(args, StudentRunConfig)  # dotted StudentRunConfig fields given on the command line
     if "teachers" in given:
@@ -116,8 +116,8 @@ def run_config(args: argparse.Namespace):  # -> StudentRunConfig
 def run(args: argparse.Namespace) -> int:
     from dreamwarp.commands.train_teacher import finished
     from dreamwarp.data.clip import ClipError
-    from dreamwarp.learn.runner import NonFiniteError
-    from dreamwarp.learn.student_run import train_student
+    from dreamwarp.learn.runners.on_policy import NonFiniteError
+    from dreamwarp.learn.runners.student import train_student
 
     try:
         cfg = run_config(args)

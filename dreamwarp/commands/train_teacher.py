@@ -14,7 +14,7 @@ import signal
 import sys
 
 from dreamwarp.commands._config_flags import defer_flags, flag_name
-from dreamwarp.learn.teacher_presets import PRESETS
+from dreamwarp.learn.runners.teacher_presets import PRESETS
 
 DEFAULT_PRESET = "tiny"
 
@@ -22,7 +22,13 @@ DEFAULT_PRESET = "tiny"
 def _flags() -> list:
     """train-teacher's config flags (TeacherRunConfig fields; names from teacher.FLAGS, help from the fields'
     comments unless given here)."""
-    from dreamwarp.commands._args import absolute, device, nonneg_float, positive_float, positive_int
+    from dreamwarp.commands._args import (
+        absolute,
+        device,
+        nonneg_float,
+        positive_float,
+        positive_int,
+    )
     from dreamwarp.commands._config_flags import Flag
     from dreamwarp.data.segments import SEGMENT_MODES
 
@@ -52,7 +58,7 @@ def _flags() -> list:
 
 def _add_flags(p: argparse.ArgumentParser) -> None:
     from dreamwarp.commands._config_flags import add_config_flags
-    from dreamwarp.learn.teacher import FLAGS, RESUMABLE, TeacherRunConfig
+    from dreamwarp.learn.runners.teacher import FLAGS, RESUMABLE, TeacherRunConfig
 
     add_config_flags(p, TeacherRunConfig, _flags(), names=FLAGS)
     may_change = ", ".join(flag_name(k, FLAGS) for k in RESUMABLE)
@@ -72,10 +78,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_config(args: argparse.Namespace):  # -> TeacherRunConfig
     """The run's config from the parsed flags: the preset with the given settings, or with ``--resume`` the saved
-    run's (:func:`~dreamwarp.learn.teacher.resume_config` refuses flags it cannot honour)."""
+    run's (:func:`~dreamwarp.learn.runners.teacher.resume_config` refuses flags it cannot honour)."""
     from dreamwarp.commands._config_flags import overrides_from_args
     from dreamwarp.config_io import replace_fields
-    from dreamwarp.learn.teacher import TeacherRunConfig, resume_config
+    from dreamwarp.learn.runners.teacher import TeacherRunConfig, resume_config
 
     given = overrides_from_args(args, TeacherRunConfig)  # dotted TeacherRunConfig fields given on the command line
     if args.resume:
@@ -87,8 +93,8 @@ def run_config(args: argparse.Namespace):  # -> TeacherRunConfig
 
 def run(args: argparse.Namespace) -> int:
     from dreamwarp.data.clip import ClipError
-    from dreamwarp.learn.runner import NonFiniteError
-    from dreamwarp.learn.teacher import train_teacher
+    from dreamwarp.learn.runners.on_policy import NonFiniteError
+    from dreamwarp.learn.runners.teacher import train_teacher
 
     try:
         cfg = run_config(args)

@@ -7,7 +7,7 @@ The run directory gets ``config.json`` (the resolved config: the preset with the
 written ``checkpoint.pt`` (every --save-every steps and at the end), ``metrics.jsonl``, TensorBoard events and,
 with --holdout-envs K, ``eval.json`` (object-position error of the last K envs, never trained on). --resume
 continues a run exactly (same batches, same result as an uninterrupted run) up to --steps; --overwrite moves an
-old run aside. The loop is :func:`dreamwarp.learn.wm_run.train_world_model`.
+old run aside. The loop is :func:`dreamwarp.learn.world_model.run.train_world_model`.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from dreamwarp.models.wm_config import PRESETS
 def _add_flags(p: argparse.ArgumentParser) -> None:
     from dreamwarp.commands._args import device, nonneg_int, positive_float
     from dreamwarp.commands._config_flags import Flag, add_config_flags
-    from dreamwarp.learn.wm_run import WorldModelRunConfig
+    from dreamwarp.learn.world_model.run import WorldModelRunConfig
 
     add_config_flags(p, WorldModelRunConfig, [
         Flag("rollouts", required=True),
@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
 
     from dreamwarp.commands._args import check_in_path, check_out_dir
     from dreamwarp.commands._config_flags import overrides_from_args
-    from dreamwarp.learn.wm_run import WorldModelRunConfig, train_world_model
+    from dreamwarp.learn.world_model.run import WorldModelRunConfig, train_world_model
 
     if args.threads is not None:
         torch.set_num_threads(args.threads)

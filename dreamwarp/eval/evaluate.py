@@ -20,12 +20,23 @@ from pathlib import Path
 
 import torch
 
-from dreamwarp.eval.metrics import ClipResult, EvalTracker, MetricsConfig, SummaryRow, summarize
+from dreamwarp.eval.metrics import (
+    ClipResult,
+    EvalTracker,
+    MetricsConfig,
+    SummaryRow,
+    summarize,
+)
 from dreamwarp.eval.policy_adapter import PolicyAdapter, StudentAdapter, TeacherAdapter
-from dreamwarp.learn import student_run
-from dreamwarp.learn.actor_critic import ActorCritic
-from dreamwarp.learn.student_run import StudentRunConfig, load_student
-from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, make_env, select_clips
+from dreamwarp.learn.runners import student as student_run
+from dreamwarp.learn.runners.student import StudentRunConfig, load_student
+from dreamwarp.learn.runners.teacher import (
+    TeacherRunConfig,
+    load_teacher,
+    make_env,
+    select_clips,
+)
+from dreamwarp.models.actor_critic import ActorCritic
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 

@@ -22,8 +22,8 @@ from typing import Any, Protocol
 
 import torch
 
-from dreamwarp.learn.actor_critic import ActorCritic
-from dreamwarp.learn.wm_filter import WorldModelFilter
+from dreamwarp.learn.world_model.filter import WorldModelFilter
+from dreamwarp.models.actor_critic import ActorCritic
 from dreamwarp.models.student_policy import StudentPolicy
 from dreamwarp.models.world_model import WorldModel
 

@@ -46,13 +46,13 @@ from dreamwarp.assets.kinematics import rotvec_from_hinges
 from dreamwarp.data.clip import FPS, NUM_BODIES, ClipError, HoiClip, clip_from_raw
 from dreamwarp.eval.evaluate import EVAL_ROLLOUT_LENGTH
 from dreamwarp.eval.metrics import ClipResult, EvalTracker
-from dreamwarp.learn.actor_critic import ActorCritic
-from dreamwarp.learn.teacher import (
+from dreamwarp.learn.runners.teacher import (
     TeacherRunConfig,
     load_teacher,
     make_env,
     select_clips,
 )
+from dreamwarp.models.actor_critic import ActorCritic
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import FAILURE_REASONS, TerminationConfig
 

@@ -2,7 +2,7 @@
 """Interaction-aware heads on feat = [stoch, deter] (G.2): reward, privileged, contact, 13-D object state.
 
 Regression heads (reward 1, privileged 170, object state 13) predict targets normalised by a running
-per-dimension mean / std (:class:`RunningNormalizer`); their loss is the squared error summed over dims in
+per-dimension mean / std (:class:`TargetNormalizer`); their loss is the squared error summed over dims in
 normalised units (a unit-variance Gaussian NLL up to constants). The contact head is a Bernoulli logit (BCE).
 Privileged target = [object state 13, IG 156, object contact 1] = 170 (DreamMimic's 164 truncation is not kept).
 """
@@ -14,7 +14,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from dreamwarp.models.encoder import mlp
-from dreamwarp.models.normalization import RunningNormalizer
+from dreamwarp.models.normalization import TargetNormalizer
 from dreamwarp.models.wm_config import WorldModelConfig
 
 REGRESSION_HEADS = ("reward", "privileged", "obj_state")
@@ -56,7 +56,7 @@ class Heads(nn.Module):
         self.names = tuple(n for n in HEAD_ORDER if getattr(h, n))
         self.dims = {n: dims[n] for n in self.names}
         self.nets = nn.ModuleDict({n: _Head(cfg.feat_dim, h.units, layers[n], dims[n]) for n in self.names})
-        self.norms = nn.ModuleDict({n: RunningNormalizer(dims[n], h.norm_min_std, h.norm_max_count)
+        self.norms = nn.ModuleDict({n: TargetNormalizer(dims[n], h.norm_min_std, h.norm_max_count)
                                     for n in self.names if n in REGRESSION_HEADS})
 
     @property

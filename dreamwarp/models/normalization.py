@@ -1,5 +1,8 @@
 # SPDX-License-Identifier: MIT
-"""Running per-dimension target normaliser for the world model's regression heads.
+"""Running normalisers: the world model's head targets (:class:`TargetNormalizer`) and the policies' observations
+(:class:`ObservationNormalizer`).
+
+TargetNormalizer. Running per-dimension target normaliser for the world model's regression heads.
 
 The heads predict normalised targets (x - mean) / std, so world-frame quantities of any scale (object positions
 metres away from the origin, velocities) can be fit; ``denormalize`` maps predictions back to target units.
@@ -8,6 +11,14 @@ Statistics live in buffers (saved with the model) and are updated on device with
 ``freeze()`` stops the updates (STUDENT.md 2: a student reads the heads' *normalised* predictions, so their units
 must not drift while it trains). The flag is a plain attribute, not a buffer: checkpoints of frozen and unfrozen
 normalisers load into each other, and whoever freezes (the student's algorithm) sets it again after loading.
+
+ObservationNormalizer. Running observation normaliser (rl_games ``RunningMeanStd``, InterMimic normalize_input; docs/training.md#actor-critic).
+
+y = clamp((x - mean) / sqrt(var + eps), -clip, clip) with eps 1e-5 and clip 5. Statistics are
+merged with the parallel (Chan et al.) update of a batch's mean and variance; they live in
+buffers, so they travel in the module's ``state_dict`` (and hence in checkpoints), and a frozen
+teacher keeps its own. Deviation from rl_games: statistics are updated once per collected
+observation (as rsl_rl does), not per PPO minibatch forward pass.
 """
 
 from __future__ import annotations
@@ -15,10 +26,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from dreamwarp.learn.distributed import all_reduce_moments, is_distributed
+from dreamwarp.distributed import all_reduce_moments, is_distributed
 
 
-class RunningNormalizer(nn.Module):
+class TargetNormalizer(nn.Module):
     """Per-dimension running mean / variance (Chan et al. parallel update) over the last dim of the data.
 
     Args:
@@ -31,7 +42,7 @@ class RunningNormalizer(nn.Module):
     def __init__(self, dim: int, min_std: float = 1e-2, max_count: float = 1e6) -> None:
         super().__init__()
         if dim < 1 or min_std <= 0 or max_count < 1:
-            raise ValueError(f"RunningNormalizer: need dim >= 1, min_std > 0, max_count >= 1 (got {dim}, {min_std}, {max_count})")
+            raise ValueError(f"TargetNormalizer: need dim >= 1, min_std > 0, max_count >= 1 (got {dim}, {min_std}, {max_count})")
         self.dim = dim
         self.min_std = float(min_std)
         self.max_count = float(max_count)
@@ -49,7 +60,7 @@ class RunningNormalizer(nn.Module):
         """Fold a batch x [..., dim] into the statistics (the first batch replaces the initial mean 0, var 1);
         a no-op while frozen (the shape is still checked)."""
         if x.shape[-1] != self.dim:
-            raise ValueError(f"RunningNormalizer.update: last dim {x.shape[-1]} != {self.dim}")
+            raise ValueError(f"TargetNormalizer.update: last dim {x.shape[-1]} != {self.dim}")
         if self.frozen:
             return
         flat = x.reshape(-1, self.dim).to(torch.float64)
@@ -87,3 +98,44 @@ class RunningNormalizer(nn.Module):
 
     def extra_repr(self) -> str:
         return f"dim={self.dim}, min_std={self.min_std}, max_count={self.max_count:g}, frozen={self.frozen}"
+
+
+class ObservationNormalizer(nn.Module):
+    """Per-feature running mean/variance over the last dim; input [..., D]."""
+
+    def __init__(self, dim: int, eps: float = 1e-5, clip: float = 5.0) -> None:
+        super().__init__()
+        if dim <= 0:
+            raise ValueError(f"ObservationNormalizer needs a positive feature size, got {dim}")
+        self.dim, self.eps, self.clip = dim, eps, clip
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))  # rl_games epsilon count
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Merge the statistics of a batch [..., D]."""
+        if x.shape[-1] != self.dim:
+            raise ValueError(f"ObservationNormalizer: input has {x.shape[-1]} features, expected {self.dim}")
+        x = x.reshape(-1, self.dim).to(torch.float64)
+        n = x.shape[0]
+        if n == 0:
+            return
+        if is_distributed():  # torchrun: every rank merges the statistics of all ranks' batches
+            n, b_mean, b_var = all_reduce_moments(x)
+        else:
+            b_mean = x.mean(0)
+            b_var = x.var(0, unbiased=False)
+        delta = b_mean - self.mean
+        total = self.count + n
+        new_mean = self.mean + delta * (n / total)
+        m2 = self.var * self.count + b_var * n + delta**2 * (self.count * n / total)
+        self.mean.copy_(new_mean)
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised and clamped [..., D] (same dtype as x)."""
+        mean = self.mean.to(x.dtype)
+        std = torch.sqrt(self.var.to(x.dtype) + self.eps)
+        return ((x - mean) / std).clamp(-self.clip, self.clip)

@@ -2,7 +2,7 @@
 """The DreamMimic student policy (STUDENT.md 6.1, REFERENCE.md E.2 ``intermimic_student_wm``).
 
 Input c_t = [p_t, g_t, phi_t], passed as ONE flat observation [N, obs_dim] so that the PPO machinery (rollout
-storage, minibatches, ``act`` / ``evaluate`` / ``value``) drives it like :class:`~dreamwarp.learn.actor_critic.
+storage, minibatches, ``act`` / ``evaluate`` / ``value``) drives it like :class:`~dreamwarp.models.actor_critic.
 ActorCritic`::
 
     obs = [proprio 1041 | goal 154 | latent L | predictions P]       (StudentPolicy.pack; L = 128, P = 185)
@@ -12,7 +12,7 @@ ActorCritic`::
 (P = 0) for the ablation "auxiliary heads as losses only". [latent | predictions] is exactly the world model's phi
 (:meth:`dreamwarp.models.world_model.WorldModel.features`), already detached and in normalised units.
 
-Network (E.2): the proprio+goal part (1195) is normalised by a :class:`RunningNormalizer` (rl_games recipe, clip 5)
+Network (E.2): the proprio+goal part (1195) is normalised by a :class:`ObservationNormalizer` (rl_games recipe, clip 5)
 and mapped by an ELU MLP 1195 -> 512 -> 256 -> 256 and Linear(256, 256) to token T1; T2 = Linear(L, 256)(latent);
 T3 = Linear(P, 256)(predictions). A post-norm Transformer encoder (2 layers, d 256, 8 heads, FF 512, GELU, dropout
 0.1) fuses the tokens, their mean is the trunk shared by actor and critic, then separate ELU MLPs [512, 256, 256]
@@ -46,8 +46,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dreamwarp.learn.actor_critic import ActOutput, mlp
-from dreamwarp.learn.running_normalizer import RunningNormalizer
+from dreamwarp.models.actor_critic import ActOutput, mlp
+from dreamwarp.models.normalization import ObservationNormalizer
 from dreamwarp.models.wm_config import WorldModelConfig
 
 GOAL_MODES = ("full", "object_pose")
@@ -194,7 +194,7 @@ class StudentPolicy(nn.Module):
         self.obs_dim, self.action_dim = cfg.obs_dim, cfg.action_dim
         self.critic_obs_dim: int | None = None  # the critic reads the same observation (PPO interface)
         self.prop_goal_dim = cfg.proprio_dim + cfg.goal_dim
-        self.normalizer = RunningNormalizer(cfg.prop_input_dim, cfg.norm_eps, cfg.obs_clip)
+        self.normalizer = ObservationNormalizer(cfg.prop_input_dim, cfg.norm_eps, cfg.obs_clip)
         d = cfg.token_dim
         self.prop_token = mlp(cfg.prop_input_dim, cfg.prop_hidden, d, cfg.activation)  # T1
         self.latent_token = nn.Linear(cfg.latent_dim, d)  # T2

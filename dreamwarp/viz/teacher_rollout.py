@@ -7,7 +7,7 @@ also holds the depth and segmentation images a student would see. Evaluation mod
 the clip's first frame, rollout length 1000, no auto-reset, the policy's deterministic mean. Auto-reset mode:
 the run's own initialisation (RSI / PSI) and terminations, as in training, with the deterministic mean.
 
-Only teacher runs (train-teacher, train-generalist: a :class:`~dreamwarp.learn.teacher.TeacherRunConfig`
+Only teacher runs (train-teacher, train-generalist: a :class:`~dreamwarp.learn.runners.teacher.TeacherRunConfig`
 in config.json) are supported yet; a student run is refused with a clear error until the student adapter
 passes its policy and world-model streams to :func:`dreamwarp.viz.rollout_record.record_rollout`.
 """
@@ -25,8 +25,8 @@ from dreamwarp.data.clip import ClipError, HoiClip
 from dreamwarp.env.hoi_env import HoiEnv
 from dreamwarp.errors import UserError
 from dreamwarp.eval.evaluate import EVAL_ROLLOUT_LENGTH
-from dreamwarp.learn.actor_critic import ActorCritic
-from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, select_clips
+from dreamwarp.learn.runners.teacher import TeacherRunConfig, load_teacher, select_clips
+from dreamwarp.models.actor_critic import ActorCritic
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 from dreamwarp.viz.rollout_record import Actor, RolloutRecord, record_rollout

@@ -15,7 +15,13 @@ from typing import Literal
 import pytest
 
 from dreamwarp import cli
-from dreamwarp.commands._config_flags import Flag, add_config_flags, defer_flags, flag_name, overrides_from_args
+from dreamwarp.commands._config_flags import (
+    Flag,
+    add_config_flags,
+    defer_flags,
+    flag_name,
+    overrides_from_args,
+)
 
 
 @dataclass(frozen=True)
@@ -121,7 +127,7 @@ def test_every_flag_keeps_its_name_and_dest(verb, flags):
 
 def test_train_teacher_flags_reach_the_config(tmp_path):
     from dreamwarp.commands.train_teacher import run_config
-    from dreamwarp.learn.teacher import TeacherRunConfig
+    from dreamwarp.learn.runners.teacher import TeacherRunConfig
 
     p = cli.build_parser()
     args = p.parse_args(["train-teacher", "--out", str(tmp_path / "r"), "--preset", "gpu-1k", "--object", "largebox",
@@ -156,9 +162,9 @@ def test_bad_values_of_the_training_verbs(argv, flag, capsys):
 
 
 def test_generalist_and_world_model_defaults():
-    from dreamwarp.learn.distillation import DistillationConfig
-    from dreamwarp.learn.teacher import TeacherRunConfig
-    from dreamwarp.learn.wm_run import WorldModelRunConfig
+    from dreamwarp.learn.algorithms.distillation import DistillationConfig
+    from dreamwarp.learn.runners.teacher import TeacherRunConfig
+    from dreamwarp.learn.world_model.run import WorldModelRunConfig
 
     args = cli.build_parser().parse_args(["train-generalist", "--teacher", "a.pt", "--out", "o", "--iterations", "3"])
     assert overrides_from_args(args, DistillationConfig) == {"schedule": "dagger", "beta_start": 500, "beta_decay": 5000}
@@ -170,6 +176,6 @@ def test_generalist_and_world_model_defaults():
 
 def test_the_command_line_does_not_import_the_simulator():
     code = ("import sys; from dreamwarp import cli; cli.build_parser(); "
-            "print(any(m in sys.modules for m in ('newton', 'dreamwarp.learn.teacher')))")
+            "print(any(m in sys.modules for m in ('newton', 'dreamwarp.learn.runners.teacher')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "False", out.stderr[-2000:]

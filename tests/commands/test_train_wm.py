@@ -9,10 +9,8 @@ import pytest
 import torch
 
 from dreamwarp.cli import main
-from dreamwarp.learn.synthetic_rollouts import write_synthetic_rollouts
-from dreamwarp.learn.wm_run import load_world_model
-
-
+from dreamwarp.learn.rollouts.synthetic import write_synthetic_rollouts
+from dreamwarp.learn.world_model.run import load_world_model
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -30,8 +30,8 @@ from dreamwarp.eval.retarget import (
     retarget_contact_labels,
     write_retarget,
 )
-from dreamwarp.learn.checkpoint import latest_checkpoint
-from dreamwarp.learn.teacher import load_teacher, make_env, select_clips
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.teacher import load_teacher, make_env, select_clips
 from dreamwarp.rotations import quat_angle, quat_conjugate, quat_mul
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig

@@ -8,10 +8,15 @@ import math
 import pytest
 import torch
 
-from dreamwarp.eval.wm_quality import (evaluate_predictions, evaluate_world_model, position_error_cm, predict_sequences,
-                                       steps_since_first)
-from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
-from dreamwarp.learn.wm_trainer import WorldModelFilter
+from dreamwarp.eval.wm_quality import (
+    evaluate_predictions,
+    evaluate_world_model,
+    position_error_cm,
+    predict_sequences,
+    steps_since_first,
+)
+from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
+from dreamwarp.learn.world_model.trainer import WorldModelFilter
 from dreamwarp.models.wm_config import preset
 from dreamwarp.models.world_model import WorldModel
 

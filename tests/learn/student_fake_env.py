@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import torch
 
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 
 LINEAR = ActorCriticConfig(actor_hidden=(), critic_hidden=(4,))
 TEACHER_DIM, PROPRIO_DIM, GOAL_DIM, ACTION_DIM, IG_DIM = 8, 8, 4, 4, 6

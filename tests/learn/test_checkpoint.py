@@ -7,7 +7,7 @@ import random
 import pytest
 import torch
 
-from dreamwarp.learn import checkpoint as ck
+from dreamwarp.learn.runners import checkpoint as ck
 
 
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):

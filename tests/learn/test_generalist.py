@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from dreamwarp.cli import main
-from dreamwarp.learn.checkpoint import latest_checkpoint
-from dreamwarp.learn.generalist import train_generalist
-from dreamwarp.learn.teacher import load_teacher, make_env
 from dreamwarp.env.multi_object_env import MultiObjectEnv
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.generalist import train_generalist
+from dreamwarp.learn.runners.teacher import load_teacher, make_env
 
 pytestmark = pytest.mark.slow  # every test needs two trained specialists and their envs
 
@@ -52,7 +52,7 @@ def test_generalist_imitates_each_specialist(specialists, specialist_envs, tmp_p
     runner = train_generalist(specialists, tmp_path / "gen", iterations=6, num_envs=2, beta_start=0, beta_decay=1000,
                               learning_rate=1e-3, mini_epochs=8)
     assert runner.history[0]["loss/beta"] == 1.0
-    from dreamwarp.learn.teacher import make_policy
+    from dreamwarp.learn.runners.teacher import make_policy
 
     before = imitation_error(make_policy(load_teacher(specialists[0])[1]))  # an untrained network
     after = imitation_error(runner.alg.policy)

@@ -17,11 +17,16 @@ sys.path.insert(0, str(Path(__file__).parent))  # the toy env lives beside the t
 from point_mass_env import PointMassEnv  # noqa: E402
 
 from dreamwarp.cli import main  # noqa: E402
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig  # noqa: E402
-from dreamwarp.learn.checkpoint import checkpoints, load_checkpoint  # noqa: E402
-from dreamwarp.learn.ppo import PPO, PPOConfig  # noqa: E402
-from dreamwarp.learn.runner import NonFiniteError, OnPolicyRunner, RunnerConfig, seed_everything  # noqa: E402
-from dreamwarp.learn.teacher import TeacherRunConfig  # noqa: E402
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig  # noqa: E402
+from dreamwarp.learn.runners.checkpoint import checkpoints, load_checkpoint  # noqa: E402
+from dreamwarp.learn.runners.on_policy import (  # noqa: E402
+    NonFiniteError,
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.learn.runners.teacher import TeacherRunConfig  # noqa: E402
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig  # noqa: E402
 
 NET = ActorCriticConfig(actor_hidden=(16,), critic_hidden=(16,))
 H = 8
@@ -96,7 +101,7 @@ def test_nan_reward_term_stops_training_naming_it(tmp_path):
 @pytest.fixture
 def tiny_cli(monkeypatch):
     """train-teacher's presets shrunk to 2 envs x 4 steps."""
-    import dreamwarp.learn.teacher as teacher
+    import dreamwarp.learn.runners.teacher as teacher
 
     small = TeacherRunConfig.from_preset("tiny", object_name="box", num_envs=2, save_interval=100)
     small = dataclasses.replace(small, ppo=dataclasses.replace(small.ppo, horizon=4, minibatch_size=8, mini_epochs=1))

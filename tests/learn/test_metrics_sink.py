@@ -14,10 +14,14 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))  # the toy env lives beside the tests (import-mode=importlib)
 from point_mass_env import PointMassEnv  # noqa: E402
 
-import dreamwarp.learn.metrics_sink as ms  # noqa: E402
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig  # noqa: E402
-from dreamwarp.learn.ppo import PPO, PPOConfig  # noqa: E402
-from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything  # noqa: E402
+import dreamwarp.learn.runners.metrics_sink as ms  # noqa: E402
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig  # noqa: E402
+from dreamwarp.learn.runners.on_policy import (  # noqa: E402
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig  # noqa: E402
 
 
 def _events(folder: Path) -> dict[str, list[tuple[int, float]]]:
@@ -46,7 +50,7 @@ def test_jsonl_and_tensorboard_hold_the_same_scalars(tmp_path):
 def test_without_tensorboard_only_jsonl_and_one_warning(tmp_path, monkeypatch, caplog):
     monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # import raises ImportError, as without the package
     monkeypatch.setattr(ms, "_warned_no_tensorboard", False)
-    with caplog.at_level(logging.WARNING, logger="dreamwarp.learn.metrics_sink"):
+    with caplog.at_level(logging.WARNING, logger="dreamwarp.learn.runners.metrics_sink"):
         for name in ("a", "b"):
             with ms.MetricsSink(tmp_path / name) as sink:
                 sink.log(1, {"x": 1.0})

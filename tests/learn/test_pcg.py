@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dreamwarp.learn.pcg import PCGConfig, PerformanceGuidance
+from dreamwarp.learn.algorithms.pcg import PCGConfig, PerformanceGuidance
 
 
 def _pcg(roles: list[bool], cfg: PCGConfig | None = None) -> PerformanceGuidance:

@@ -6,8 +6,8 @@ import math
 import pytest
 import torch
 
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.ppo import PPO, PPOConfig, bound_loss
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig, bound_loss
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 
 SMALL = ActorCriticConfig(actor_hidden=(8,), critic_hidden=(8,))
 

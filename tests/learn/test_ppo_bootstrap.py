@@ -14,11 +14,19 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))  # the toy env lives beside the tests (import-mode=importlib)
 from point_mass_env import PointMassEnv  # noqa: E402
 
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig  # noqa: E402
-from dreamwarp.learn.distillation import Distillation, DistillationConfig, TeacherEnsemble  # noqa: E402
-from dreamwarp.learn.ppo import PPO, PPOConfig  # noqa: E402
-from dreamwarp.learn.rollout_storage import RolloutStorage  # noqa: E402
-from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything  # noqa: E402
+from dreamwarp.learn.algorithms.distillation import (  # noqa: E402
+    Distillation,
+    DistillationConfig,
+    TeacherEnsemble,
+)
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig  # noqa: E402
+from dreamwarp.learn.algorithms.rollout_storage import RolloutStorage  # noqa: E402
+from dreamwarp.learn.runners.on_policy import (  # noqa: E402
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig  # noqa: E402
 
 NET = ActorCriticConfig(actor_hidden=(16,), critic_hidden=(16,), activation="elu", init_log_std=-0.7)
 N, H = 16, 8

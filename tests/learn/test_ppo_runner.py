@@ -11,10 +11,14 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))  # the toy env lives beside the tests (import-mode=importlib)
 from point_mass_env import PointMassEnv  # noqa: E402
 
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.checkpoint import latest_checkpoint
-from dreamwarp.learn.ppo import PPO, PPOConfig
-from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.on_policy import (
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 
 NET = ActorCriticConfig(actor_hidden=(64, 64), critic_hidden=(64, 64), activation="elu", init_log_std=-0.7)
 PPO_CFG = PPOConfig(horizon=32, minibatch_size=512, mini_epochs=5, learning_rate=1e-3)

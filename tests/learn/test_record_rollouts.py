@@ -14,14 +14,22 @@ import torch
 from dreamwarp.cli import main
 from dreamwarp.data.clip import ClipError
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.checkpoint import latest_checkpoint, save_checkpoint, save_config
-from dreamwarp.learn.record_rollouts import GROUPS, RolloutRecorder, record_teacher_rollouts
-from dreamwarp.learn.rollout_file import RolloutReader, RolloutWriter
-from dreamwarp.learn.teacher import TeacherRunConfig
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.learn.rollouts.file import RolloutReader, RolloutWriter
+from dreamwarp.learn.rollouts.record import (
+    GROUPS,
+    RolloutRecorder,
+    record_teacher_rollouts,
+)
+from dreamwarp.learn.runners.checkpoint import (
+    latest_checkpoint,
+    save_checkpoint,
+    save_config,
+)
+from dreamwarp.learn.runners.teacher import TeacherRunConfig
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.models.wm_batch import fields_for
 from dreamwarp.models.wm_config import WorldModelConfig
-from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 

@@ -11,19 +11,18 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import torch
 
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.learn.checkpoint import load_checkpoint
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.learn.runners.checkpoint import load_checkpoint
 from dreamwarp.tasks.terminations import TerminationConfig
 
 # train-teacher with the tiny preset shrunk to 2 envs x 4 steps, one checkpoint per iteration
 _TINY_CLI = """
 import dataclasses, sys
-import dreamwarp.learn.teacher_presets as presets
+import dreamwarp.learn.runners.teacher_presets as presets
 p = presets.PRESETS["tiny"]
 presets.PRESETS["tiny"] = dataclasses.replace(p, num_envs=2, save_interval=1,
                                               ppo=dataclasses.replace(p.ppo, horizon=4, minibatch_size=8, mini_epochs=1))

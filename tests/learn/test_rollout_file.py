@@ -8,8 +8,12 @@ import json
 import pytest
 import torch
 
-from dreamwarp.learn.rollout_file import RolloutFormatError, RolloutReader, RolloutWriter
-from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
+from dreamwarp.learn.rollouts.file import (
+    RolloutFormatError,
+    RolloutReader,
+    RolloutWriter,
+)
+from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
 
 P, A, IMG, IG = 5, 3, (2, 8, 8), 6
 

@@ -4,7 +4,7 @@
 import pytest
 import torch
 
-from dreamwarp.learn.rollout_storage import RolloutStorage
+from dreamwarp.learn.algorithms.rollout_storage import RolloutStorage
 
 
 def test_gae_matches_python_reference():

@@ -19,11 +19,20 @@ sys.path.insert(0, str(Path(__file__).parent))  # the toy env lives beside the t
 from point_mass_env import PointMassEnv  # noqa: E402
 
 from dreamwarp.cli import main  # noqa: E402
-from dreamwarp.learn import checkpoint as ck  # noqa: E402
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig  # noqa: E402
-from dreamwarp.learn.ppo import PPO, PPOConfig  # noqa: E402
-from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything  # noqa: E402
-from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, make_policy, resume_config  # noqa: E402
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig  # noqa: E402
+from dreamwarp.learn.runners import checkpoint as ck  # noqa: E402
+from dreamwarp.learn.runners.on_policy import (  # noqa: E402
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.learn.runners.teacher import (  # noqa: E402
+    TeacherRunConfig,
+    load_teacher,
+    make_policy,
+    resume_config,
+)
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig  # noqa: E402
 
 NET = ActorCriticConfig(actor_hidden=(16,), critic_hidden=(16,))
 
@@ -47,7 +56,7 @@ def test_a_folder_holding_a_run_is_refused_or_moved_aside(tmp_path, caplog):
     with pytest.raises(ck.RunExistsError, match=f"{run} already holds a run .*config.json.*--resume.*--overwrite"):
         ck.prepare_run_folder(run)
     assert sorted(p.name for p in run.iterdir()) == ["config.json", "model_000001.pt", "model_000002.pt", "notes.txt"]
-    with caplog.at_level(logging.WARNING, logger="dreamwarp.learn.checkpoint"):
+    with caplog.at_level(logging.WARNING, logger="dreamwarp.learn.runners.checkpoint"):
         moved = ck.prepare_run_folder(run, overwrite=True)
     assert moved.parent == tmp_path and moved.name.startswith("run.old-") and moved.name.endswith("Z")
     assert sorted(p.name for p in moved.iterdir()) == ["config.json", "model_000001.pt", "model_000002.pt", "notes.txt"]
@@ -192,7 +201,7 @@ def test_checkpoints_carry_the_config_json_of_their_run(tmp_path):
 
 
 def test_train_generalist_refuses_a_folder_holding_a_run_before_loading_anything(tmp_path):
-    from dreamwarp.learn.generalist import train_generalist
+    from dreamwarp.learn.runners.generalist import train_generalist
 
     run = tmp_path / "gen"
     _fake_run(run)

@@ -14,13 +14,16 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))  # the fake envs live beside the tests (import-mode=importlib)
 from student_fake_env import StudentFakeEnv, linear_teacher
 
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.distillation import TeacherEnsemble
-from dreamwarp.learn.pcg import PCGConfig
-from dreamwarp.learn.ppo import PPO, PPOConfig
-from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig
-from dreamwarp.learn.student import StudentDistillation, StudentDistillationConfig
-from dreamwarp.learn.student_wm import OnlineWMConfig
+from dreamwarp.learn.algorithms.distillation import TeacherEnsemble
+from dreamwarp.learn.algorithms.pcg import PCGConfig
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig
+from dreamwarp.learn.algorithms.student_distillation import (
+    StudentDistillation,
+    StudentDistillationConfig,
+)
+from dreamwarp.learn.runners.on_policy import OnPolicyRunner, RunnerConfig
+from dreamwarp.learn.world_model.online import OnlineWMConfig
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.models.student_policy import StudentPolicy, StudentPolicyConfig
 from dreamwarp.models.wm_config import preset
 from dreamwarp.models.world_model import WorldModel

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dreamwarp.learn.sequence_replay import SequenceReplay
+from dreamwarp.learn.world_model.replay import SequenceReplay
 from dreamwarp.models.wm_batch import step_fields
 
 N, C = 3, 5

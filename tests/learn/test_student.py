@@ -16,13 +16,20 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))  # the fake env lives beside the tests (import-mode=importlib)
 from student_fake_env import StudentFakeEnv, linear_teacher  # noqa: E402
 
-from dreamwarp.learn.distillation import TeacherEnsemble  # noqa: E402
-from dreamwarp.learn.pcg import PCGConfig  # noqa: E402
-from dreamwarp.learn.ppo import PPOConfig  # noqa: E402
-from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything  # noqa: E402
-from dreamwarp.learn.student import StudentDistillation, StudentDistillationConfig  # noqa: E402
-from dreamwarp.learn.student_schedule import RLCoefSchedule  # noqa: E402
-from dreamwarp.learn.student_wm import OnlineWMConfig  # noqa: E402
+from dreamwarp.learn.algorithms.distillation import TeacherEnsemble  # noqa: E402
+from dreamwarp.learn.algorithms.pcg import PCGConfig  # noqa: E402
+from dreamwarp.learn.algorithms.ppo import PPOConfig  # noqa: E402
+from dreamwarp.learn.algorithms.rl_schedule import RLCoefSchedule  # noqa: E402
+from dreamwarp.learn.algorithms.student_distillation import (  # noqa: E402
+    StudentDistillation,
+    StudentDistillationConfig,
+)
+from dreamwarp.learn.runners.on_policy import (  # noqa: E402
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.learn.world_model.online import OnlineWMConfig  # noqa: E402
 from dreamwarp.models.latent_distillation import latent_distillation_loss  # noqa: E402
 from dreamwarp.models.rssm import RSSMState  # noqa: E402
 from dreamwarp.models.student_policy import StudentPolicy, StudentPolicyConfig  # noqa: E402

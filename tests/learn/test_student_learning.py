@@ -33,15 +33,15 @@ import pytest
 import torch
 
 from dreamwarp.eval.policy_adapter import StudentAdapter, TeacherAdapter, policy_returns
-from dreamwarp.learn.checkpoint import latest_checkpoint
-from dreamwarp.learn.runner import seed_everything
-from dreamwarp.learn.student_run import (
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.on_policy import seed_everything
+from dreamwarp.learn.runners.student import (
     TRAIN_GROUPS,
     StudentRunConfig,
     make_env,
     train_student,
 )
-from dreamwarp.learn.teacher import load_teacher
+from dreamwarp.learn.runners.teacher import load_teacher
 from dreamwarp.models.student_policy import StudentPolicy
 from dreamwarp.models.world_model import WorldModel
 

@@ -27,12 +27,17 @@ import pytest
 import torch
 
 from dreamwarp.eval.policy_adapter import StudentAdapter
-from dreamwarp.learn.checkpoint import latest_checkpoint
-from dreamwarp.learn.distillation import TeacherEnsemble
-from dreamwarp.learn.pcg import PCGConfig
-from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
-from dreamwarp.learn.student import StudentDistillation
-from dreamwarp.learn.student_run import (
+from dreamwarp.learn.algorithms.distillation import TeacherEnsemble
+from dreamwarp.learn.algorithms.pcg import PCGConfig
+from dreamwarp.learn.algorithms.rl_schedule import RLCoefSchedule
+from dreamwarp.learn.algorithms.student_distillation import StudentDistillation
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.on_policy import (
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.learn.runners.student import (
     EVAL_GROUPS,
     TRAIN_GROUPS,
     StudentRunConfig,
@@ -40,8 +45,7 @@ from dreamwarp.learn.student_run import (
     make_train_env,
     resolve_config,
 )
-from dreamwarp.learn.student_schedule import RLCoefSchedule
-from dreamwarp.learn.teacher import load_teacher
+from dreamwarp.learn.runners.teacher import load_teacher
 from dreamwarp.models.student_policy import StudentPolicy
 from dreamwarp.models.world_model import WorldModel
 from dreamwarp.tasks.reference_init import ReferenceInitConfig

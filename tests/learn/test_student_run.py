@@ -23,21 +23,21 @@ from dreamwarp.config_io import (
 )
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.errors import UserError
-from dreamwarp.learn import student_run as sr
-from dreamwarp.learn.checkpoint import (
+from dreamwarp.learn.runners import student as sr
+from dreamwarp.learn.runners.checkpoint import (
     CheckpointError,
     RunExistsError,
     latest_checkpoint,
     load_checkpoint,
 )
-from dreamwarp.learn.metrics_sink import read_metrics
-from dreamwarp.learn.student_run import (
+from dreamwarp.learn.runners.metrics_sink import read_metrics
+from dreamwarp.learn.runners.student import (
     StudentRunConfig,
     load_student,
     resolve_config,
     train_student,
 )
-from dreamwarp.learn.teacher import ResumeConflictError, TeacherRunConfig
+from dreamwarp.learn.runners.teacher import ResumeConflictError, TeacherRunConfig
 from dreamwarp.models.wm_config import preset
 from dreamwarp.models.world_model import WorldModel
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from dreamwarp.learn.student_schedule import RLCoefSchedule
+from dreamwarp.learn.algorithms.rl_schedule import RLCoefSchedule
 
 
 def test_dreammimic_ramp():

@@ -13,7 +13,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))  # the fake env lives beside the tests (import-mode=importlib)
 from student_fake_env import StudentFakeEnv  # noqa: E402
 
-from dreamwarp.learn.student_wm import OnlineWMConfig, OnlineWorldModel  # noqa: E402
+from dreamwarp.learn.world_model.online import OnlineWMConfig, OnlineWorldModel  # noqa: E402
 from dreamwarp.models.wm_config import preset  # noqa: E402
 from dreamwarp.models.world_model import WorldModel  # noqa: E402
 

@@ -11,8 +11,12 @@ import pytest
 import torch
 
 from dreamwarp.cli import main
-from dreamwarp.learn.checkpoint import latest_checkpoint
-from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, train_teacher
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.teacher import (
+    TeacherRunConfig,
+    load_teacher,
+    train_teacher,
+)
 
 
 @pytest.mark.slow
@@ -51,7 +55,7 @@ def test_several_objects_need_a_choice(tmp_path, capsys):
 def test_cli_overrides_reach_the_saved_config(tmp_path, monkeypatch, tiny_teacher_config):
     """--lr, --actor-output-gain, --compile and --time-limit end up in the run's config.json (a zero
     time limit stops after the first iteration and still saves it)."""
-    import dreamwarp.learn.teacher as teacher
+    import dreamwarp.learn.runners.teacher as teacher
 
     small = tiny_teacher_config()
     monkeypatch.setattr(teacher.TeacherRunConfig, "from_preset", classmethod(
@@ -69,7 +73,7 @@ def test_cli_overrides_reach_the_saved_config(tmp_path, monkeypatch, tiny_teache
 def test_still_segments_train_and_evaluate(tmp_path, monkeypatch, tiny_teacher_config):
     """--segments still trains on the still phases of the clips, is saved with the run, and eval follows
     it unless told otherwise (one row per segment vs one per whole clip)."""
-    import dreamwarp.learn.teacher as teacher
+    import dreamwarp.learn.runners.teacher as teacher
     from dreamwarp.data.dataset import load_clips
     from dreamwarp.data.segments import still_segments
 
@@ -98,7 +102,7 @@ def test_still_segments_train_and_evaluate(tmp_path, monkeypatch, tiny_teacher_c
 def test_rollout_returns_compares_policies_on_the_same_starts(tiny_teacher_config):
     """Two calls with the same policy give the same numbers although the first one's episodes
     updated the PSI buffer; the episode return is the per-episode sum of the step rewards."""
-    from dreamwarp.learn.teacher import make_env, rollout_returns
+    from dreamwarp.learn.runners.teacher import make_env, rollout_returns
 
     env = make_env(tiny_teacher_config(), num_envs=3)
     psi = env.psi.state_dict()

@@ -26,7 +26,13 @@ import dataclasses
 import pytest
 import torch
 
-from dreamwarp.learn.teacher import TeacherRunConfig, make_env, make_policy, rollout_returns, train_teacher
+from dreamwarp.learn.runners.teacher import (
+    TeacherRunConfig,
+    make_env,
+    make_policy,
+    rollout_returns,
+    train_teacher,
+)
 
 
 @pytest.mark.slow

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from dreamwarp.learn.teacher import train_teacher
+from dreamwarp.learn.runners.teacher import train_teacher
 
 pytestmark = pytest.mark.slow  # one tiny PPO iteration (a simulator build, 4 env steps, an update)
 

@@ -13,10 +13,14 @@ import torch
 
 from dreamwarp.cli import main
 from dreamwarp.config_io import ConfigError
-from dreamwarp.learn import checkpoint as ck
-from dreamwarp.learn.metrics_sink import read_metrics
-from dreamwarp.learn.synthetic_rollouts import write_synthetic_rollouts
-from dreamwarp.learn.wm_run import WorldModelRunConfig, load_world_model, train_world_model
+from dreamwarp.learn.rollouts.synthetic import write_synthetic_rollouts
+from dreamwarp.learn.runners import checkpoint as ck
+from dreamwarp.learn.runners.metrics_sink import read_metrics
+from dreamwarp.learn.world_model.run import (
+    WorldModelRunConfig,
+    load_world_model,
+    train_world_model,
+)
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -6,9 +6,13 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dreamwarp.learn.sequence_replay import SequenceReplay
-from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
-from dreamwarp.learn.wm_trainer import UpdateSchedule, WMTrainer, WorldModelFilter
+from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
+from dreamwarp.learn.world_model.replay import SequenceReplay
+from dreamwarp.learn.world_model.trainer import (
+    UpdateSchedule,
+    WMTrainer,
+    WorldModelFilter,
+)
 from dreamwarp.models.wm_batch import fields_for
 from dreamwarp.models.wm_config import preset
 from dreamwarp.models.world_model import WorldModel

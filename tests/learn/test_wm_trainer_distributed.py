@@ -17,9 +17,9 @@ import torch.multiprocessing as mp
 def _worker(rank: int, world: int, port: int, out: str) -> None:
     os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     torch.set_num_threads(1)
-    from dreamwarp.learn.distributed import broadcast_module, cleanup, setup
-    from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
-    from dreamwarp.learn.wm_trainer import WMTrainer
+    from dreamwarp.distributed import broadcast_module, cleanup, setup
+    from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
+    from dreamwarp.learn.world_model.trainer import WMTrainer
     from dreamwarp.models.wm_config import preset
     from dreamwarp.models.world_model import WorldModel
 
@@ -71,7 +71,7 @@ def test_two_ranks_train_one_world_model(tmp_path):
     s0, s1 = res["skipped"]
     assert s0.tolist() == s1.tolist() == [1.0, 2.0]  # the NaN batch of rank 1 was skipped on both ranks
     # the obj-state target statistics are those of every row both ranks trained on (their two finite batches)
-    from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
+    from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
     from dreamwarp.models.wm_config import preset
 
     cfg = preset("tiny")

@@ -7,15 +7,15 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
-from dreamwarp.learn.wm_trainer import WMTrainer
-from dreamwarp.models.normalization import RunningNormalizer
+from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
+from dreamwarp.learn.world_model.trainer import WMTrainer
+from dreamwarp.models.normalization import TargetNormalizer
 from dreamwarp.models.wm_config import preset
 from dreamwarp.models.world_model import WorldModel
 
 
 def test_frozen_normalizer_keeps_its_statistics():
-    norm = RunningNormalizer(2)
+    norm = TargetNormalizer(2)
     norm.update(torch.tensor([[1.0, 2.0], [3.0, 6.0]]))
     mean, var, count = norm.mean.clone(), norm.var.clone(), norm.count.clone()
     norm.freeze()

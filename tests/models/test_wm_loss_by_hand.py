@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
+from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
 from dreamwarp.models.wm_config import preset
 from dreamwarp.models.world_model import WorldModel
 

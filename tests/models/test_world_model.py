@@ -8,14 +8,12 @@ import dataclasses
 import pytest
 import torch
 
-from dreamwarp.learn.synthetic_rollouts import synthetic_sequences
-from dreamwarp.learn.wm_trainer import WMTrainer
+from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
+from dreamwarp.learn.world_model.trainer import WMTrainer
 from dreamwarp.models.distributions import symlog
 from dreamwarp.models.heads import head_targets
 from dreamwarp.models.wm_config import FeatureConfig, WorldModelConfig, preset
 from dreamwarp.models.world_model import WorldModel
-
-
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

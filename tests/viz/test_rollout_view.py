@@ -17,7 +17,7 @@ import torch
 from dreamwarp.assets.smplx import BODY_NAMES, body_index
 from dreamwarp.cli import main
 from dreamwarp.env.hoi_env import HoiEnv
-from dreamwarp.learn.teacher import load_teacher, select_clips
+from dreamwarp.learn.runners.teacher import load_teacher, select_clips
 from dreamwarp.rotations import quat_apply
 from dreamwarp.tasks.terminations import TerminationConfig
 from dreamwarp.viz import rerun_log as rl

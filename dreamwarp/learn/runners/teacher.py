@@ -24,9 +24,16 @@ import torch
 from dreamwarp.config_io import config_from_dict, config_to_dict
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.dataset import clips_of_object, load_clips
-from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES, apply_segments
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.checkpoint import (
+from dreamwarp.data.segments import (
+    SEGMENT_MODES,
+    STILL_MAX_SPEED,
+    STILL_MIN_FRAMES,
+    apply_segments,
+)
+from dreamwarp.distributed import broadcast_module, setup
+from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig
+from dreamwarp.learn.runners.checkpoint import (
     CheckpointError,
     NoCheckpointError,
     load_checkpoint,
@@ -34,12 +41,15 @@ from dreamwarp.learn.checkpoint import (
     prepare_run_folder,
     require_keys,
 )
-from dreamwarp.learn.distributed import broadcast_module, setup
-from dreamwarp.learn.ppo import PPO, PPOConfig
-from dreamwarp.learn.runner import CHECKPOINT_KEYS, OnPolicyRunner, RunnerConfig, seed_everything
-from dreamwarp.learn.teacher_presets import get_preset
+from dreamwarp.learn.runners.on_policy import (
+    CHECKPOINT_KEYS,
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.learn.runners.teacher_presets import get_preset
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.sim.config import SimConfig
-from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.teacher_observation import teacher_obs_dim
 from dreamwarp.tasks.terminations import TerminationConfig
@@ -65,7 +75,7 @@ class ResumeConflictError(ValueError):
 class TeacherRunConfig:
     """Everything a teacher run needs; written as config.json beside the checkpoints."""
 
-    preset: str = "tiny"  # size and recipe (dreamwarp.learn.teacher_presets)
+    preset: str = "tiny"  # size and recipe (dreamwarp.learn.runners.teacher_presets)
     data: str | None = None  # clip file or folder (default: the embedded clips)
     assets: str | None = None  # object assets folder (objects/<name>/...)
     scene: str | None = None  # USD stage of one world to train in (humanoid, object, ground; default: the object's shipped or authored scene)

@@ -20,10 +20,10 @@ An algorithm with a ``psi_eligible`` attribute ([N] bool, the student's: STUDENT
 ``env.step(actions, psi_eligible=...)`` every step, read after ``act`` (the roles of the running episodes), when the
 env's ``step`` takes that keyword (HoiEnv, MultiObjectEnv); other envs are stepped as before.
 
-The algorithm (:class:`dreamwarp.learn.ppo.PPO`, :class:`dreamwarp.learn.distillation.Distillation`)
+The algorithm (:class:`dreamwarp.learn.algorithms.ppo.PPO`, :class:`dreamwarp.learn.algorithms.distillation.Distillation`)
 chooses which observation groups it reads through its own config. Statistics stay on the device
 during a rollout; one host transfer per iteration feeds the log (``metrics.jsonl`` and TensorBoard events
-in ``log_dir``, :class:`~dreamwarp.learn.metrics_sink.MetricsSink`) and the tqdm bar.
+in ``log_dir``, :class:`~dreamwarp.learn.runners.metrics_sink.MetricsSink`) and the tqdm bar.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from dreamwarp.learn.checkpoint import (
+from dreamwarp.learn.runners.checkpoint import (
     CheckpointError,
     NoCheckpointError,
     checkpoint_path,
@@ -58,7 +58,7 @@ from dreamwarp.learn.checkpoint import (
     save_config,
     set_rng_state,
 )
-from dreamwarp.learn.metrics_sink import MetricsSink
+from dreamwarp.learn.runners.metrics_sink import MetricsSink
 
 log = logging.getLogger(__name__)
 
@@ -384,7 +384,7 @@ class OnPolicyRunner:
 
     def resume(self, path: str | Path) -> Path:
         """``--resume``: load ``path``, or the newest good ``model_*.pt`` when ``path`` is a run folder (a corrupt
-        newest one is moved aside with a warning, see :func:`~dreamwarp.learn.checkpoint.load_latest_good`)."""
+        newest one is moved aside with a warning, see :func:`~dreamwarp.learn.runners.checkpoint.load_latest_good`)."""
         path = Path(path)
         if path.is_dir():
             found = load_latest_good(path, self.device, CHECKPOINT_KEYS)

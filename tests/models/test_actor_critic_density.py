@@ -8,7 +8,7 @@ import math
 
 import torch
 
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 
 
 def _policy() -> ActorCritic:

@@ -11,11 +11,11 @@ Per control step, for the observation o_t the env returned:
   the truncation bootstrap, of the rollout's last observation for GAE).
 * ``arrive(action, reward, terminated, truncated, final_obs)`` after ``env.step``: ended envs' terminal records
   (``info["final_obs"]``; is_terminal where terminated) go to the replay before the new episode's first record
-  (:mod:`dreamwarp.learn.sequence_replay`), unless non-finite (a ``nonfinite`` failure; counted, as
+  (:mod:`dreamwarp.learn.world_model.replay`), unless non-finite (a ``nonfinite`` failure; counted, as
   ``record-rollouts`` does); then a_t, r_t and is_first = done are kept for the next ``observe``.
 
 The world model's "prop" is concat(proprio, goal) = 1195, as ``record-rollouts`` writes it
-(:func:`dreamwarp.learn.record_rollouts.wm_records`), so an offline-trained model can be warm-started; its head
+(:func:`dreamwarp.learn.rollouts.record.wm_records`), so an offline-trained model can be warm-started; its head
 targets come from the ``privileged`` group [obj_state 13 | IG | object contact 1]. The replay holds the last
 ``capacity`` (64) steps of every env, teacher- and student-driven alike (STUDENT.md 6.12, DreamMimic: all envs).
 
@@ -37,9 +37,9 @@ from typing import Any
 
 import torch
 
-from dreamwarp.learn.sequence_replay import SequenceReplay
-from dreamwarp.learn.wm_filter import WorldModelFilter
-from dreamwarp.learn.wm_trainer import UpdateSchedule, WMTrainer
+from dreamwarp.learn.world_model.filter import WorldModelFilter
+from dreamwarp.learn.world_model.replay import SequenceReplay
+from dreamwarp.learn.world_model.trainer import UpdateSchedule, WMTrainer
 from dreamwarp.models.rssm import RSSMState
 from dreamwarp.models.wm_batch import fields_for
 from dreamwarp.models.world_model import WorldModel

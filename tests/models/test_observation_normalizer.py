@@ -5,13 +5,13 @@ import numpy as np
 import pytest
 import torch
 
-from dreamwarp.learn.running_normalizer import RunningNormalizer
+from dreamwarp.models.normalization import ObservationNormalizer
 
 
 def test_batched_updates_match_global_statistics():
     g = torch.Generator().manual_seed(0)
     batches = [torch.randn(n, 4, generator=g) * torch.tensor([1.0, 2.0, 0.5, 3.0]) + 1.5 for n in (7, 100, 33)]
-    norm = RunningNormalizer(4)
+    norm = ObservationNormalizer(4)
     for b in batches:
         norm.update(b)
     x = torch.cat(batches).double().numpy()
@@ -25,11 +25,11 @@ def test_batched_updates_match_global_statistics():
 
 
 def test_clamp_and_state_dict_round_trip():
-    norm = RunningNormalizer(2)
+    norm = ObservationNormalizer(2)
     norm.update(torch.tensor([[0.0, 0.0], [0.0, 2.0], [0.0, 4.0]]))
     y = norm(torch.tensor([[1e6, -1e6]]))
     assert y.tolist() == [[5.0, -5.0]]
-    other = RunningNormalizer(2)
+    other = ObservationNormalizer(2)
     other.load_state_dict(norm.state_dict())
     assert torch.equal(other.mean, norm.mean) and torch.equal(other.var, norm.var)
     with pytest.raises(ValueError, match="expected 2"):

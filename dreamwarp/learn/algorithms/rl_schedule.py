@@ -4,7 +4,7 @@
     c_RL(it) = final * clip((it - warmup) / ramp, 0, 1)        (ramp = 0: a step to ``final`` after ``warmup``)
 
 DreamMimic: 0 for it <= 5000 (``pcg_rl_warmup_epochs``), then linear over 2000 iterations to 0.10
-(``pcg_rl_coef_final``). Iterations count from 0, as :class:`~dreamwarp.learn.ppo.PPO.iteration` (the number of
+(``pcg_rl_coef_final``). Iterations count from 0, as :class:`~dreamwarp.learn.algorithms.ppo.PPO.iteration` (the number of
 updates done before this one). ``scaled(k)`` shortens both phases for small presets.
 """
 

@@ -32,9 +32,13 @@ import torch
 from torch import nn
 from torch.func import functional_call, stack_module_state, vmap
 
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.checkpoint import CheckpointError, load_checkpoint, require_keys
-from dreamwarp.learn.ppo import PPO, PPOConfig, bound_loss
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig, bound_loss
+from dreamwarp.learn.runners.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    require_keys,
+)
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 
 SCHEDULES = ("dagger", "intermimic")
 

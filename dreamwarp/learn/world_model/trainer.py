@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: MIT
 """World-model training: the optimiser step, the periodic-update schedule during student training, and the
-frozen-feature filter (:class:`WorldModelFilter`, re-exported from :mod:`dreamwarp.learn.wm_filter`).
+frozen-feature filter (:class:`WorldModelFilter`, re-exported from :mod:`dreamwarp.learn.world_model.filter`).
 
 Online use (inside the student's loop; G.3)::
 
@@ -20,9 +20,9 @@ from typing import Any
 
 import torch
 
-from dreamwarp.learn.distributed import all_reduce_gradients, is_distributed
-from dreamwarp.learn.sequence_replay import SequenceReplay
-from dreamwarp.learn.wm_filter import WorldModelFilter
+from dreamwarp.distributed import all_reduce_gradients, is_distributed
+from dreamwarp.learn.world_model.filter import WorldModelFilter
+from dreamwarp.learn.world_model.replay import SequenceReplay
 from dreamwarp.models.world_model import WMLoss, WorldModel
 
 __all__ = ["UpdateSchedule", "WMTrainer", "WorldModelFilter"]

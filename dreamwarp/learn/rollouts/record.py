@@ -21,7 +21,7 @@ obj_contact privileged[:, 169]: object contact flag in {0, 1}
 
 Terminal observations. When an env ends, HoiEnv resets it in place and returns the new episode's first
 observation; the ended episode's last one is in ``info["final_obs"]``. As in the online replay
-(:class:`dreamwarp.learn.sequence_replay.SequenceReplay`, ``add(terminal, mask=done)`` before the regular add),
+(:class:`dreamwarp.learn.world_model.replay.SequenceReplay`, ``add(terminal, mask=done)`` before the regular add),
 that env then has two records for the step: the final observation, then the first one. So column n of the file is
 env n's own sequence of records, and after a reset it runs one record ahead of the control step count (columns are
 not aligned in time with each other; the world model never relates columns). Each env's records go through a
@@ -44,11 +44,11 @@ from typing import Any
 import torch
 
 from dreamwarp.data.clip import ClipError
-from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-from dreamwarp.learn.rollout_file import RolloutFormatError, RolloutWriter
-from dreamwarp.learn.teacher import TeacherRunConfig, load_teacher, select_clips
-from dreamwarp.models.wm_batch import FIELD_ORDER
 from dreamwarp.env.hoi_env import HoiEnv
+from dreamwarp.learn.rollouts.file import RolloutFormatError, RolloutWriter
+from dreamwarp.learn.runners.teacher import TeacherRunConfig, load_teacher, select_clips
+from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
+from dreamwarp.models.wm_batch import FIELD_ORDER
 from dreamwarp.tasks.student_observation import PRIVILEGED_DIM
 from dreamwarp.tasks.terminations import TerminationConfig
 
@@ -286,7 +286,7 @@ def record_teacher_rollouts(checkpoint: str | Path | None, out_dir: str | Path, 
                                        seed=seed, assets=assets)
     torch.manual_seed(seed)
     env = make_recording_env(cfg, terminations)
-    meta = {"source": "dreamwarp.learn.record_rollouts", "checkpoint": str(checkpoint) if checkpoint is not None else None,
+    meta = {"source": "dreamwarp.learn.rollouts.record", "checkpoint": str(checkpoint) if checkpoint is not None else None,
             "policy": "teacher mean" if policy is not None else "zero actions", "action_noise": noise,
             "object": env.object_name, "clips": list(env.motion.names),
             "data": cfg.data, "seed": seed, "episode_cap": (terminations or TerminationConfig()).rollout_length}

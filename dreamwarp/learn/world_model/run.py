@@ -7,8 +7,8 @@
 A run folder holds ``config.json`` (the resolved :class:`~dreamwarp.models.wm_config.WorldModelConfig`: the
 preset with the rollouts' dims), ``run.json`` (the :class:`WorldModelRunConfig` it was started with),
 ``checkpoint.pt`` (every ``save_every`` steps and at the end; written and read by
-:mod:`dreamwarp.learn.checkpoint`: temp file, fsync, rename, CRC-checked on reading), ``metrics.jsonl`` and
-TensorBoard events (:class:`~dreamwarp.learn.metrics_sink.MetricsSink`) and, with ``holdout_envs`` K,
+:mod:`dreamwarp.learn.runners.checkpoint`: temp file, fsync, rename, CRC-checked on reading), ``metrics.jsonl`` and
+TensorBoard events (:class:`~dreamwarp.learn.runners.metrics_sink.MetricsSink`) and, with ``holdout_envs`` K,
 ``eval.json`` (object-position error on the last K envs, never trained on). A folder that already holds a run
 is refused unless ``resume`` (continue exactly: same batches, same result as an uninterrupted run, up to
 ``steps``) or ``overwrite`` (move it aside to ``<out>.old-<UTC time>``).
@@ -28,7 +28,8 @@ import torch
 
 from dreamwarp.config_io import config_to_dict, load_config_json
 from dreamwarp.errors import UserError
-from dreamwarp.learn.checkpoint import (
+from dreamwarp.learn.rollouts.file import RolloutReader
+from dreamwarp.learn.runners.checkpoint import (
     CONFIG_NAME,
     WM_CHECKPOINT,
     CheckpointError,
@@ -39,10 +40,9 @@ from dreamwarp.learn.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from dreamwarp.learn.metrics_sink import MetricsSink
-from dreamwarp.learn.rollout_file import RolloutReader
-from dreamwarp.learn.sequence_replay import SequenceReplay
-from dreamwarp.learn.wm_trainer import WMTrainer
+from dreamwarp.learn.runners.metrics_sink import MetricsSink
+from dreamwarp.learn.world_model.replay import SequenceReplay
+from dreamwarp.learn.world_model.trainer import WMTrainer
 from dreamwarp.models.wm_batch import fields_for
 from dreamwarp.models.wm_config import WorldModelConfig, preset
 from dreamwarp.models.world_model import WorldModel
@@ -59,7 +59,7 @@ DEFAULT_PRESET = "default"
 class WorldModelRunConfig:
     """One offline world-model run: its data, preset and loop settings (the model's own are WorldModelConfig)."""
 
-    rollouts: str  # rollout directory (dreamwarp.learn.rollout_file format)
+    rollouts: str  # rollout directory (dreamwarp.learn.rollouts.file format)
     preset: str | None = None  # world-model preset (default: default; on --resume: the run's own)
     device: str = "cpu"  # cpu, cuda, cuda:1, ...
     steps: int = 10000  # total gradient steps of the run
@@ -216,7 +216,7 @@ def resolve_run_dir(path: str | Path) -> Path:
 def load_world_model(path: str | Path, device: str | torch.device = "cpu") -> tuple[WorldModel, dict[str, Any]]:
     """The trained model of a run directory (or its checkpoint file) on ``device``, and the checkpoint dict.
 
-    The checkpoint is CRC-checked before it is read (:class:`~dreamwarp.learn.checkpoint.CheckpointError` naming
+    The checkpoint is CRC-checked before it is read (:class:`~dreamwarp.learn.runners.checkpoint.CheckpointError` naming
     it when truncated or corrupt); config.json is read strictly (an error naming the file and key)."""
     run = resolve_run_dir(path)
     cfg = saved_config(run)

@@ -22,9 +22,9 @@ from typing import Any
 
 import torch
 
-from dreamwarp.learn.actor_critic import ActorCritic
-from dreamwarp.learn.distributed import all_reduce_gradients
-from dreamwarp.learn.rollout_storage import RolloutStorage
+from dreamwarp.distributed import all_reduce_gradients
+from dreamwarp.learn.algorithms.rollout_storage import RolloutStorage
+from dreamwarp.models.actor_critic import ActorCritic
 
 
 @dataclass(frozen=True)

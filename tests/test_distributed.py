@@ -14,7 +14,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).parent / "learn"))  # the toy env lives in tests/learn
 
 
 def _worker(rank: int, world: int, port: int, out: str) -> None:
@@ -22,10 +22,14 @@ def _worker(rank: int, world: int, port: int, out: str) -> None:
     torch.set_num_threads(1)
     from point_mass_env import PointMassEnv
 
-    from dreamwarp.learn.actor_critic import ActorCritic, ActorCriticConfig
-    from dreamwarp.learn.distributed import broadcast_module, cleanup, setup
-    from dreamwarp.learn.ppo import PPO, PPOConfig
-    from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
+    from dreamwarp.distributed import broadcast_module, cleanup, setup
+    from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig
+    from dreamwarp.learn.runners.on_policy import (
+        OnPolicyRunner,
+        RunnerConfig,
+        seed_everything,
+    )
+    from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 
     ctx = setup("cpu")
     seed_everything(100 + rank)  # different initial weights on purpose: the broadcast must fix them
@@ -77,7 +81,12 @@ def test_two_ranks_stay_identical_and_pool_statistics(tmp_path):
 
 
 def test_single_process_is_untouched():
-    from dreamwarp.learn.distributed import DistContext, all_reduce_gradients, is_distributed, setup
+    from dreamwarp.distributed import (
+        DistContext,
+        all_reduce_gradients,
+        is_distributed,
+        setup,
+    )
 
     assert not is_distributed()
     assert setup("cpu") == DistContext()

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-from dreamwarp.learn.actor_critic import ActorCriticConfig
-from dreamwarp.learn.ppo import PPOConfig
+from dreamwarp.learn.algorithms.ppo import PPOConfig
+from dreamwarp.models.actor_critic import ActorCriticConfig
 
 
 @dataclass(frozen=True)

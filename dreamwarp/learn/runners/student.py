@@ -48,32 +48,35 @@ from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.env.multi_object_env import MultiObjectEnv
 from dreamwarp.errors import UserError
 from dreamwarp.kernels.depth_camera import DepthCameraConfig
-from dreamwarp.learn.checkpoint import (
+from dreamwarp.learn.algorithms.distillation import TeacherEnsemble
+from dreamwarp.learn.algorithms.ppo import PPOConfig
+from dreamwarp.learn.algorithms.rl_schedule import RLCoefSchedule
+from dreamwarp.learn.algorithms.student_distillation import (
+    StudentDistillation,
+    StudentDistillationConfig,
+)
+from dreamwarp.learn.runners.checkpoint import (
     CheckpointError,
     load_checkpoint,
     load_latest_good,
     prepare_run_folder,
     require_keys,
 )
-from dreamwarp.learn.distillation import TeacherEnsemble
-from dreamwarp.learn.ppo import PPOConfig
-from dreamwarp.learn.runner import (
+from dreamwarp.learn.runners.on_policy import (
     CHECKPOINT_KEYS,
     OnPolicyRunner,
     RunnerConfig,
     seed_everything,
 )
-from dreamwarp.learn.student import StudentDistillation, StudentDistillationConfig
-from dreamwarp.learn.student_schedule import RLCoefSchedule
-from dreamwarp.learn.student_wm import OnlineWMConfig
-from dreamwarp.learn.teacher import (
+from dreamwarp.learn.runners.teacher import (
     ResumeConflictError,
     TeacherRunConfig,
     config_differences,
     load_teacher,
     saved_config,
 )
-from dreamwarp.learn.teacher import select_clips as teacher_clips
+from dreamwarp.learn.runners.teacher import select_clips as teacher_clips
+from dreamwarp.learn.world_model.online import OnlineWMConfig
 from dreamwarp.models.student_policy import StudentPolicy, StudentPolicyConfig
 from dreamwarp.models.wm_config import WorldModelConfig, preset
 from dreamwarp.models.world_model import WorldModel
@@ -277,7 +280,7 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
     wm = cfg.wm_config
     if wm is None:
         if cfg.world_model is not None:
-            from dreamwarp.learn.wm_run import saved_config as saved_wm_config
+            from dreamwarp.learn.world_model.run import saved_config as saved_wm_config
 
             wm = saved_wm_config(cfg.world_model)
         else:  # raw predictions: see the module docstring
@@ -330,7 +333,7 @@ def make_train_env(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
 
 def load_warm_start(cfg: StudentRunConfig, model: WorldModel) -> None:
     """Load the weights (and head normalisers) of the train-wm run ``cfg.world_model`` into ``model``."""
-    from dreamwarp.learn.wm_run import load_world_model
+    from dreamwarp.learn.world_model.run import load_world_model
 
     trained, _ = load_world_model(cfg.world_model, "cpu")
     diffs = config_differences(trained.cfg, cfg.wm_config, ignore=("compile",))
@@ -346,7 +349,7 @@ def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = Fals
 
     A fresh run refuses a folder that already holds one (``overwrite`` moves that aside). ``resume`` continues from
     the newest good checkpoint with the saved settings: ``cfg`` must agree with them except in :data:`RESUMABLE`
-    (:class:`~dreamwarp.learn.teacher.ResumeConflictError` otherwise)."""
+    (:class:`~dreamwarp.learn.runners.teacher.ResumeConflictError` otherwise)."""
     out = Path(out)
     prepare_run_folder(out, resume=resume, overwrite=overwrite, write=False)  # cheap refusals first
     saved = saved_config(out, StudentRunConfig) if resume else None

@@ -3,7 +3,7 @@
 
 Each specialist was trained by ``train-teacher`` on one object (or subject). The generalist sees
 every specialist's object at once through :class:`~dreamwarp.env.multi_object_env.MultiObjectEnv`
-and is distilled with :class:`~dreamwarp.learn.distillation.Distillation`: each env is supervised by
+and is distilled with :class:`~dreamwarp.learn.algorithms.distillation.Distillation`: each env is supervised by
 its own object's specialist (batched with vmap), beta-mixed rollouts, loss schedule ``dagger``
 (pure imitation) or ``intermimic`` (the E.1 phases). The generalist reads the same privileged
 ``teacher`` observation, so its run folder is an ordinary teacher run: ``dreamwarp eval GEN/model_X.pt
@@ -17,11 +17,19 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from dreamwarp.learn.checkpoint import prepare_run_folder
-from dreamwarp.learn.distillation import Distillation, DistillationConfig, TeacherEnsemble
-from dreamwarp.learn.runner import OnPolicyRunner, RunnerConfig, seed_everything
-from dreamwarp.learn.teacher import load_teacher, make_env, make_policy
 from dreamwarp.env.multi_object_env import MultiObjectEnv
+from dreamwarp.learn.algorithms.distillation import (
+    Distillation,
+    DistillationConfig,
+    TeacherEnsemble,
+)
+from dreamwarp.learn.runners.checkpoint import prepare_run_folder
+from dreamwarp.learn.runners.on_policy import (
+    OnPolicyRunner,
+    RunnerConfig,
+    seed_everything,
+)
+from dreamwarp.learn.runners.teacher import load_teacher, make_env, make_policy
 
 
 def train_generalist(

@@ -19,7 +19,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from dreamwarp.learn.running_normalizer import RunningNormalizer
+from dreamwarp.models.normalization import ObservationNormalizer
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 _ACTIVATIONS = {"relu": nn.ReLU, "elu": nn.ELU, "silu": nn.SiLU, "tanh": nn.Tanh}
@@ -74,9 +74,9 @@ class ActorCritic(nn.Module):
         super().__init__()
         self.cfg, self.obs_dim, self.action_dim = cfg, obs_dim, action_dim
         self.critic_obs_dim = critic_obs_dim
-        self.actor_normalizer = RunningNormalizer(obs_dim, cfg.norm_eps, cfg.obs_clip) if cfg.normalize_obs else None
+        self.actor_normalizer = ObservationNormalizer(obs_dim, cfg.norm_eps, cfg.obs_clip) if cfg.normalize_obs else None
         self.critic_normalizer = (
-            RunningNormalizer(critic_obs_dim, cfg.norm_eps, cfg.obs_clip)
+            ObservationNormalizer(critic_obs_dim, cfg.norm_eps, cfg.obs_clip)
             if cfg.normalize_obs and critic_obs_dim is not None
             else None
         )

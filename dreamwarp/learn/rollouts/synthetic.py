@@ -14,7 +14,7 @@ from pathlib import Path
 
 import torch
 
-from dreamwarp.learn.rollout_file import RolloutWriter
+from dreamwarp.learn.rollouts.file import RolloutWriter
 
 
 def synthetic_sequences(steps: int, num_envs: int, prop_dim: int, action_dim: int,
@@ -99,7 +99,7 @@ def write_synthetic_rollouts(directory: str | Path, steps: int, num_envs: int, p
     data = synthetic_sequences(steps, num_envs, prop_dim, action_dim, image_shape, ig_dim=ig_dim, seed=seed,
                                episode_len=episode_len)
     with RolloutWriter(directory, num_envs, prop_dim, action_dim, image_shape, ig_dim=ig_dim, chunk_steps=chunk_steps,
-                       meta={"source": "dreamwarp.learn.synthetic_rollouts", "seed": seed}, overwrite=True) as w:
+                       meta={"source": "dreamwarp.learn.rollouts.synthetic", "seed": seed}, overwrite=True) as w:
         for t in range(steps):
             w.append(**{k: v[t] for k, v in data.items()})
     return Path(directory)

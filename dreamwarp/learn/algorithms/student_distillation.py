@@ -3,7 +3,7 @@
 Performance-Conditioned Guidance, a low-weight PPO regulariser after a warm-up, multi-step latent distillation, and
 the world model filtering (and training on) the student's own experience.
 
-Per control step (``act`` -> env.step -> ``process_env_step``; the :class:`~dreamwarp.learn.runner.Algorithm`
+Per control step (``act`` -> env.step -> ``process_env_step``; the :class:`~dreamwarp.learn.runners.on_policy.Algorithm`
 protocol):
 
 1. phi_t = filter(prop = [proprio, goal], image, a_{t-1} executed, is_first) (:class:`OnlineWorldModel`); z_t
@@ -14,7 +14,7 @@ protocol):
 3. Executed a = m ? a_T : a_S with the env's role m of this episode (:class:`PerformanceGuidance`).
 4. After the step: truncations bootstrapped with V of the terminal observation (its phi from a non-committing
    filter step on ``info["final_obs"]``, sanitised; ``bootstrap_features="pre_step"`` reuses phi_t instead, as
-   DreamMimic does), selected with ``torch.where`` (as :class:`~dreamwarp.learn.ppo.PPO`); PCG update with the raw
+   DreamMimic does), selected with ``torch.where`` (as :class:`~dreamwarp.learn.algorithms.ppo.PPO`); PCG update with the raw
    step rewards; roles redrawn for ended envs; the world model's replay gets the terminal and new records.
 
 Update, per minibatch (c_RL from :class:`RLCoefSchedule`)::
@@ -48,11 +48,16 @@ from typing import Any
 
 import torch
 
-from dreamwarp.learn.distillation import TeacherEnsemble
-from dreamwarp.learn.pcg import PCGConfig, PerformanceGuidance
-from dreamwarp.learn.ppo import PPO, PPOConfig, bound_loss
-from dreamwarp.learn.student_schedule import RLCoefSchedule
-from dreamwarp.learn.student_wm import OnlineWMConfig, OnlineWorldModel, _finite, _group
+from dreamwarp.learn.algorithms.distillation import TeacherEnsemble
+from dreamwarp.learn.algorithms.pcg import PCGConfig, PerformanceGuidance
+from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig, bound_loss
+from dreamwarp.learn.algorithms.rl_schedule import RLCoefSchedule
+from dreamwarp.learn.world_model.online import (
+    OnlineWMConfig,
+    OnlineWorldModel,
+    _finite,
+    _group,
+)
 from dreamwarp.models.latent_distillation import (
     LatentDistillConfig,
     latent_distillation_loss,

@@ -5,7 +5,7 @@
 ``LOCAL_RANK`` and ``WORLD_SIZE`` set. :func:`setup` joins the process group (NCCL on GPUs, gloo
 on the CPU) and picks ``cuda:$LOCAL_RANK``; every rank runs its own HoiEnv with its own seed;
 after each backward pass :func:`all_reduce_gradients` averages the gradients (one flat all-reduce),
-so all ranks apply the same update, and :class:`~dreamwarp.learn.running_normalizer.RunningNormalizer`
+so all ranks apply the same update, and :class:`~dreamwarp.models.normalization.ObservationNormalizer`
 merges observation statistics across ranks. Rank 0 alone writes checkpoints and logs.
 """
 

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from dreamwarp.models.distributions import symexp, symlog
-from dreamwarp.models.encoder import ChannelLayerNorm, image_to_float, mlp
+from dreamwarp.models.encoder import ChannelLayerNorm, image_to_float, mlp, select_channels
 from dreamwarp.models.wm_config import WorldModelConfig
 
 
@@ -47,7 +47,7 @@ class Decoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         e, d = cfg.encoder, cfg.decoder
-        self.image = (ConvDecoder(cfg.feat_dim, e.image_channels, e.image_size, e.cnn_depth, cfg.image_stages)
+        self.image = (ConvDecoder(cfg.feat_dim, len(e.seen_channels), e.image_size, e.cnn_depth, cfg.image_stages)
                       if d.image and e.use_image else None)
         if d.prop:
             body = mlp(cfg.feat_dim, d.mlp_units, d.mlp_layers)
@@ -56,7 +56,8 @@ class Decoder(nn.Module):
             self.prop = None
 
     def predict_image(self, feat: torch.Tensor) -> torch.Tensor:
-        """feat [..., F] -> image mean [..., C, H, W] in [0, 1] units (unbounded)."""
+        """feat [..., F] -> image mean [..., C', H, W] in [0, 1] units (unbounded); C' = the channels the world model
+        uses (``encoder.channels``)."""
         out = self.image(feat.reshape(-1, feat.shape[-1]))
         return out.reshape(*feat.shape[:-1], *out.shape[1:])
 
@@ -68,7 +69,7 @@ class Decoder(nn.Module):
         """Per-sample reconstruction losses [...]: ``image`` (MSE summed over pixels), ``prop`` (symlog-MSE summed)."""
         out: dict[str, torch.Tensor] = {}
         if self.image is not None and image is not None:
-            target = image_to_float(image)
+            target = select_channels(image_to_float(image), self.cfg)
             out["image"] = (self.predict_image(feat) - target).square().flatten(-3).sum(-1)
         if self.prop is not None:
             out["prop"] = (self.prop(feat) - symlog(prop)).square().sum(-1)

@@ -2,7 +2,7 @@
 """Observation encoder E(o_t): a conv net for [depth, object mask] images and a symlog MLP for proprio (G.2).
 
 Images are channels-first [..., C, H, W]: uint8 (0..255, divided by 255) or float in [0, 1]; the conv net sees
-``image - 0.5``. At DreamMimic's sizes: 32x32x2 -> 16 -> 32 -> 64 channels (16, 8, 4 px) -> 1024, proprio
+``image - 0.5`` of the channels ``encoder.channels`` selects (all by default; the visual-modality ablation). At DreamMimic's sizes: 32x32x2 -> 16 -> 32 -> 64 channels (16, 8, 4 px) -> 1024, proprio
 MLP 3 x 256 -> 256, embed 1280.
 """
 
@@ -22,6 +22,18 @@ def image_to_float(image: torch.Tensor) -> torch.Tensor:
     if not image.is_floating_point():
         raise TypeError(f"image must be uint8 or floating point, got {image.dtype}")
     return image.float()
+
+
+def select_channels(image: torch.Tensor, cfg: WorldModelConfig) -> torch.Tensor:
+    """The channels the world model uses (``encoder.channels``) of images [..., C, H, W] -> [..., C', H, W]; the
+    image as it is when it uses all of them."""
+    e = cfg.encoder
+    if image.shape[-3] != e.image_channels:
+        raise ValueError(f"images have {image.shape[-3]} channels, the world model's encoder.image_channels is "
+                         f"{e.image_channels}")
+    if e.channels is None:
+        return image
+    return image[..., list(e.channels), :, :]
 
 
 class ChannelLayerNorm(nn.Module):
@@ -71,7 +83,7 @@ class ObservationEncoder(nn.Module):
         super().__init__()
         e = cfg.encoder
         self.cfg = cfg
-        self.cnn = ConvEncoder(e.image_channels, e.image_size, e.cnn_depth, cfg.image_stages) if e.use_image else None
+        self.cnn = ConvEncoder(len(e.seen_channels), e.image_size, e.cnn_depth, cfg.image_stages) if e.use_image else None
         n_vec = cfg.prop_dim + (cfg.action_dim if e.prev_action_input else 0)
         self.mlp = mlp(n_vec, e.mlp_units, e.mlp_layers)
         self.mlp_dim = e.mlp_units if e.mlp_layers > 0 else n_vec
@@ -89,6 +101,6 @@ class ObservationEncoder(nn.Module):
         if self.cnn is not None:
             if image is None:
                 raise ValueError("the world model is configured with images (encoder.use_image) but none were given")
-            img = image_to_float(image)
+            img = select_channels(image_to_float(image), self.cfg)
             parts.insert(0, self.cnn(img.reshape(-1, *img.shape[-3:])).reshape(*lead, self.cnn.out_dim))
         return torch.cat(parts, dim=-1)

@@ -49,6 +49,18 @@ class EncoderConfig:
     use_image: bool = True  # ours: False = proprio-only world model (no image group)
     prev_action_input: bool = False  # ours: also feed a_{t-1} to the proprio MLP (the paper writes E(o_t, a_{t-1});
     # the reference code feeds the action only to the transition, which is the default here)
+    channels: tuple[int, ...] | None = None  # ours: the image channels the encoder sees and RecH reconstructs, as
+    # indices into the image group [depth 0, object mask 1]; None = all (G.2). The paper's visual-modality ablation
+    # (MISSION.md): (0,) depth only, (1,) segmentation only
+
+    def __post_init__(self) -> None:
+        if self.channels is not None:
+            self.channels = tuple(self.channels)  # a JSON list or dotted override -> the annotated tuple
+
+    @property
+    def seen_channels(self) -> tuple[int, ...]:
+        """Indices of the image channels the world model uses (all ``image_channels`` unless ``channels``)."""
+        return tuple(range(self.image_channels)) if self.channels is None else self.channels
 
 
 @dataclass
@@ -170,6 +182,10 @@ class WorldModelConfig:
         if e.use_image:
             if e.image_size % e.min_res or (e.image_size // e.min_res) & (e.image_size // e.min_res - 1):
                 raise ValueError(f"encoder.image_size {e.image_size} must be min_res {e.min_res} times a power of 2")
+            ch = e.seen_channels
+            if not ch or len(set(ch)) != len(ch) or not all(isinstance(c, int) and 0 <= c < e.image_channels for c in ch):
+                raise ValueError(f"encoder.channels {e.channels} must be distinct indices into the image's "
+                                 f"{e.image_channels} channels (0..{e.image_channels - 1}), at least one")
         if self.feature.source not in ("deter", "stoch"):
             raise ValueError(f"feature.source must be 'deter' or 'stoch', got {self.feature.source!r}")
         if self.feature.predictions not in ("normalized", "raw"):

@@ -44,6 +44,14 @@ class MetricsConfig:
         return min(clip_length - 1, self.rollout_length - 1)
 
 
+def clip_completed(steps: int, clip_length: int, cfg: MetricsConfig = MetricsConfig()) -> bool:
+    """Whether a run of ``steps`` execution steps (the progress of its last step) completed a clip of
+    ``clip_length`` frames: ``steps >= cfg.success_threshold(L)`` (InterMimic: L - 1). The one definition that
+    evaluation's Succ and the retarget's kept-whole clips share: a run whose last step reached frame L - 1 completed
+    the clip even when that step also ended it with a failure termination."""
+    return steps >= cfg.success_threshold(clip_length)
+
+
 def human_error(sim_body_pos: torch.Tensor, ref_body_pos: torch.Tensor, key_body_ids: Sequence[int] | None = None) -> torch.Tensor:
     """Per-step human error (m) over the robot's key bodies (default: the default robot's): [N, B, 3] x2 -> [N]."""
     return key_body_error(sim_body_pos, ref_body_pos, key_body_ids)
@@ -165,7 +173,7 @@ class EvalTracker:
         lengths, runs = self.clip_lengths.tolist(), self.runs.tolist()
         out = []
         for i in range(self.num_clips):
-            ok = runs[i] > 0 and steps[i] >= self.cfg.success_threshold(lengths[i])
+            ok = runs[i] > 0 and clip_completed(steps[i], lengths[i], self.cfg)
             out.append(ClipResult(clip_names[i], clip_objects[i], lengths[i], steps[i], ok, h[i], o[i], runs[i]))
         return out
 

@@ -14,8 +14,9 @@ clip's frame 0, so it equals the source's state up to the fitted skeleton's FK).
   where the body touches the object in the simulation and 0 where it does not; the object flag is 1 where
   the humanoid touches the object (docs/task.md#contacts). Frame 0 keeps the source's labels.
 
-Clips the teacher completes (reaches the last frame, L - 1, with no failure termination and no NaN-guard
-repair) are kept whole; with ``min_fraction`` < 1 a failed clip is kept truncated before the failing step
+Clips the teacher completes (its run reaches the last frame, L - 1: :func:`dreamwarp.eval.metrics.clip_completed`,
+the rule of evaluation's Succ, so a failure termination or NaN-guard repair at frame L - 1 itself still completes the
+clip, whose last frame is then that step's state) are kept whole; with ``min_fraction`` < 1 a failed clip is kept truncated before the failing step
 (frames 0 .. p - 1 for a failure at progress p) when those are at least ``min_fraction`` of the clip. Every
 written clip is validated (format and plausibility) before it is kept. States are collected on the device
 into preallocated buffers [T, N, ...] and copied to the host once, after the rollout.
@@ -45,7 +46,7 @@ import torch
 from dreamwarp.assets.kinematics import rotvec_from_hinges
 from dreamwarp.data.clip import FPS, NUM_BODIES, ClipError, HoiClip, clip_from_raw
 from dreamwarp.eval.evaluate import EVAL_ROLLOUT_LENGTH
-from dreamwarp.eval.metrics import ClipResult, EvalTracker
+from dreamwarp.eval.metrics import ClipResult, EvalTracker, clip_completed
 from dreamwarp.learn.runners.teacher import (
     TeacherRunConfig,
     load_teacher,
@@ -74,8 +75,9 @@ class ClipRecord:
     name: str
     source_frames: int  # L
     steps: int  # execution steps, as dreamwarp eval counts them
-    success: bool  # reached frame L - 1 with no failure termination
-    failure: str | None  # first failure reason (FAILURE_REASONS or "nan_repaired"), None on success
+    success: bool  # completed: reached frame L - 1 (dreamwarp.eval.metrics.clip_completed, as eval's Succ)
+    failure: str | None  # first failure reason (FAILURE_REASONS or "nan_repaired"), None if none; a completed clip
+    # has one only when it failed at its last frame, L - 1
     failed_at: int | None  # progress of the failing step
     frames_kept: int  # frames written (0: dropped)
     kept: bool
@@ -174,8 +176,9 @@ def _keep_or_drop(src: HoiClip, res: ClipResult, rec: dict[str, torch.Tensor], i
     """The retargeted clip of env ``i`` (None: dropped) and its record."""
     length = src.num_frames
     failed_at = int(rec["failed_at"][i])
-    success = failed_at > length  # the "never failed" sentinel: no failure up to frame L - 1
-    frames = length if success else failed_at  # a failure at progress p keeps frames 0 .. p - 1
+    failed = failed_at <= length  # else the "never failed" sentinel
+    success = clip_completed(res.steps, length)  # eval's Succ: the run reached frame L - 1 (also when it failed there)
+    frames = length if success else failed_at  # a failure at progress p < L - 1 keeps frames 0 .. p - 1
     clip, dropped = None, None
     if frames < 2:
         dropped = f"failed at frame {failed_at} of {length}: fewer than 2 frames before the failure"
@@ -191,7 +194,7 @@ def _keep_or_drop(src: HoiClip, res: ClipResult, rec: dict[str, torch.Tensor], i
     src_c, touch = src.contact[:n].cpu(), rec["body_object_contact"][:n, i]
     record = ClipRecord(
         name=src.name, source_frames=length, steps=res.steps, success=success,
-        failure=None if success else FAILURES[int(rec["reason"][i])], failed_at=None if success else failed_at,
+        failure=FAILURES[int(rec["reason"][i])] if failed else None, failed_at=failed_at if failed else None,
         frames_kept=n, kept=clip is not None, dropped_reason=dropped,
         e_h_cm=_finite(res.human_error_cm), e_o_cm=_finite(res.object_error_cm),
         forbidden_contacts=int(((src_c[1:] < -0.5) & (touch[1:] > 0.5)).sum()),

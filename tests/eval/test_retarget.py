@@ -116,12 +116,13 @@ def test_kept_clips_follow_the_completion_rule(retargeted, reference_rollout):
     ref = reference_rollout
     expected = {}
     for clip, fail in zip(ref["clips"], ref["failed_at"], strict=True):
-        n = clip.num_frames if fail is None else fail
-        if fail is None or (n >= 2 and n >= MIN_FRACTION * clip.num_frames):
+        completed = fail is None or fail >= clip.num_frames - 1  # eval's rule: a failure at frame L - 1 completes
+        n = clip.num_frames if completed else fail
+        if completed or (n >= 2 and n >= MIN_FRACTION * clip.num_frames):
             expected[clip.name] = n
     loaded = {c.name: c for c in load_clips(out).clips}  # validated, plausibility included
     assert {k: c.num_frames for k, c in loaded.items()} == expected
-    complete = [c.name for c, f in zip(ref["clips"], ref["failed_at"], strict=True) if f is None]
+    complete = [c.name for c, f in zip(ref["clips"], ref["failed_at"], strict=True) if f is None or f >= c.num_frames - 1]
     truncated = [k for k in expected if k not in complete]
     dropped = [c.name for c in ref["clips"] if c.name not in expected]
     assert complete and truncated and dropped, ("the tiny teacher should complete the 12-frame clip and fail near frame 30 "

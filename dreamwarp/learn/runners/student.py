@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dreamwarp.config_io import load_config_json
+from dreamwarp.config_io import config_to_dict, load_config_json, replace_fields
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
@@ -141,6 +141,8 @@ class StudentRunConfig:
     policy: StudentPolicyConfig = field(default_factory=StudentPolicyConfig)  # E.2 (dims set from the world model)
     algorithm: StudentDistillationConfig = field(default_factory=StudentDistillationConfig)  # E.2, G.3, G.4
     wm_config: WorldModelConfig | None = None  # the world model's config (resolved: the WM run's or the preset's)
+    wm_overrides: dict[str, Any] = field(default_factory=dict)  # dotted WorldModelConfig fields (ablations,
+    # train/presets.py: {"heads.reward": False}): set on a new world model, required of a warm-started one
 
     def __post_init__(self) -> None:
         if self.wm_mode not in WM_MODES:
@@ -288,7 +290,9 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
                 log.warning("--wm frozen without --world-model: the student reads a world model that never trains")
             wm = new_world_model_config(cfg.wm_preset)
             wm = dataclasses.replace(wm, feature=dataclasses.replace(wm.feature, predictions="raw"))
+            wm = _with_overrides(wm, cfg.wm_overrides)
         ch["wm_config"] = wm
+    _check_overrides(wm, cfg.wm_overrides, cfg.world_model or "the run's wm_config")
     check_world_model(wm, cfg.world_model or f"world-model preset {cfg.wm_preset}")
     dims = StudentPolicyConfig.for_world_model(wm)
     ch["policy"] = cfg.policy.replace(action_dim=dims.action_dim, latent_source=dims.latent_source,
@@ -298,6 +302,27 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
         a = cfg.algorithm
         ch["algorithm"] = dataclasses.replace(a, wm=dataclasses.replace(a.wm, freeze_head_normalizers="never"))
     return dataclasses.replace(cfg, **ch)
+
+
+def _with_overrides(wm: WorldModelConfig, overrides: dict[str, Any]) -> WorldModelConfig:
+    try:
+        return replace_fields(wm, overrides)
+    except KeyError as e:
+        raise UserError(f"wm_overrides: {e.args[0]}") from e
+
+
+def _check_overrides(wm: WorldModelConfig, overrides: dict[str, Any], where: str) -> None:
+    """UserError naming ``where`` when the world model lacks a setting of ``wm_overrides`` (a warm start from a world
+    model trained otherwise, or a config.json edited by hand)."""
+    for key, want in overrides.items():
+        have: Any = wm
+        for part in key.split("."):
+            if not hasattr(have, part):
+                raise UserError(f"wm_overrides: WorldModelConfig has no field {key!r}")
+            have = getattr(have, part)
+        if json.dumps(config_to_dict(have)) != json.dumps(config_to_dict(want)):
+            raise UserError(f"{where}: the world model has {key} = {have!r}, the run asks {want!r} (wm_overrides): "
+                            "warm-start from a world model trained with it, or train a new one")
 
 
 # ------------------------------------------------------------------------------------------ building

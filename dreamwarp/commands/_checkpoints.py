@@ -6,6 +6,7 @@ a malformed ``config.json``."""
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -43,9 +44,15 @@ def run_kind(cfg: dict[str, Any]) -> str:
 def resolve_policy_checkpoint(path: str | Path, what: str = "checkpoint", kinds: tuple[str, ...] = ("policy",)) -> Path:
     """``model_<it>.pt`` of a policy run, or the newest one of a run folder; the run's config.json must read and
     its kind be one of ``kinds`` ("policy": teacher / generalist; "student": train-student)."""
+    from dreamwarp.learn.runners.teacher_export import is_exported_teacher, read_exported_teacher
+
     p = Path(path)
     if not p.exists():
         raise UserError(f"{what} {p}: no such file or folder")
+    if p.is_file() and is_exported_teacher(p):  # ``dreamwarp export``: a teacher policy with its own config
+        if "policy" not in kinds:
+            raise UserError(f"{what} {p}: is an exported teacher; this command takes a {' or '.join(kinds)} checkpoint")
+        return p
     run = p if p.is_dir() else p.parent
     cfg_file = run / CONFIG_NAME
     kind = run_kind(read_run_config(cfg_file)) if cfg_file.is_file() else None
@@ -58,7 +65,13 @@ def resolve_policy_checkpoint(path: str | Path, what: str = "checkpoint", kinds:
             raise UserError(f"{what} {p}: folder holds no model_<iteration>.pt checkpoint")
         p = found
     if kind is None:
-        raise UserError(f"{what} {p}: no {CONFIG_NAME} beside it (a policy checkpoint needs its run's config.json)")
+        try:  # a zip file without config.json beside it: say why it is not an exported teacher either
+            read_exported_teacher(p)
+            reason = ""
+        except (ValueError, OSError) as e:
+            reason = f": {e}" if zipfile.is_zipfile(p) else ""
+        raise UserError(f"{what} {p}: neither a teacher exported by `dreamwarp export` nor a checkpoint with its run's "
+                        f"{CONFIG_NAME} beside it{reason}")
     if kind == "student" and kind not in kinds:
         raise UserError(f"{what} {p}: is a student run (train-student); this command takes a teacher checkpoint "
                         "model_<iteration>.pt of train-teacher / train-generalist (or its run folder)")

@@ -104,7 +104,9 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
     ``compile``: torch.compile the env's task terms (off: an evaluation is too short to repay the compile)."""
     from dreamwarp.commands._checkpoints import read_run_config, run_kind
 
-    kind = run_kind(read_run_config(Path(path).parent / "config.json"))
+    from dreamwarp.learn.runners.teacher_export import is_exported_teacher
+
+    kind = "policy" if is_exported_teacher(path) else run_kind(read_run_config(Path(path).parent / "config.json"))
     policy: ActorCritic | PolicyAdapter
     if kind == "student":
         student, model, cfg = load_student(path, device)

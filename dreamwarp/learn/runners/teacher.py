@@ -281,8 +281,13 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
 def load_teacher(path: str | Path, device: str = "cpu") -> tuple[ActorCritic, TeacherRunConfig]:
     """Policy and run config of a checkpoint file. The config is read from the run's config.json beside it
     and must agree with the one the checkpoint carries (except :data:`RESUMABLE` fields): a folder whose
-    config.json belongs to another run is a :class:`CheckpointError`, not a silently different policy."""
+    config.json belongs to another run is a :class:`CheckpointError`, not a silently different policy. A teacher written
+    by ``dreamwarp export`` (:mod:`dreamwarp.learn.runners.teacher_export`) carries its config and loads on its own."""
+    from dreamwarp.learn.runners.teacher_export import is_exported_teacher, load_exported_teacher
+
     path = Path(path)
+    if is_exported_teacher(path):
+        return load_exported_teacher(path, device)
     cfg_file = path.parent / "config.json"
     if not cfg_file.is_file():
         raise FileNotFoundError(f"{cfg_file}: a teacher checkpoint needs the run's config.json beside it")

@@ -1,0 +1,415 @@
+# SPDX-License-Identifier: MIT
+"""The paper's result tables (MISSION.md Tables I, II and the visual-modality ablation) from evaluation JSONs.
+
+:func:`paper_table` collects the evaluation summaries of any runs (``dreamwarp eval``'s ``summary.json``: the
+``--out`` folder or ``RUN/eval_<checkpoint>_mass<K>/``; a pipeline's ``RUN/eval/<name>.json``; or the files
+themselves) into one table in the paper's layout: a row per method (and run), a column per dataset and object mass
+(``OMOMO``, ``OMOMO mass x2``, ``OMOMO mass x5``, ...), each cell ``Succ / Time / E_r / E_o`` of the dataset's
+``all`` row (:func:`dreamwarp.eval.tables.paper_cell`). Rows are marked:
+
+* ``missing``: a paper row no given run reproduces (with ``paper_rows``), or a given run without any evaluation;
+* ``under budget``: the evaluated checkpoint was trained with fewer env-steps than the paper's recipe
+  (:class:`PaperBudget`): its iteration x num_envs x horizon from the run's config.json against the recipe's.
+
+A run is placed in a row by the preset in its config.json (``rows``: preset -> (method, distill), by default the
+registry of ``train/presets.py`` through :func:`dreamwarp.commands.presets.preset_rows`); a run of an unknown
+preset gets a row of its own, named by its folder.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dreamwarp.errors import UserError
+from dreamwarp.eval.metrics import SummaryRow
+from dreamwarp.eval.tables import paper_cell
+
+MASSES = (1.0, 2.0, 5.0)  # the paper's columns: normal mass, x2 (BEHAVE), x5 (OMOMO)
+DATASET_ORDER = ("OMOMO", "BEHAVE")
+STATUS_OK, STATUS_MISSING, STATUS_UNDER, STATUS_UNKNOWN = "ok", "missing", "under budget", "budget unknown"
+
+# (section, method, distill) of every row of MISSION.md's tables, in their order; DreamMimic's PCG row is shared
+PAPER_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("Table I", "InterMimic teacher", "teacher"),
+    ("Table I", "ResNet-18 + policy", "RL"),
+    ("Table I", "Dreamer (single-stage)", "RL"),
+    ("Table I", "ResNet-18 + policy", "DAgger"),
+    ("Table I", "ResNet-18 + policy", "DAgger+RL"),
+    ("Table I", "Simple-CNN + policy", "DAgger+RL"),
+    ("Table I", "ViT + policy", "DAgger+RL"),
+    ("Table I", "without multi-step latent distill.", "DAgger+RL"),
+    ("Table I", "RecH-only WM", "DAgger+RL"),
+    ("Table I", "RecH + object-state pred.", "DAgger+RL"),
+    ("Table I", "auxiliary heads as losses only", "DAgger+RL"),
+    ("Table I", "stochastic latent feature only", "DAgger+RL"),
+    ("Table I", "RSSM w/o action conditioning", "DAgger+RL"),
+    ("Table I", "RSSM w/o recurrent deter. state", "DAgger+RL"),
+    ("Table I", "object-pose-goal-only policy", "DAgger+RL"),
+    ("Table II", "ResNet-18 + policy", "DAgger+RL (naive annealing)"),
+    ("Table II", "DreamMimic", "DAgger+RL (naive annealing)"),
+    ("modality", "depth only", "DAgger+RL"),
+    ("modality", "segmentation only", "DAgger+RL"),
+    ("modality", "RGB", "DAgger+RL"),
+    ("Tables I, II", "DreamMimic", "DAgger+RL (PCG)"),
+)
+
+
+@dataclass(frozen=True)
+class PaperBudget:
+    """The paper's training length per run kind, in env-steps (iterations x envs x horizon). The papers give no
+    iteration count: the recipe's configured length is rl_games' max_epochs."""
+
+    teacher_env_steps: int = 100_000 * 4096 * 32  # D.7: max_epochs 100,000 x 4096 envs x horizon 32 = 1.31e10
+    student_env_steps: int = 100_000 * 1024 * 16  # D.7 max_epochs ("same" for the student) x E.2 1024 envs x 16
+
+    def for_kind(self, kind: str) -> int | None:
+        return {"policy": self.teacher_env_steps, "student": self.student_env_steps}.get(kind)
+
+
+@dataclass
+class Evaluation:
+    """One evaluation summary: where it came from, its run and the ``all`` row of its dataset."""
+
+    source: Path
+    dataset: str
+    mass: float
+    summary: SummaryRow
+    run: Path | None = None  # the run folder (config.json), when known
+    kind: str | None = None  # "policy" (teacher / generalist) or "student"; None: unknown
+    preset: str | None = None
+    iteration: int | None = None  # of the evaluated checkpoint
+    env_steps: int | None = None  # training env-steps of the evaluated checkpoint
+
+
+@dataclass
+class TableRow:
+    """A line of the table: ``cells[(dataset, mass)]`` = the ``all`` SummaryRow there."""
+
+    section: str
+    method: str
+    distill: str
+    run: str  # the run's folder name ("" for a missing paper row)
+    status: str
+    cells: dict[tuple[str, float], SummaryRow] = field(default_factory=dict)
+    env_steps: int | None = None
+    budget: int | None = None
+
+
+@dataclass
+class PaperTable:
+    rows: list[TableRow]
+    columns: list[tuple[str, float]]
+
+    def column_names(self) -> list[str]:
+        return [column_name(d, m) for d, m in self.columns]
+
+    def to_markdown(self, title: str | None = None) -> str:
+        """Markdown: method, distill, run, a ``Succ / Time / E_r / E_o`` cell per column, env-steps, status."""
+        lines = [f"### {title}", ""] if title else []
+        lines += ["| method | distill | run | " + " | ".join(self.column_names()) + " | env-steps | status |",
+                  "|---|---|---|" + "---|" * len(self.columns) + "---:|---|"]
+        for r in self.rows:
+            mark = {STATUS_UNDER: " †", STATUS_MISSING: " ∅"}.get(r.status, "")
+            cells = [paper_cell(r.cells[c]) if c in r.cells else ("missing" if r.status == STATUS_MISSING else "–")
+                     for c in self.columns]
+            lines.append(f"| {r.method}{mark} | {r.distill} | {r.run or '–'} | " + " | ".join(cells)
+                         + f" | {_steps(r.env_steps)} | {_status(r)} |")
+        lines += ["", "Cells: Succ (%) / Time (steps) / E_r (cm) / E_o (cm) of each dataset's clips; – not evaluated. "
+                  "† trained with fewer env-steps than the paper's recipe; ∅ missing (no run or no evaluation)."]
+        return "\n".join(lines) + "\n"
+
+    def to_csv(self) -> str:
+        """CSV: section, method, distill, run, status, env_steps, paper_env_steps, then clips / succ / time / e_r /
+        e_o per column (empty where not evaluated)."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        head = ["section", "method", "distill", "run", "status", "env_steps", "paper_env_steps"]
+        for name in self.column_names():
+            head += [f"{name} {k}" for k in ("clips", "succ", "time", "e_r_cm", "e_o_cm")]
+        w.writerow(head)
+        for r in self.rows:
+            line: list[Any] = [r.section, r.method, r.distill, r.run, r.status, _blank(r.env_steps), _blank(r.budget)]
+            for c in self.columns:
+                s = r.cells.get(c)
+                line += ([s.clips] + [_num(v) for v in (s.success_rate, s.time, s.e_r_cm, s.e_o_cm)] if s is not None
+                         else [""] * 5)
+            w.writerow(line)
+        return buf.getvalue()
+
+
+def paper_table(sources: Sequence[str | Path], *, rows: Mapping[str, tuple[str, str]] | None = None,
+                budget: PaperBudget = PaperBudget(), masses: Sequence[float] = MASSES,
+                paper_rows: bool = True) -> PaperTable:
+    """The paper-layout table of the evaluations under ``sources`` (see the module docstring).
+
+    Args:
+        sources: run folders (their ``eval_*/summary.json`` and ``eval/*.json``), evaluation folders (holding
+            ``summary.json``) or evaluation JSON files, in any mix. A run folder without evaluations gives a
+            ``missing`` row; a path that is none of these is a UserError naming it.
+        rows: preset name -> (method, distill); keys as :func:`dreamwarp.commands.presets.preset_rows` (an ablation
+            ``NAME`` or ``BASE/NAME`` -> its entry, ``teacher:<preset>`` / ``student:<preset>`` for the base
+            presets). Default: that function's mapping.
+        budget: the paper's env-steps per run kind (runs below it are marked ``under budget``).
+        masses: mass columns shown for every dataset (masses evaluated beside these are added).
+        paper_rows: list every paper row (PAPER_ROWS), those without a run marked ``missing``.
+    Returns:
+        the table (``to_markdown()``, ``to_csv()``): paper rows in the paper's order, then other rows as given.
+    """
+    if rows is None:
+        from dreamwarp.commands.presets import preset_rows
+
+        rows = preset_rows()
+    groups = [g for src in sources for g in _gather(Path(src))]
+    by_key: dict[tuple[str, str, str], TableRow] = {}
+    order: list[tuple[str, str, str]] = []
+    for label, evals, cfg in groups:
+        kind = evals[0].kind if evals else (_kind(cfg) if cfg is not None else None)
+        preset = evals[0].preset if evals else (cfg.get("preset") if cfg is not None else None)
+        method, distill = _row_of(kind, preset, label, rows)
+        key = (method, distill, label)
+        if key not in by_key:
+            by_key[key] = TableRow(_section(method, distill), method, distill, label, STATUS_MISSING,
+                                   budget=budget.for_kind(kind or ""))
+            order.append(key)
+        row, newest = by_key[key], {}
+        for e in evals:  # several evaluations of one (dataset, mass): the newest checkpoint's
+            c = (e.dataset, e.mass)
+            if c not in newest or (e.iteration or -1) >= (newest[c].iteration or -1):
+                newest[c] = e
+        for c, e in newest.items():
+            row.cells[c] = e.summary
+        steps = [e.env_steps for e in newest.values() if e.env_steps is not None]
+        row.env_steps = min(steps) if steps and len(steps) == len(newest) else None  # the least-trained cell decides
+        if row.cells:
+            row.status = _budget_status(row)
+    table_rows: list[TableRow] = []
+    used: set[tuple[str, str, str]] = set()
+    if paper_rows:
+        for section, method, distill in PAPER_ROWS:
+            mine = [k for k in order if k[0] == method and _same_distill(k[1], distill)]
+            if not mine:
+                table_rows.append(TableRow(section, method, distill, "", STATUS_MISSING))
+            for k in mine:
+                table_rows.append(by_key[k])
+                used.add(k)
+    table_rows += [by_key[k] for k in order if k not in used]
+    return PaperTable(table_rows, _columns(table_rows, masses))
+
+
+def column_name(dataset: str, mass: float) -> str:
+    """``OMOMO`` (normal mass) or ``OMOMO mass x5`` as in the paper's headers."""
+    return dataset if mass == 1.0 else f"{dataset} mass x{mass:g}"
+
+
+def dataset_name(data: str | None) -> str:
+    """The dataset of a clip path: OMOMO / BEHAVE where the path names one, ``embedded`` for the package's default
+    clips (None), else the path's last part."""
+    if data is None:
+        return "embedded"
+    parts = [p.lower() for p in Path(str(data)).parts]
+    for name in DATASET_ORDER:
+        if any(name.lower() in p for p in parts):
+            return name
+    return Path(str(data)).name or str(data)
+
+
+# ------------------------------------------------------------------------------------------ reading
+def read_evaluation(path: str | Path, run: str | Path | None = None) -> Evaluation:
+    """One evaluation JSON (``write_json``'s format) with its run's kind, preset, dataset and training env-steps
+    (the run: ``run``, else the folder of ``meta.checkpoint``, else the folder above an ``eval*`` folder holding
+    config.json). A UserError naming the file when it is not an evaluation summary."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+        meta, summary = doc.get("meta", {}), doc["summary"]
+        total = _summary_row(summary["all"])
+    except FileNotFoundError as e:
+        raise UserError(f"{path}: no such evaluation file") from e
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError, AttributeError) as e:
+        raise UserError(f"{path}: not an evaluation summary (dreamwarp eval's summary.json; {type(e).__name__}: "
+                        f"{e})") from e
+    ckpt = Path(meta["checkpoint"]) if isinstance(meta.get("checkpoint"), str) else None
+    run_dir = Path(run) if run is not None else _run_of(path, ckpt)
+    cfg = _config(run_dir) if run_dir is not None else None
+    mass = float(meta.get("mass_scale", 1.0))
+    data = meta.get("data") if isinstance(meta.get("data"), str) else (cfg.get("data") if cfg else None)
+    ev = Evaluation(path, dataset_name(data), mass, total, run_dir)
+    if cfg is not None:
+        ev.kind, ev.preset = _kind(cfg), cfg.get("preset")
+        ev.iteration = _iteration(ckpt, run_dir)
+        per_iteration = _env_steps_per_iteration(cfg, ev.kind)
+        if ev.iteration is not None and per_iteration is not None:
+            ev.env_steps = ev.iteration * per_iteration
+    elif isinstance(meta.get("policy"), str):  # a pipeline's evaluation: named by its policy
+        ev.kind = {"teacher": "policy", "student": "student"}.get(meta["policy"])
+        ev.preset = None if ev.kind is not None else meta["policy"]
+    return ev
+
+
+def _gather(src: Path) -> list[tuple[str, list[Evaluation], Mapping[str, Any] | None]]:
+    """(row label, evaluations, run config) of each run under one source: a run folder is one row (its
+    evaluations at every mass); a folder of a pipeline's ``eval/*.json`` without config.json gives one per file."""
+    if src.is_file():
+        return [_single(read_evaluation(src))]
+    if not src.is_dir():
+        raise UserError(f"{src}: no such run folder or evaluation file")
+    if (src / "summary.json").is_file():  # an eval --out folder
+        return [_single(read_evaluation(src / "summary.json"))]
+    cfg = _config(src)
+    files = sorted(src.glob("eval*/summary.json")) + sorted(src.glob("eval/*.json"))
+    if cfg is not None:
+        return [(src.name, [read_evaluation(f, src) for f in files], cfg)]
+    if not files:
+        raise UserError(f"{src}: neither a run folder (config.json) nor an evaluation (summary.json)")
+    return [_single(read_evaluation(f)) for f in files]
+
+
+def _single(ev: Evaluation) -> tuple[str, list[Evaluation], Mapping[str, Any] | None]:
+    if ev.run is not None:
+        return ev.run.name, [ev], _config(ev.run)
+    p = ev.source
+    label = f"{p.parent.parent.name}/{p.stem}" if p.parent.name == "eval" else p.parent.name
+    return label, [ev], None
+
+
+def _config(run: Path | None) -> dict[str, Any] | None:
+    if run is None or not (run / "config.json").is_file():
+        return None
+    try:
+        cfg = json.loads((run / "config.json").read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise UserError(f"{run / 'config.json'}: malformed JSON ({e})") from e
+    return cfg if isinstance(cfg, dict) else None
+
+
+def _run_of(path: Path, ckpt: Path | None) -> Path | None:
+    if ckpt is not None and (ckpt.parent / "config.json").is_file():
+        return ckpt.parent
+    up = path.parent.parent
+    if path.parent.name.startswith("eval") and (up / "config.json").is_file():
+        return up
+    return None
+
+
+def _kind(cfg: Mapping[str, Any]) -> str | None:
+    if "teachers" in cfg and "algorithm" in cfg:
+        return "student"
+    return "policy" if "ppo" in cfg else None
+
+
+def _iteration(ckpt: Path | None, run: Path) -> int | None:
+    """The evaluated checkpoint's iteration (model_<it>.pt), else the run's last metrics.jsonl line's."""
+    if ckpt is not None:
+        m = re.fullmatch(r"model_(\d+)", ckpt.stem)
+        if m:
+            return int(m.group(1))
+    metrics = run / "metrics.jsonl"
+    if metrics.is_file():
+        lines = [ln for ln in metrics.read_text().splitlines() if ln.strip()]
+        if lines:
+            try:
+                return int(json.loads(lines[-1])["iteration"])
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+                return None
+    return None
+
+
+def _env_steps_per_iteration(cfg: Mapping[str, Any], kind: str | None) -> int | None:
+    try:
+        ppo = cfg["algorithm"]["ppo"] if kind == "student" else cfg["ppo"]
+        return int(cfg["num_envs"]) * int(ppo["horizon"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _summary_row(d: Mapping[str, Any]) -> SummaryRow:
+    num = lambda k: math.nan if d.get(k) is None else float(d[k])  # noqa: E731  (NaN is stored as null)
+    return SummaryRow(clips=int(d["clips"]), success_rate=num("success_rate"), time=num("time"),
+                      duration_s=num("duration_s"), e_r_cm=num("e_r_cm"), e_o_cm=num("e_o_cm"))
+
+
+# ------------------------------------------------------------------------------------------ rows
+def _row_of(kind: str | None, preset: str | None, label: str,
+            rows: Mapping[str, tuple[str, str]]) -> tuple[str, str]:
+    """(method, distill) of a run: its preset's row; a teacher run of another preset is the teacher row; a pipeline's
+    teacher / student (no preset) the teacher / DreamMimic rows; anything else a row of its own."""
+    if preset is not None:
+        name = preset.partition("/")[2] or preset
+        for key in (name, f"{'teacher' if kind == 'policy' else kind}:{preset}"):
+            if key in rows:
+                return rows[key]
+    if kind == "policy":
+        return "InterMimic teacher", "teacher"
+    if kind == "student" and preset is None:
+        return "DreamMimic", "DAgger+RL (PCG)"
+    return label, "DAgger+RL" if kind == "student" else "?"
+
+
+def _same_distill(a: str, b: str) -> bool:
+    norm = lambda s: s.replace(" (PCG)", "").replace(" ", "")  # noqa: E731  (Table I writes DreamMimic's as DAgger+RL)
+    return norm(a) == norm(b)
+
+
+def _section(method: str, distill: str) -> str:
+    for section, m, d in PAPER_ROWS:
+        if m == method and _same_distill(d, distill):
+            return section
+    return "ours"
+
+
+def _budget_status(row: TableRow) -> str:
+    if row.budget is None or row.env_steps is None:
+        return STATUS_UNKNOWN
+    return STATUS_UNDER if row.env_steps < row.budget else STATUS_OK
+
+
+def _columns(rows: Sequence[TableRow], masses: Sequence[float]) -> list[tuple[str, float]]:
+    have = {c for r in rows for c in r.cells}
+    datasets = sorted({d for d, _ in have}, key=lambda d: (DATASET_ORDER.index(d) if d in DATASET_ORDER else 9, d))
+    out = []
+    for d in datasets:
+        ms = sorted(set(float(m) for m in masses) | {m for dd, m in have if dd == d})
+        out += [(d, m) for m in ms]
+    return out
+
+
+def _steps(n: int | None) -> str:
+    return "–" if n is None else f"{n:.3g}"
+
+
+def _status(r: TableRow) -> str:
+    if r.status == STATUS_UNDER and r.env_steps is not None and r.budget:
+        return f"under budget ({100 * r.env_steps / r.budget:.2g} % of {r.budget:.3g})"
+    return r.status
+
+
+def _blank(x: int | None) -> str | int:
+    return "" if x is None else x
+
+
+def _num(x: float) -> str | float:
+    return "" if x is None or math.isnan(x) else x
+
+
+def write_table(table: PaperTable, md: str | Path | None = None, csv_path: str | Path | None = None,
+                title: str | None = None) -> list[Path]:
+    """Write the table as Markdown and/or CSV (atomically); returns the paths written."""
+    out = []
+    for path, text in ((md, table.to_markdown(title) if md else ""), (csv_path, table.to_csv() if csv_path else "")):
+        if path is None:
+            continue
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(p)
+        out.append(p)
+    return out

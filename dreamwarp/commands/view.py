@@ -1,11 +1,13 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp view CHECKPOINT``: a teacher's rollout in Rerun (a .rrd file or a live viewer).
+"""``dreamwarp view CHECKPOINT``: a teacher's or a student's rollout in Rerun (a .rrd file or a live viewer).
 
     dreamwarp view RUN/model_XXXXXX.pt [--clip NAME ...] [--steps K] [--auto-reset] [--num-envs N] [--out F.rrd | --spawn | --connect [URL] | --serve]
 
 The simulated humanoid and object, the reference as a translucent ghost, contacts as colours, the interaction
 graph's lines, the camera's depth and segmentation images, the reward terms and tracking errors per step,
-episode ends with their reasons. Without --auto-reset each env runs one clip from its first frame as
+episode ends with their reasons. A student checkpoint (train-student) acts through its world model's filter and
+also shows the world model's predicted object pose beside the simulated one, its image reconstructions and its
+prediction error. Without --auto-reset each env runs one clip from its first frame as
 ``dreamwarp eval`` does; with it, K steps (default 300) of training-style episodes with automatic resets.
 """
 
@@ -34,9 +36,10 @@ DEFAULT_OUT = "view.rrd"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("view", help="a teacher's rollout in Rerun: sim vs reference ghost, contacts, IG, camera, rewards",
+    p = sub.add_parser("view", help="a teacher's or student's rollout in Rerun: sim vs reference ghost, contacts, IG, camera, "
+                                     "rewards; a student's world-model predictions",
                        description=__doc__.splitlines()[0])
-    p.add_argument("checkpoint", help="model_<iteration>.pt of a teacher run (config.json beside it), or the run folder (its newest)")
+    p.add_argument("checkpoint", help="model_<iteration>.pt of a teacher or student run (config.json beside it), or the run folder (its newest)")
     p.add_argument("--out", default=None, help=f"write a .rrd file (default {DEFAULT_OUT} when no viewer option is given)")
     live = p.add_mutually_exclusive_group()
     live.add_argument("--spawn", action="store_true", help="start a native Rerun viewer and stream to it")
@@ -53,6 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="envs side by side (--auto-reset; without it, the run's first N clips); default 1")
     p.add_argument("--no-camera", dest="camera", action="store_false", help="leave out the depth / segmentation images")
     p.add_argument("--no-ig", dest="ig", action="store_false", help="leave out the interaction-graph lines")
+    p.add_argument("--no-reconstruction", dest="reconstruction", action="store_false",
+                   help="student: leave out the world model's image reconstructions")
     p.add_argument("--data", default=None, help="clips (default: the run's data)")
     p.add_argument("--assets", default=None, help="object assets folder (default: the run's, or one next to the data)")
     p.add_argument("--object", dest="object_name", default=None, help="object (default: the run's)")
@@ -72,15 +77,19 @@ def run(args: argparse.Namespace) -> int:
         log_rollout,
         rollout_blueprint,
     )
-    from dreamwarp.viz.teacher_rollout import check_teacher_run, view_teacher
+    from dreamwarp.commands._checkpoints import read_run_config, run_kind
+    from dreamwarp.viz.student_rollout import view_student
+    from dreamwarp.viz.teacher_rollout import view_teacher
 
     out = args.out
     if out is None and not (args.spawn or args.connect is not None or args.serve):
         out = DEFAULT_OUT
     if out is not None:
         check_out_file(out, (".rrd",))
-    check_teacher_run(args.checkpoint)  # a student run: a clear "not supported yet" first
-    ckpt = resolve_policy_checkpoint(args.checkpoint)
+    ckpt = resolve_policy_checkpoint(args.checkpoint, kinds=("policy", "student"))
+    student = run_kind(read_run_config(ckpt.parent / "config.json")) == "student"
+    if student and not args.camera:
+        raise UserError("dreamwarp view: --no-camera with a student checkpoint (the student acts on the camera's images)")
     if args.data is not None:
         check_in_path(args.data, "--data")
     view_cfg = RolloutViewConfig(ig=args.ig)
@@ -93,12 +102,18 @@ def run(args: argparse.Namespace) -> int:
         except ViewerUnavailable as e:
             raise UserError(f"dreamwarp view: {e}") from e
         t0 = time.perf_counter()
-        view = view_teacher(ckpt, clip_names=args.clip, steps=args.steps, auto_reset=args.auto_reset, num_envs=args.num_envs,
-                            camera=args.camera, device=args.device, data=absolute(args.data),
-                            assets=assets_near(args.assets, args.data), object_name=args.object_name)
+        common = {"clip_names": args.clip, "steps": args.steps, "auto_reset": args.auto_reset, "num_envs": args.num_envs,
+                  "device": args.device, "data": absolute(args.data), "assets": assets_near(args.assets, args.data),
+                  "object_name": args.object_name}
+        if student:
+            view = view_student(ckpt, reconstruction=args.reconstruction, **common)
+            extras = view.extras
+        else:
+            view, extras = view_teacher(ckpt, camera=args.camera, **common), None
         t1 = time.perf_counter()
-        rec.send_blueprint(rollout_blueprint(view.record.num_envs, camera=args.camera, fps=view.record.fps, cfg=view_cfg))
-        summary = log_rollout(rec, view.record, object_mesh=view.env.asset.mesh, cfg=view_cfg)
+        rec.send_blueprint(rollout_blueprint(view.record.num_envs, camera=args.camera, extras=extras, fps=view.record.fps,
+                                             cfg=view_cfg))
+        summary = log_rollout(rec, view.record, object_mesh=view.env.asset.mesh, extras=extras, cfg=view_cfg)
         rec.flush()
         t2 = time.perf_counter()
         if args.serve:
@@ -113,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
                 pass
         close_recording(rec)
     r = view.record
-    msg = (f"{ckpt}: {r.num_envs} env(s), {r.frames - 1} steps ({'auto-reset' if args.auto_reset else 'from each clip start'}), "
+    msg = (f"{ckpt} ({'student' if student else 'teacher'}): {r.num_envs} env(s), {r.frames - 1} steps ({'auto-reset' if args.auto_reset else 'from each clip start'}), "
            f"{summary.episode_ends} episode end(s); rollout {t1 - t0:.2f} s, logging {t2 - t1:.2f} s")
     if out is not None:
         msg += f"; wrote {Path(out)} ({os.path.getsize(out) / 1e6:.2f} MB)"

@@ -7,9 +7,8 @@ also holds the depth and segmentation images a student would see. Evaluation mod
 the clip's first frame, rollout length 1000, no auto-reset, the policy's deterministic mean. Auto-reset mode:
 the run's own initialisation (RSI / PSI) and terminations, as in training, with the deterministic mean.
 
-Only teacher runs (train-teacher, train-generalist: a :class:`~dreamwarp.learn.runners.teacher.TeacherRunConfig`
-in config.json) are supported yet; a student run is refused with a clear error until the student adapter
-passes its policy and world-model streams to :func:`dreamwarp.viz.rollout_record.record_rollout`.
+Teacher runs (train-teacher, train-generalist: a :class:`~dreamwarp.learn.runners.teacher.TeacherRunConfig`
+in config.json) only; a student run is viewed by :func:`dreamwarp.viz.student_rollout.view_student`.
 """
 
 from __future__ import annotations
@@ -57,8 +56,8 @@ def check_teacher_run(checkpoint: str | Path) -> None:
     if unknown:
         kind = "a student run's" if {"teachers", "algorithm"} <= set(cfg) or any("student" in k for k in cfg) else "not a teacher run's"
         raise UserError(f"{path}: its config.json is {kind} ({', '.join(unknown[:4])}{' ...' if len(unknown) > 4 else ''} are no "
-                        "teacher settings): dreamwarp view supports only teacher checkpoints yet (train-teacher / "
-                        "train-generalist runs); student checkpoints are not supported")
+                        "teacher settings): view_teacher takes teacher checkpoints (train-teacher / train-generalist "
+                        "runs); a student's is viewed by dreamwarp.viz.student_rollout.view_student")
 
 
 def choose_clips(clips: list[HoiClip], names: list[str] | None, count: int | None) -> list[HoiClip]:

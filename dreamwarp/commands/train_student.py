@@ -4,6 +4,7 @@
     dreamwarp train-student --teacher T/model_000500.pt [--teacher T2/...] [--world-model WM_RUN] --preset tiny|gpu-1k
                             --device D --out RUN [--data D --assets A --object O] [--time-limit S] [--resume]
                             [--overwrite] [--schedule pcg|anneal|fixed] [--wm online|frozen]
+                            [--features wm|resnet18|cnn|vit] [--signal dagger+rl|dagger|rl]
 
 RUN gets ``model_<iteration>.pt``, ``config.json``, ``metrics.jsonl`` and TensorBoard events as train-teacher's
 (:func:`dreamwarp.learn.runners.student.train_student` on the same runner, folder rules and resume checks). Exit status:
@@ -35,7 +36,9 @@ def _flags() -> list:
     from dreamwarp.commands._config_flags import Flag
     from dreamwarp.data.segments import SEGMENT_MODES
     from dreamwarp.learn.algorithms.pcg import PCG_MODES
+    from dreamwarp.learn.algorithms.student_distillation import SIGNALS
     from dreamwarp.learn.runners.student import STUDENT_PRESETS, WM_MODES
+    from dreamwarp.models.image_encoders import FEATURES
     from dreamwarp.models.wm_config import PRESETS as WM_PRESETS
 
     return [
@@ -48,6 +51,10 @@ def _flags() -> list:
                                                "(default); frozen: it only filters"),
         Flag("algorithm.pcg.mode", choices=PCG_MODES, help="teacher/student roles: pcg (performance-conditioned "
                                                           "guidance, default), anneal (naive annealing), fixed"),
+        Flag("features", choices=FEATURES, help="the policy's features: wm (the world model's, default) or a direct "
+                                                "image encoder trained with the policy (resnet18, cnn, vit; baselines)"),
+        Flag("algorithm.signal", choices=SIGNALS, help="training signal: dagger+rl (default), dagger (action matching "
+                                                       "only, no PPO), rl (PPO on the task reward only, no teacher)"),
         Flag("data", type=absolute), Flag("assets", type=absolute), Flag("scene", type=absolute), Flag("object_name"),
         Flag("subjects"),
         Flag("preset", choices=sorted(STUDENT_PRESETS), help=f"size and recipe (default: {DEFAULT_PRESET})"),

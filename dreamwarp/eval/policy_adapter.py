@@ -7,7 +7,9 @@ An adapter reads only its role's observation groups (``groups``; ``camera``: it 
   action (``None``: zero actions).
 * :class:`StudentAdapter` - student runs (STUDENT.md 6.11): the world model's filter step on [proprio | goal], the
   image and the previously executed action (restarting at every episode start), then the student's deterministic
-  mean mu_S of [proprio | goal | phi]. It never reads the teacher or privileged groups.
+  mean mu_S of [proprio | goal | phi]. It never reads the teacher or privileged groups. A direct visual student
+  (``world_model=None``, a :class:`~dreamwarp.models.direct_student.DirectStudentPolicy`, STUDENT.md 6.8 (a)) reads
+  the image itself as phi: no filter, its encoder is part of the policy.
 
 Protocol: ``reset(num_envs, num_actions, device)`` before the first step (every env starts an episode);
 ``act(obs) -> actions [N, A]``; ``episode_start(mask [N] bool)`` after an auto-reset (the filter restarts those
@@ -74,7 +76,7 @@ class StudentAdapter:
 
     Args:
         policy: the student (eval mode; ``mu`` never applies dropout unless asked).
-        world_model: the world model whose features the student reads.
+        world_model: the world model whose features the student reads; None: a direct student (phi = the image).
         sample: the filter samples the posterior (G.3, DreamMimic) or takes its mode; None = the world model's setting.
         action_clip: the env executes actions clamped to +-1 (B.5): the filter's a_{t-1}.
     """
@@ -82,7 +84,7 @@ class StudentAdapter:
     groups = ("proprio", "goal")
     camera = True
 
-    def __init__(self, policy: StudentPolicy, world_model: WorldModel, *, sample: bool | None = None,
+    def __init__(self, policy: StudentPolicy, world_model: WorldModel | None, *, sample: bool | None = None,
                  action_clip: float = 1.0, proprio_group: str = "proprio", goal_group: str = "goal",
                  image_group: str = "image") -> None:
         self.policy, self.model, self.sample, self.clip = policy, world_model, sample, action_clip
@@ -93,7 +95,7 @@ class StudentAdapter:
         self.phi: torch.Tensor | None = None  # the last phi [N, F] (for tests and diagnostics)
 
     def reset(self, num_envs: int, num_actions: int, device: str | torch.device) -> None:
-        self.filter = WorldModelFilter(self.model, num_envs, self.sample)
+        self.filter = WorldModelFilter(self.model, num_envs, self.sample) if self.model is not None else None
         self.prev_action = torch.zeros(num_envs, num_actions, device=device)
         self.is_first = torch.ones(num_envs, dtype=torch.bool, device=device)
 
@@ -105,11 +107,14 @@ class StudentAdapter:
 
     @torch.no_grad()
     def act(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        if self.filter is None or self.prev_action is None or self.is_first is None:
+        if self.prev_action is None or self.is_first is None or (self.filter is None and self.model is not None):
             raise RuntimeError("StudentAdapter: call reset() before act()")
         proprio, goal = self._group(obs, self.proprio_group), self._group(obs, self.goal_group)
-        image = self._group(obs, self.image_group) if self.model.cfg.encoder.use_image else None
-        self.phi = self.filter.step(torch.cat([proprio, goal], dim=-1), image, self.prev_action, self.is_first)
+        if self.filter is None:  # a direct student: the image is phi
+            self.phi = self._group(obs, self.image_group).flatten(1).to(torch.float32)
+        else:
+            image = self._group(obs, self.image_group) if self.model.cfg.encoder.use_image else None
+            self.phi = self.filter.step(torch.cat([proprio, goal], dim=-1), image, self.prev_action, self.is_first)
         mu = self.policy.mu(self.policy.pack(proprio, goal, self.phi))
         self.prev_action = mu.clamp(-self.clip, self.clip)
         self.is_first = torch.zeros_like(self.is_first)

@@ -37,6 +37,13 @@ mini-epochs the world model takes its due gradient steps (G.3); phi is detached 
 The env must provide the groups ``proprio`` [N, 1041], ``goal`` [N, 154], ``image`` [N, 2, 32, 32] (camera on),
 ``privileged`` [N, 170] (world-model targets only), ``teacher`` [N, 3198], optionally ``specialist`` [N] long, and
 ``info["final_obs"]`` with the same groups. ``psi_eligible`` is the mask for ``HoiEnv.step(..., psi_eligible=)``.
+
+Baselines (STUDENT.md 6.8 (a)). ``world_model=None`` makes phi the flattened image (:class:`ImageFeatures`; a
+:class:`~dreamwarp.models.direct_student.DirectStudentPolicy` embeds it with its own encoder, which the losses train);
+there is no latent distillation and no world-model step. ``signal`` chooses the training signal: ``"dagger+rl"``
+(the loss above), ``"dagger"`` (the action matching and the latent distillation only, c_RL = 0 throughout: no PPO
+term), ``"rl"`` (PPO on the task reward from the start with c_RL = ``rl_only_coef``, every env student-driven, no
+teacher action in any loss; the teacher still runs, its means are stored but unread).
 """
 
 from __future__ import annotations
@@ -49,6 +56,7 @@ from typing import Any
 import torch
 
 from dreamwarp.learn.algorithms.distillation import TeacherEnsemble
+from dreamwarp.learn.algorithms.image_features import ImageFeatures
 from dreamwarp.learn.algorithms.pcg import PCGConfig, PerformanceGuidance
 from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig, bound_loss
 from dreamwarp.learn.algorithms.rl_schedule import RLCoefSchedule
@@ -67,6 +75,7 @@ from dreamwarp.models.student_policy import StudentPolicy
 from dreamwarp.models.world_model import WorldModel
 
 BOOTSTRAP_FEATURES = ("filter", "pre_step")
+SIGNALS = ("dagger+rl", "dagger", "rl")  # STUDENT.md 6.8 regimes: DAgger + RL (DreamMimic), DAgger only, RL only
 
 
 @dataclass(frozen=True)
@@ -86,11 +95,17 @@ class StudentDistillationConfig:
     bootstrap_features: str = "filter"  # STUDENT.md 6.2 (7): phi of the terminal obs; "pre_step" = DreamMimic
     teacher_group: str = "teacher"
     specialist_group: str = "specialist"  # [N] long: which teacher supervises each env (absent: teacher 0)
+    signal: str = "dagger+rl"  # training signal: dagger+rl (DreamMimic), dagger (no PPO), rl (PPO only, no teacher)
+    rl_only_coef: float = 1.0  # ours: c_RL of signal "rl" from the first iteration (the PPO loss alone)
 
     def __post_init__(self) -> None:
         if self.bootstrap_features not in BOOTSTRAP_FEATURES:
             raise ValueError(f"StudentDistillationConfig.bootstrap_features must be one of {BOOTSTRAP_FEATURES}, got "
                              f"{self.bootstrap_features!r}")
+        if self.signal not in SIGNALS:
+            raise ValueError(f"StudentDistillationConfig.signal must be one of {SIGNALS}, got {self.signal!r}")
+        if self.rl_only_coef <= 0:
+            raise ValueError(f"StudentDistillationConfig.rl_only_coef must be > 0, got {self.rl_only_coef}")
         if self.action_coef < 0:
             raise ValueError(f"StudentDistillationConfig.action_coef must be >= 0, got {self.action_coef}")
 
@@ -101,30 +116,41 @@ class StudentDistillation(PPO):
 
     Args:
         policy: the student (its phi inputs must fit the world model's features).
-        world_model: the world model (warm-started from ``train-wm``; trained on or frozen by ``cfg.wm``).
+        world_model: the world model (warm-started from ``train-wm``; trained on or frozen by ``cfg.wm``); None for a
+            direct student (phi = the flattened image, ``policy`` a DirectStudentPolicy).
         teachers: the frozen teacher(s).
         cfg: the settings.
         num_envs: N.
     """
 
-    def __init__(self, policy: StudentPolicy, world_model: WorldModel, teachers: TeacherEnsemble,
+    def __init__(self, policy: StudentPolicy, world_model: WorldModel | None, teachers: TeacherEnsemble,
                  cfg: StudentDistillationConfig, num_envs: int, device: str | torch.device = "cpu") -> None:
-        pc, mc = policy.cfg, world_model.cfg
-        if not (pc.action_dim == teachers.action_dim == mc.action_dim):
+        pc = policy.cfg
+        wm_actions = pc.action_dim if world_model is None else world_model.cfg.action_dim
+        if not (pc.action_dim == teachers.action_dim == wm_actions):
             raise ValueError(f"action sizes differ: student {pc.action_dim}, teachers {teachers.action_dim}, world "
-                             f"model {mc.action_dim}")
-        if (pc.latent_dim, pc.latent_dim + pc.pred_dim) != (world_model.latent_feature_dim, world_model.feature_dim):
+                             f"model {wm_actions}")
+        if world_model is None and not hasattr(policy, "encoder"):
+            raise ValueError("StudentDistillation without a world model needs a policy with an image encoder "
+                             "(DirectStudentPolicy)")
+        if world_model is not None and (pc.latent_dim, pc.latent_dim + pc.pred_dim) != (
+                world_model.latent_feature_dim, world_model.feature_dim):
             raise ValueError(f"the student reads a latent of {pc.latent_dim} and {pc.pred_dim} predictions, the world "
                              f"model gives phi of {world_model.feature_dim} with a latent of "
                              f"{world_model.latent_feature_dim} (StudentPolicyConfig.for_world_model builds a fitting one)")
         self.scfg = cfg
-        self._z_dims = (mc.rssm.deter, mc.stoch_flat)
+        self.direct = world_model is None
+        self._z_dims = None if world_model is None else (world_model.cfg.rssm.deter, world_model.cfg.stoch_flat)
         super().__init__(policy, dataclasses.replace(cfg.ppo, actor_group="student"), num_envs, device)
         self.policy: StudentPolicy
         self.teachers = teachers.to(self.device)
-        self.wm = OnlineWorldModel(world_model, cfg.wm, num_envs, cfg.ppo.horizon, self.device)
-        self.pcg = PerformanceGuidance(cfg.pcg, num_envs, self.device)
-        self.c_rl = cfg.rl(self.iteration)
+        self.wm: OnlineWorldModel | ImageFeatures = (
+            ImageFeatures(cfg.wm, num_envs, pc.action_dim, self.device) if world_model is None
+            else OnlineWorldModel(world_model, cfg.wm, num_envs, cfg.ppo.horizon, self.device))
+        # RL only: every env student-driven from the start (rho 0), no teacher-driven episode
+        pcg = dataclasses.replace(cfg.pcg, mode="fixed", rho_init=0.0) if cfg.signal == "rl" else cfg.pcg
+        self.pcg = PerformanceGuidance(pcg, num_envs, self.device)
+        self.c_rl = self.rl_coef(self.iteration)
         self._phi: torch.Tensor | None = None  # phi_t of the pending step
         self._norm_primed = False  # the policy's normaliser got its first statistics (the run's first observation)
         z = lambda: torch.zeros((), device=self.device)  # noqa: E731
@@ -132,10 +158,17 @@ class StudentDistillation(PPO):
         self._sums = {k: z() for k in ("ret_student", "ret_teacher", "n_student", "n_teacher", "r_student",
                                        "r_teacher", "steps_student", "steps_teacher")}
 
+    def rl_coef(self, iteration: int) -> float:
+        """c_RL of an iteration: the schedule's (dagger+rl), 0 (dagger) or ``rl_only_coef`` (rl)."""
+        c = self.scfg
+        return {"dagger+rl": c.rl(iteration), "dagger": 0.0, "rl": c.rl_only_coef}[c.signal]
+
     def _extra_fields(self) -> dict[str, tuple[int, ...]]:
-        deter, stoch = self._z_dims
-        return {"teacher_mu": (self.policy.action_dim,), "teacher_driven": (), "is_first": (), "deter": (deter,),
-                "stoch": (stoch,)}
+        fields = {"teacher_mu": (self.policy.action_dim,), "teacher_driven": (), "is_first": ()}
+        if self._z_dims is not None:
+            deter, stoch = self._z_dims
+            fields.update(deter=(deter,), stoch=(stoch,))
+        return fields
 
     # ------------------------------------------------------------------ observations
     @property
@@ -176,7 +209,6 @@ class StudentDistillation(PPO):
         cfg = self.scfg
         first = self.wm.is_first
         phi = self.wm.observe(obs)
-        z = self.wm.latent
         s_obs = self.student_obs(obs, phi)
         if not self._norm_primed:  # afterwards the statistics only change after an update (module docstring)
             self.policy.update_normalizers(s_obs)
@@ -189,7 +221,10 @@ class StudentDistillation(PPO):
         self._phi = phi
         self._pending = {"obs": s_obs, "actions": actions, "log_probs": self.policy.log_prob(out.mu, actions),
                          "mu": out.mu, "values": out.value, "teacher_mu": t_mu, "teacher_driven": m.float(),
-                         "is_first": first.float(), "deter": z.deter, "stoch": z.stoch.flatten(-2)}
+                         "is_first": first.float()}
+        if not self.direct:
+            z = self.wm.latent
+            self._pending.update(deter=z.deter, stoch=z.stoch.flatten(-2))
         return actions
 
     @torch.no_grad()
@@ -255,7 +290,7 @@ class StudentDistillation(PPO):
     def latent_loss(self, batch: dict[str, torch.Tensor], mu: torch.Tensor) -> torch.Tensor:
         """L_latent of a minibatch over its rows that are not an episode's first (scalar; gradient to ``mu``)."""
         c = self.scfg.latent
-        if c.coef == 0.0:
+        if c.coef == 0.0 or self.direct or self.scfg.signal == "rl":
             return mu.new_zeros(())
         rssm = self.wm.model.rssm
         b = mu.shape[0]
@@ -272,13 +307,20 @@ class StudentDistillation(PPO):
         obs = batch["obs"]
         dropout = cfg.imitation_dropout and pol.cfg.dropout > 0.0
         need_ppo = c_rl > 0.0
+        imitate = cfg.signal != "rl"  # RL only: no teacher action in the loss
         mu = value = None
-        if need_ppo or not dropout:
+        if need_ppo or not dropout or not imitate:
             mu, value = pol.forward_parts(obs)
-        mu_sup = pol.mu(obs, dropout=True) if dropout else mu
-        action = ((mu_sup - batch["teacher_mu"]) ** 2).sum(-1).mean()
-        latent = self.latent_loss(batch, mu_sup)
-        loss = cfg.action_coef * action + latent
+        if imitate:
+            mu_sup = pol.mu(obs, dropout=True) if dropout else mu
+            action = ((mu_sup - batch["teacher_mu"]) ** 2).sum(-1).mean()
+            latent = self.latent_loss(batch, mu_sup)
+            loss = cfg.action_coef * action + latent
+        else:
+            with torch.no_grad():  # logged only: the student's distance to the teacher
+                action = ((mu - batch["teacher_mu"]) ** 2).sum(-1).mean()
+            latent = mu.new_zeros(())
+            loss = mu.new_zeros(())
         stats = {"action_loss": action, "latent_loss": latent}
         if need_ppo:
             # selects, not products with the role mask: a teacher-driven sample's action may lie far out in the
@@ -306,7 +348,7 @@ class StudentDistillation(PPO):
 
     def update(self) -> dict[str, torch.Tensor]:
         """The policy's mini-epochs (c_RL of this iteration), then the world model's due steps; stats for the log."""
-        self.c_rl = self.scfg.rl(self.iteration)
+        self.c_rl = self.rl_coef(self.iteration)
         st = self.storage
         prop = self.policy.split(st["obs"][: st.step].reshape(-1, self.policy.obs_dim))[0].clone()  # [H N, 1195]
         out = super().update()
@@ -342,4 +384,4 @@ class StudentDistillation(PPO):
         self._norm_primed = bool(st["norm_primed"])
         for k, v in st["sums"].items():
             self._sums[k].copy_(v)
-        self.c_rl = self.scfg.rl(self.iteration)
+        self.c_rl = self.rl_coef(self.iteration)

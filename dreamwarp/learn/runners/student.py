@@ -22,6 +22,10 @@ Pieces (one env group per teacher):
   ~4,500 within two updates on the tiny preset, while raw predictions keep their meaning however the statistics move.
 * observation roles: student = [proprio | goal | phi] (phi from the world model's filter of [proprio | goal], the
   image and the executed action); teacher = the ``teacher`` group; the world model's head targets = ``privileged``.
+* features (``features``): the world model's phi (``wm``, DreamMimic) or, for the direct visual baselines (STUDENT.md
+  6.8 (a)), the image itself embedded by an encoder trained with the policy (``resnet18``, ``cnn``, ``vit``:
+  :class:`DirectStudentPolicy`, ``encoder`` its sizes; no world model is built). ``algorithm.signal`` is the training
+  signal (dagger+rl, dagger, rl: :mod:`dreamwarp.learn.algorithms.student_distillation`).
 * the reference-buffer curriculum (STUDENT.md 6.7): ``init.student_only`` (on by default) lets only student-driven
   envs update the PSI slots (the runner passes ``alg.psi_eligible`` to ``HoiEnv.step``); all envs sample from them.
 
@@ -77,6 +81,8 @@ from dreamwarp.learn.runners.teacher import (
 )
 from dreamwarp.learn.runners.teacher import select_clips as teacher_clips
 from dreamwarp.learn.world_model.online import OnlineWMConfig
+from dreamwarp.models.direct_student import DirectStudentPolicy, direct_policy_config
+from dreamwarp.models.image_encoders import FEATURES, ImageEncoderConfig
 from dreamwarp.models.student_policy import StudentPolicy, StudentPolicyConfig
 from dreamwarp.models.wm_config import WorldModelConfig, preset
 from dreamwarp.models.world_model import WorldModel
@@ -97,7 +103,7 @@ RESUMABLE = ("iterations", "device", "time_limit_s", "save_interval", "save_ever
 FLAGS = {"teachers": "--teacher", "world_model": "--world-model", "object_name": "--object", "subjects": "--subject",
          "object_mass_scale": "--mass-scale", "time_limit_s": "--time-limit", "save_every_s": "--save-every",
          "wm_mode": "--wm", "algorithm.pcg.mode": "--schedule", "algorithm.ppo.learning_rate": "--lr",
-         "init.student_only": "--psi-student-only"}
+         "init.student_only": "--psi-student-only", "algorithm.signal": "--signal"}
 PATH_FIELDS = ("data", "assets", "scene", "world_model")  # stored as absolute paths by the command line
 WM_MODES = ("online", "frozen")
 TRAIN_GROUPS = ("teacher", "proprio", "goal", "privileged")  # STUDENT.md 6.2 (the image group comes with the camera)
@@ -116,6 +122,7 @@ class StudentRunConfig:
     world_model: str | None = None  # train-wm run folder to warm-start the world model from (default: a new one)
     wm_preset: str = "tiny"  # world-model preset of a new world model (tiny, default, gpu)
     wm_mode: str = "online"  # online: the world model keeps training on the student's experience (G.3); frozen
+    features: str = "wm"  # the policy's features: wm (the world model's phi) or a direct image encoder (resnet18, cnn, vit)
     data: str | None = None  # clip file or folder (default: the teachers' data)
     assets: str | None = None  # object assets folder (objects/<name>/...; default: the teachers')
     scene: str | None = None  # USD stage of one world (default: the teachers' when they share one, else each its own)
@@ -139,6 +146,7 @@ class StudentRunConfig:
     episode_length: int = 300  # D.4 rolloutLength: the episode cap, and the PSI window (ReferenceInitConfig)
     init: ReferenceInitConfig = field(default_factory=lambda: ReferenceInitConfig(student_only=True))  # 6.7
     policy: StudentPolicyConfig = field(default_factory=StudentPolicyConfig)  # E.2 (dims set from the world model)
+    encoder: ImageEncoderConfig = field(default_factory=ImageEncoderConfig)  # a direct student's encoder (STUDENT.md 6.8)
     algorithm: StudentDistillationConfig = field(default_factory=StudentDistillationConfig)  # E.2, G.3, G.4
     wm_config: WorldModelConfig | None = None  # the world model's config (resolved: the WM run's or the preset's)
     wm_overrides: dict[str, Any] = field(default_factory=dict)  # dotted WorldModelConfig fields (ablations,
@@ -147,6 +155,8 @@ class StudentRunConfig:
     def __post_init__(self) -> None:
         if self.wm_mode not in WM_MODES:
             raise ValueError(f"wm_mode must be one of {WM_MODES}, got {self.wm_mode!r}")
+        if self.features not in FEATURES:
+            raise ValueError(f"features must be one of {FEATURES}, got {self.features!r}")
         if self.segments not in SEGMENT_MODES:
             raise ValueError(f"segments must be one of {SEGMENT_MODES}, got {self.segments!r}")
         for name in ("num_envs", "iterations", "save_interval", "episode_length"):
@@ -200,6 +210,8 @@ def _tiny() -> dict[str, Any]:
     return {"num_envs": 4, "iterations": 16, "save_interval": 8, "episode_length": 100, "wm_preset": "tiny",
             "policy": StudentPolicyConfig(prop_hidden=(64,), token_dim=32, layers=1, heads=2, ff_dim=64,
                                           actor_hidden=(64,), critic_hidden=(64,)),
+            # direct students: ResNet-18 with torchvision's strided stem (16x less compute on the CPU), a small ViT
+            "encoder": ImageEncoderConfig(resnet_stem="imagenet", vit_dim=32, vit_layers=1, vit_heads=2, vit_mlp=64),
             "algorithm": StudentDistillationConfig(
                 ppo=PPOConfig.student(horizon=16, minibatch_size=32, mini_epochs=4, learning_rate=1e-3),
                 rl=RLCoefSchedule().scaled(0.0016), wm=OnlineWMConfig(warmup_env_steps=128))}
@@ -279,6 +291,8 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
         raise UserError(f"--object {cfg.object_name!r}: the teacher was trained on object {objects[0]!r}")
     if cfg.object_name is None and len(set(objects)) == 1:
         ch["object_name"] = objects[0]
+    if cfg.features != "wm":
+        return dataclasses.replace(cfg, **ch, **_direct_fields(cfg))
     wm = cfg.wm_config
     if wm is None:
         if cfg.world_model is not None:
@@ -302,6 +316,26 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
         a = cfg.algorithm
         ch["algorithm"] = dataclasses.replace(a, wm=dataclasses.replace(a.wm, freeze_head_normalizers="never"))
     return dataclasses.replace(cfg, **ch)
+
+
+def _direct_fields(cfg: StudentRunConfig) -> dict[str, Any]:
+    """A direct student's resolved fields: no world model, the policy's dims from its encoder."""
+    if cfg.world_model is not None or cfg.wm_config is not None or cfg.wm_overrides:
+        raise UserError(f"--features {cfg.features}: a direct student has no world model (drop --world-model and the "
+                        "world-model settings)")
+    c, h, w = world_model_dims()["image_shape"]
+    e = cfg.encoder
+    if (e.image_channels, e.image_size, e.image_size) != (c, h, w):
+        raise UserError(f"encoder: images of {e.image_channels} x {e.image_size} x {e.image_size}, the student camera "
+                        f"gives {c} x {h} x {w}")
+    return {"policy": direct_policy_config(cfg.policy.replace(action_dim=HoiEnv.num_actions), cfg.features, e)}
+
+
+def build_policy(cfg: StudentRunConfig) -> StudentPolicy:
+    """The student network of a resolved config: the world-model student or a direct one (``features``)."""
+    if cfg.features == "wm":
+        return StudentPolicy(cfg.policy)
+    return DirectStudentPolicy(cfg.policy, cfg.features, cfg.encoder)
 
 
 def _with_overrides(wm: WorldModelConfig, overrides: dict[str, Any]) -> WorldModelConfig:
@@ -394,11 +428,10 @@ def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = Fals
         if found is None:
             raise UserError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
     seed_everything(cfg.seed)
-    assert cfg.wm_config is not None  # resolved
-    world_model = WorldModel(cfg.wm_config)
-    if cfg.world_model is not None and found is None:
+    world_model = WorldModel(cfg.wm_config) if cfg.wm_config is not None else None  # None: a direct student
+    if world_model is not None and cfg.world_model is not None and found is None:
         load_warm_start(cfg, world_model)
-    policy = StudentPolicy(cfg.policy)
+    policy = build_policy(cfg)
     env = make_train_env(cfg, teacher_cfgs)
     ensemble = TeacherEnsemble([p for p, _ in loaded])
     alg = StudentDistillation(policy, world_model, ensemble, cfg.algorithm, env.num_envs, env.device)
@@ -422,8 +455,8 @@ def read_run_config(path: str | Path) -> StudentRunConfig:
     return load_config_json(StudentRunConfig, cfg_file)
 
 
-def load_student(path: str | Path, device: str = "cpu") -> tuple[StudentPolicy, WorldModel, StudentRunConfig]:
-    """Policy, world model (eval mode) and run config of a student checkpoint ``model_<it>.pt``. The checkpoint's own
+def load_student(path: str | Path, device: str = "cpu") -> tuple[StudentPolicy, WorldModel | None, StudentRunConfig]:
+    """Policy, world model (eval mode; None for a direct student) and run config of a student checkpoint ``model_<it>.pt``. The checkpoint's own
     config must agree with config.json beside it (except :data:`RESUMABLE`), else a :class:`CheckpointError`."""
     path = Path(path)
     cfg = dataclasses.replace(read_run_config(path), device=device)
@@ -434,17 +467,19 @@ def load_student(path: str | Path, device: str = "cpu") -> tuple[StudentPolicy, 
         if diffs:
             shown = "; ".join(f"{k}: {a!r} in the checkpoint, {b!r} in config.json" for k, a, b in diffs[:5])
             raise CheckpointError(f"{path} was trained with other settings than its folder's config.json ({shown})")
-    if cfg.wm_config is None:
+    if cfg.wm_config is None and cfg.features == "wm":
         raise CheckpointError(f"{path.parent / 'config.json'}: no wm_config (not a resolved student run config)")
-    policy, model = StudentPolicy(cfg.policy), WorldModel(cfg.wm_config)
+    policy = build_policy(cfg)
+    model = WorldModel(cfg.wm_config) if cfg.wm_config is not None else None
     try:
         alg = state["algorithm"]
         policy.load_state_dict(alg["policy"])
         wm = alg["student"]["wm"]
-        model.load_state_dict(wm["trainer"]["model"] if wm.get("trainer") is not None else wm["model"])
+        if model is not None:
+            model.load_state_dict(wm["trainer"]["model"] if wm.get("trainer") is not None else wm["model"])
     except (KeyError, RuntimeError, TypeError) as e:
         raise CheckpointError(f"{path}: its policy or world model does not fit {path.parent / 'config.json'} "
                               f"({type(e).__name__}: {str(e).strip().splitlines()[0][:300]})") from e
-    return policy.to(device).eval(), model.to(device).eval(), cfg
+    return policy.to(device).eval(), (model.to(device).eval() if model is not None else None), cfg
 
 

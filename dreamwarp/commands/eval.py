@@ -38,6 +38,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--segments", choices=("whole", "still"), default=None,
                    help="evaluate on whole clips or their still phases (default: as the run was trained)")
     p.add_argument("--scene", default=None, help="USD stage of one world to evaluate in (default: the run's scene)")
+    p.add_argument("--reference", choices=("mocap", "retarget"), default=None,
+                   help="the clips E_r / E_o are measured against: mocap (--data or the run's data) or retarget "
+                        "(--reference-data, else a student run's own, made from its teachers into RUN/reference/ "
+                        "when absent); default: a student run's reference, mocap for a teacher")
+    p.add_argument("--reference-data", default=None,
+                   help="folder of retargeted clips (dreamwarp retarget --out); implies --reference retarget")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -53,12 +59,16 @@ def run(args: argparse.Namespace) -> int:
         check_in_path(args.data, "--data")
     if args.scene is not None:
         check_in_path(args.scene, "--scene", kind="file")
+    if args.reference_data is not None:
+        check_in_path(args.reference_data, "--reference-data")
     rep = evaluate_checkpoint(str(ckpt), data=absolute(args.data), assets=assets_near(args.assets, args.data), device=args.device, mass_scale=args.mass_scale,
                               repeats=args.repeats, object_name=args.object_name, segments=args.segments,
-                              scene=absolute(args.scene))
+                              scene=absolute(args.scene), reference=args.reference,
+                              reference_data=absolute(args.reference_data))
     out.mkdir(parents=True, exist_ok=True)
     write_clip_csv(rep.results, out / "clips.csv")
-    meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": args.repeats, "env_steps": rep.env_steps}
+    meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": args.repeats, "env_steps": rep.env_steps,
+            **rep.reference}
     summary = write_json(rep.rows, rep.results, out / "summary.json", meta)
     if args.json:
         emit(summary.read_text().rstrip("\n"))

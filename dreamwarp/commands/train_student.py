@@ -5,6 +5,7 @@
                             --device D --out RUN [--data D --assets A --object O] [--time-limit S] [--resume]
                             [--overwrite] [--schedule pcg|anneal|fixed] [--wm online|frozen]
                             [--features wm|resnet18|cnn|vit] [--signal dagger+rl|dagger|rl]
+                            [--reference mocap|retarget [--reference-data RETARGET_DIR]]
 
 RUN gets ``model_<iteration>.pt``, ``config.json``, ``metrics.jsonl`` and TensorBoard events as train-teacher's
 (:func:`dreamwarp.learn.runners.student.train_student` on the same runner, folder rules and resume checks). Exit status:
@@ -37,6 +38,7 @@ def _flags() -> list:
     from dreamwarp.data.segments import SEGMENT_MODES
     from dreamwarp.learn.algorithms.pcg import PCG_MODES
     from dreamwarp.learn.algorithms.student_distillation import SIGNALS
+    from dreamwarp.learn.runners.reference import REFERENCES
     from dreamwarp.learn.runners.student import STUDENT_PRESETS, WM_MODES
     from dreamwarp.models.image_encoders import FEATURES
     from dreamwarp.models.wm_config import PRESETS as WM_PRESETS
@@ -55,6 +57,12 @@ def _flags() -> list:
                                                 "image encoder trained with the policy (resnet18, cnn, vit; baselines)"),
         Flag("algorithm.signal", choices=SIGNALS, help="training signal: dagger+rl (default), dagger (action matching "
                                                        "only, no PPO), rl (PPO on the task reward only, no teacher)"),
+        Flag("reference", choices=REFERENCES, help="the clips the student tracks and is scored against: mocap (the "
+                                                    "data's, default) or retarget (the teachers' corrected states, "
+                                                    "dreamwarp retarget; made into RUN/reference/ unless "
+                                                    "--reference-data names them)"),
+        Flag("reference_data", type=absolute, help="folder of retargeted clips (dreamwarp retarget --out) for "
+                                                   "--reference retarget"),
         Flag("data", type=absolute), Flag("assets", type=absolute), Flag("scene", type=absolute), Flag("object_name"),
         Flag("subjects"),
         Flag("preset", choices=sorted(STUDENT_PRESETS), help=f"size and recipe (default: {DEFAULT_PRESET})"),

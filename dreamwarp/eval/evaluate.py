@@ -15,8 +15,9 @@ drawing its own camera offset and pitch jitter.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -28,7 +29,9 @@ from dreamwarp.eval.metrics import (
     summarize,
 )
 from dreamwarp.eval.policy_adapter import PolicyAdapter, StudentAdapter, TeacherAdapter
+from dreamwarp.errors import UserError
 from dreamwarp.learn.runners import student as student_run
+from dreamwarp.learn.runners.reference import check_reference, clip_source, ensure_reference
 from dreamwarp.learn.runners.student import StudentRunConfig, load_student
 from dreamwarp.learn.runners.teacher import (
     TeacherRunConfig,
@@ -48,6 +51,7 @@ class EvalReport:
     results: list[ClipResult]
     rows: dict[str, SummaryRow]
     env_steps: int
+    reference: dict[str, Any] = field(default_factory=dict)  # the clips scored against: {"reference", "clips"}
 
 
 @torch.no_grad()
@@ -96,26 +100,53 @@ def evaluate_policy(
 
 def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | None = None, device: str = "cpu",
                         mass_scale: float = 1.0, repeats: int = 1, object_name: str | None = None,
-                        compile: bool = False, segments: str | None = None, scene: str | None = None) -> EvalReport:
+                        compile: bool = False, segments: str | None = None, scene: str | None = None,
+                        reference: str | None = None, reference_data: str | None = None) -> EvalReport:
     """Load a teacher or student checkpoint (the kind from its run's config.json) and evaluate it on ``data``
     (default: the data it was trained on).
     ``segments``: "whole" or "still" clips (default: as the run was trained).
     ``scene``: the USD stage of one world (default: the run's, ``TeacherRunConfig.scene``).
-    ``compile``: torch.compile the env's task terms (off: an evaluation is too short to repay the compile)."""
+    ``compile``: torch.compile the env's task terms (off: an evaluation is too short to repay the compile).
+    ``reference``: the clips E_r / E_o are measured against (:mod:`dreamwarp.learn.runners.reference`): a student's run
+    reference by default; ``"mocap"`` the MoCap clips (``data``); ``"retarget"`` the retargeted clips of
+    ``reference_data`` (given alone it implies ``"retarget"``), else a student run's own (made from its teachers into
+    ``RUN/reference/`` when absent). A teacher has no reference of its own: ``"retarget"`` needs ``reference_data``."""
     from dreamwarp.commands._checkpoints import read_run_config, run_kind
 
     from dreamwarp.learn.runners.teacher_export import is_exported_teacher
 
     kind = "policy" if is_exported_teacher(path) else run_kind(read_run_config(Path(path).parent / "config.json"))
     policy: ActorCritic | PolicyAdapter
+    if reference_data is not None and reference is None:
+        reference = "retarget"
+    if reference is not None:
+        check_reference(reference, reference_data)
+    if reference == "retarget" and data is not None and reference_data is None:
+        raise UserError(f"--data {data} names MoCap clips: with --reference retarget give the retargeted ones with "
+                        "--reference-data (dreamwarp retarget TEACHER --data D --out DIR)")
     if kind == "student":
         student, model, cfg = load_student(path, device)
         policy = StudentAdapter(student, model)
+        if reference is None and data is not None:
+            reference = "mocap"  # explicit clips are the reference
+        if reference is not None:
+            keep = cfg.reference_data if reference == cfg.reference == "retarget" else None
+            cfg = dataclasses.replace(cfg, reference=reference, reference_data=reference_data or keep)
+        cfg = ensure_reference(dataclasses.replace(cfg, device=device), Path(path).parent)
     else:
         policy, cfg = load_teacher(path, device)
+        if reference == "retarget":
+            if reference_data is None:
+                raise UserError("--reference retarget for a teacher needs --reference-data DIR (a teacher's own retarget "
+                                "is its own rollout)")
+            data = reference_data
     cfg = dataclasses.replace(cfg, device=device, object_mass_scale=mass_scale, data=data if data is not None else cfg.data,
                               assets=assets if assets is not None else cfg.assets,
                               object_name=object_name if object_name is not None else cfg.object_name, compile=compile,
                               segments=segments if segments is not None else cfg.segments,
                               scene=scene if scene is not None else cfg.scene)
-    return evaluate_policy(policy, cfg, repeats=repeats)
+    report = evaluate_policy(policy, cfg, repeats=repeats)
+    student = isinstance(cfg, StudentRunConfig)
+    report.reference = {"reference": cfg.reference if student else reference or "mocap",
+                        "clips": clip_source(cfg) if student else cfg.data}
+    return report

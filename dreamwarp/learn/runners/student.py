@@ -72,6 +72,7 @@ from dreamwarp.learn.runners.on_policy import (
     RunnerConfig,
     seed_everything,
 )
+from dreamwarp.learn.runners.reference import check_reference, clip_source, ensure_reference
 from dreamwarp.learn.runners.teacher import (
     ResumeConflictError,
     TeacherRunConfig,
@@ -104,7 +105,7 @@ FLAGS = {"teachers": "--teacher", "world_model": "--world-model", "object_name":
          "object_mass_scale": "--mass-scale", "time_limit_s": "--time-limit", "save_every_s": "--save-every",
          "wm_mode": "--wm", "algorithm.pcg.mode": "--schedule", "algorithm.ppo.learning_rate": "--lr",
          "init.student_only": "--psi-student-only", "algorithm.signal": "--signal"}
-PATH_FIELDS = ("data", "assets", "scene", "world_model")  # stored as absolute paths by the command line
+PATH_FIELDS = ("data", "assets", "scene", "world_model", "reference_data")  # stored as absolute paths by the command line
 WM_MODES = ("online", "frozen")
 TRAIN_GROUPS = ("teacher", "proprio", "goal", "privileged")  # STUDENT.md 6.2 (the image group comes with the camera)
 EVAL_GROUPS = ("proprio", "goal")  # what the student reads (+ image); no teacher or privileged group is built
@@ -124,6 +125,10 @@ class StudentRunConfig:
     wm_mode: str = "online"  # online: the world model keeps training on the student's experience (G.3); frozen
     features: str = "wm"  # the policy's features: wm (the world model's phi) or a direct image encoder (resnet18, cnn, vit)
     data: str | None = None  # clip file or folder (default: the teachers' data)
+    # the clips the student tracks and is scored against (E_r): mocap (data's) or retarget (the teachers' corrected
+    # states, dreamwarp retarget; dreamwarp.learn.runners.reference)
+    reference: str = "mocap"
+    reference_data: str | None = None  # retargeted clip folder (default with retarget: RUN/reference/, made from the teachers)
     assets: str | None = None  # object assets folder (objects/<name>/...; default: the teachers')
     scene: str | None = None  # USD stage of one world (default: the teachers' when they share one, else each its own)
     object_name: str | None = None  # object (default: the teacher's; several teachers: each its own)
@@ -159,6 +164,7 @@ class StudentRunConfig:
             raise ValueError(f"features must be one of {FEATURES}, got {self.features!r}")
         if self.segments not in SEGMENT_MODES:
             raise ValueError(f"segments must be one of {SEGMENT_MODES}, got {self.segments!r}")
+        check_reference(self.reference, self.reference_data)
         for name in ("num_envs", "iterations", "save_interval", "episode_length"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -182,7 +188,7 @@ class StudentRunConfig:
         and other env settings) with this run's data, clips, device and sizes."""
         base = teacher if teacher is not None else TeacherRunConfig()
         obj = self.object_name if self.object_name is not None else base.object_name
-        mine = {"data": self.data, "assets": self.assets, "object_name": obj, "device": self.device,
+        mine = {"data": clip_source(self), "assets": self.assets, "object_name": obj, "device": self.device,
                 "seed": self.seed + seed_offset, "num_envs": num_envs or self.num_envs,
                 "subjects": self.subjects if self.subjects is not None else base.subjects,
                 "scene": self.scene or base.scene, "solver": self.solver or base.solver,
@@ -414,6 +420,8 @@ def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = Fals
     saved = saved_config(out, StudentRunConfig) if resume else None
     if saved is not None and not cfg.teachers:
         cfg = dataclasses.replace(cfg, teachers=saved.teachers)
+    if saved is not None and cfg.reference == saved.reference and cfg.reference_data is None:
+        cfg = dataclasses.replace(cfg, reference_data=saved.reference_data)  # the folder the run made
     loaded = [load_teacher(p, cfg.device) for p in cfg.teachers]
     teacher_cfgs = [c for _, c in loaded]
     cfg = resolve_config(cfg, teacher_cfgs)
@@ -427,6 +435,8 @@ def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = Fals
         found = load_latest_good(out, cfg.device, CHECKPOINT_KEYS)
         if found is None:
             raise UserError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
+    prepare_run_folder(out, resume=resume, overwrite=overwrite)
+    cfg = ensure_reference(cfg, out)  # --reference retarget: the teachers' retarget into RUN/reference/ when none given
     seed_everything(cfg.seed)
     world_model = WorldModel(cfg.wm_config) if cfg.wm_config is not None else None  # None: a direct student
     if world_model is not None and cfg.world_model is not None and found is None:
@@ -435,7 +445,6 @@ def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = Fals
     env = make_train_env(cfg, teacher_cfgs)
     ensemble = TeacherEnsemble([p for p, _ in loaded])
     alg = StudentDistillation(policy, world_model, ensemble, cfg.algorithm, env.num_envs, env.device)
-    prepare_run_folder(out, resume=resume, overwrite=overwrite)
     runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval,
                                                    seed=cfg.seed, progress_bar=os.environ.get("CI") is None,
                                                    time_limit_s=cfg.time_limit_s, save_every_s=cfg.save_every_s),

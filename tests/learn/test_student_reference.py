@@ -1,0 +1,116 @@
+# SPDX-License-Identifier: MIT
+"""The student's reference (issue 13 §0; dreamwarp.learn.runners.reference): with ``reference="retarget"`` a run
+without a retargeted folder makes one from its teacher into RUN/reference/ (the retarget library's clips exactly),
+records it in config.json, keeps it on --resume, trains on those clips, and eval scores its checkpoints against
+them unless ``--reference mocap`` (or ``--data``) says otherwise."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from dreamwarp.cli import build_parser, main
+from dreamwarp.data.dataset import load_clips
+from dreamwarp.errors import UserError
+from dreamwarp.eval.evaluate import evaluate_checkpoint
+from dreamwarp.eval.retarget import REPORT_NAME, retarget_checkpoint
+from dreamwarp.learn.runners import student as sr
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.reference import REFERENCE_DIR, clip_source
+from dreamwarp.learn.runners.student import StudentRunConfig, load_student, train_student
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+CUTS = (12, 16, 20)  # frames of three embedded box clips: the tiny teacher (one iteration) completes short ones
+
+
+def _small(teacher: str, **overrides) -> StudentRunConfig:
+    """The tiny preset at 2 envs x 4 steps (as tests/learn/test_student_run.py)."""
+    sizes = {"num_envs": 2, "iterations": 1, "save_interval": 1, "episode_length": 12, **overrides}
+    cfg = StudentRunConfig.from_preset("tiny", teachers=[teacher], **sizes)
+    a = cfg.algorithm
+    alg = dataclasses.replace(a, ppo=dataclasses.replace(a.ppo, horizon=4, minibatch_size=8, mini_epochs=1),
+                              rl=dataclasses.replace(a.rl, warmup=1, ramp=1), wm=dataclasses.replace(a.wm, warmup_env_steps=8))
+    return dataclasses.replace(cfg, algorithm=alg)
+
+
+def _cut_clips(folder: Path) -> Path:
+    folder.mkdir()
+    for clip, n in zip([c for c in load_clips(None).clips if c.object_name == "box"], CUTS):
+        cut = {f.name: getattr(clip, f.name)[:n] for f in dataclasses.fields(clip) if isinstance(getattr(clip, f.name), torch.Tensor)}
+        dataclasses.replace(clip, **cut).save(folder / f"{clip.name}.pt")
+    return folder
+
+
+def test_reference_settings():
+    assert StudentRunConfig().reference == "mocap"
+    with pytest.raises(ValueError, match="reference must be one of"):
+        StudentRunConfig(reference="teacher")
+    with pytest.raises(ValueError, match="needs reference 'retarget'"):
+        StudentRunConfig(reference_data="/r")
+    assert clip_source(StudentRunConfig(data="/m")) == "/m"
+    assert clip_source(StudentRunConfig(data="/m", reference="retarget", reference_data="/r")) == "/r"
+    assert StudentRunConfig(data="/m", reference="retarget", reference_data="/r").task_config().data == "/r"
+    with pytest.raises(UserError, match="without reference_data"):
+        StudentRunConfig(reference="retarget").task_config()
+
+
+def test_train_student_flags(tiny_teacher_run, tmp_path):
+    from dreamwarp.commands.train_student import run_config
+
+    args = build_parser().parse_args(["train-student", "--teacher", str(tiny_teacher_run), "--out", str(tmp_path / "r"),
+                                      "--reference", "retarget", "--reference-data", "rel/ref"])
+    cfg = run_config(args)
+    assert (cfg.reference, cfg.reference_data) == ("retarget", str(Path("rel/ref").absolute()))
+    assert isinstance(args, argparse.Namespace)
+
+
+@pytest.mark.slow
+def test_retarget_reference_is_made_trained_on_and_evaluated_against(tiny_teacher_run, tmp_path, capsys):
+    teacher = str(latest_checkpoint(tiny_teacher_run))
+    mocap = _cut_clips(tmp_path / "mocap")
+    out = tmp_path / "run"
+    train_student(_small(teacher, data=str(mocap), reference="retarget"), out)
+    ref = (out / REFERENCE_DIR).absolute()
+    saved = json.loads((out / "config.json").read_text())
+    assert (saved["reference"], saved["reference_data"], saved["data"]) == ("retarget", str(ref), str(mocap))
+    # the folder holds the retarget library's result for this teacher and data, clip for clip
+    expected = retarget_checkpoint(teacher, data=str(mocap))
+    made = {c.name: c for c in load_clips(ref).clips}
+    assert sorted(made) == sorted(c.name for c in expected.clips) and made, expected.summary()
+    for c in expected.clips:
+        torch.testing.assert_close(made[c.name].body_pos, c.body_pos)
+    assert json.loads((ref / REPORT_NAME).read_text())["summary"] == expected.summary()
+    # the run's env tracks the retargeted clips, not the MoCap ones
+    cfg = load_student(latest_checkpoint(out))[2]
+    tracked = {c.name: c for c in sr.select_clips(cfg)}
+    assert tracked.keys() == made.keys()
+    source = {c.name: c for c in load_clips(mocap).clips}
+    name = next(iter(made))
+    torch.testing.assert_close(tracked[name].body_pos, made[name].body_pos)
+    assert not torch.allclose(tracked[name].body_pos[1:], source[name].body_pos[1:].to(tracked[name].body_pos), atol=1e-4)
+    # --resume keeps the run's folder (reference_data left unset by the caller)
+    train_student(_small(teacher, data=str(mocap), reference="retarget", iterations=2), out, resume=True)
+    assert json.loads((out / "config.json").read_text())["reference_data"] == str(ref)
+    # eval: the run's reference by default, the MoCap clips on request
+    ckpt = str(latest_checkpoint(out))
+    on_ref = evaluate_checkpoint(ckpt)
+    assert on_ref.reference == {"reference": "retarget", "clips": str(ref)}
+    assert sorted(r.name for r in on_ref.results) == sorted(made)
+    on_mocap = evaluate_checkpoint(ckpt, reference="mocap")
+    assert on_mocap.reference == {"reference": "mocap", "clips": str(mocap)}
+    assert len(on_mocap.results) == len(CUTS)
+    errs = {r.name: r.human_error_cm for r in on_mocap.results}
+    assert any(abs(errs[r.name] - r.human_error_cm) > 1e-3 for r in on_ref.results)  # E_r against other clips
+    with pytest.raises(UserError, match="--reference-data"):
+        evaluate_checkpoint(ckpt, reference="retarget", data=str(mocap))
+    # the command records the reference in summary.json
+    assert main(["eval", ckpt, "--reference", "mocap", "--out", str(tmp_path / "ev"), "--json"]) == 0
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert (summary["meta"]["reference"], summary["meta"]["clips"]) == ("mocap", str(mocap))
+    capsys.readouterr()

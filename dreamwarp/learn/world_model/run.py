@@ -12,10 +12,19 @@ TensorBoard events (:class:`~dreamwarp.learn.runners.metrics_sink.MetricsSink`) 
 ``eval.json`` (object-position error on the last K envs, never trained on). A folder that already holds a run
 is refused unless ``resume`` (continue exactly: same batches, same result as an uninterrupted run, up to
 ``steps``) or ``overwrite`` (move it aside to ``<out>.old-<UTC time>``).
+
+Under ``torchrun --nproc-per-node K`` (``train/world_model.py``) every rank trains the same model on its own
+contiguous share of the training envs with its own replay sampling (seed + rank) on ``cuda:LOCAL_RANK``;
+:class:`WMTrainer` averages the gradients and pools the head-target statistics over ranks, so all ranks keep one
+model. ``replay.batch`` is per rank (K x batch sequences per step). Rank 0 writes the folder, the metrics (loss terms
+averaged over ranks; ``seq_steps_per_s`` of all ranks together) and the checkpoint, which also holds every rank's
+replay generator and RNG state so that a resume with the same K continues exactly; an error on one rank stops every
+rank with it (:func:`dreamwarp.distributed.stop_together`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import logging
@@ -27,6 +36,15 @@ from typing import Any
 import torch
 
 from dreamwarp.config_io import config_to_dict, load_config_json
+from dreamwarp.distributed import (
+    DistContext,
+    all_reduce_mean,
+    barrier,
+    broadcast_module,
+    is_distributed,
+    setup,
+    stop_together,
+)
 from dreamwarp.errors import UserError
 from dreamwarp.learn.rollouts.file import RolloutReader
 from dreamwarp.learn.runners.checkpoint import (
@@ -120,9 +138,31 @@ def train_world_model(cfg: WorldModelRunConfig, out: str | Path, *, resume: bool
 
     Bad input (an existing run without ``resume`` / ``overwrite``, a resume with another preset, seed,
     hold-out or incompatible rollouts, a corrupt checkpoint) raises an error naming the file or setting before
-    anything is written."""
-    out = Path(out)
-    device = torch.device(cfg.device)
+    anything is written. Under torchrun: data-parallel over the ranks (see the module docstring)."""
+    ctx = setup(cfg.device)
+    with stop_together():
+        return _train(cfg, Path(out), ctx, resume, overwrite)
+
+
+def env_share(num_envs: int, ctx: DistContext) -> slice:
+    """Rank ``ctx.rank``'s contiguous share of ``num_envs`` training envs (sizes differ by at most one)."""
+    if num_envs < ctx.world_size:
+        raise UserError(f"{num_envs} training envs for {ctx.world_size} ranks: each rank needs at least one")
+    lo = ctx.rank * num_envs // ctx.world_size
+    return slice(lo, (ctx.rank + 1) * num_envs // ctx.world_size)
+
+
+def _gather(obj: Any, ctx: DistContext) -> list[Any]:
+    """Every rank's ``obj`` (a one-element list for one process)."""
+    if not is_distributed():
+        return [obj]
+    out: list[Any] = [None] * ctx.world_size
+    torch.distributed.all_gather_object(out, obj)
+    return out
+
+
+def _train(cfg: WorldModelRunConfig, out: Path, ctx: DistContext, resume: bool, overwrite: bool) -> WorldModelRunResult:
+    device = torch.device(ctx.device)
     prepare_run_folder(out, resume=resume, overwrite=overwrite, write=False, checkpoint_name=CHECKPOINT_NAME)
     reader = RolloutReader(cfg.rollouts)
     ckpt_path = out / CHECKPOINT_NAME
@@ -138,23 +178,32 @@ def train_world_model(cfg: WorldModelRunConfig, out: str | Path, *, resume: bool
         raise UserError(f"--holdout-envs {holdout} must be in [0, {N}) (the rollouts hold {N} envs)")
     if reader.steps < wm_cfg.replay.length:
         raise UserError(f"{reader.dir}: {reader.steps} steps per env < sequence length {wm_cfg.replay.length}")
-    run_info = {"seed": cfg.seed, "holdout_envs": holdout}  # what decides the batches: must match on resume
+    run_info: dict[str, Any] = {"seed": cfg.seed, "holdout_envs": holdout}  # what decides the batches: must match on resume
+    if ctx.world_size > 1:
+        run_info["world_size"] = ctx.world_size  # each rank's share of the envs and its replay stream
     ckpt = None
     if resume:
         ckpt = load_checkpoint(ckpt_path, "cpu", allow_unversioned=True)  # CRC-checked: a corrupt file is named
         require_keys(ckpt, ckpt_path, *CHECKPOINT_KEYS)
         if ckpt["run"] != run_info:
-            raise UserError(f"--resume needs the run's --seed and --holdout-envs: saved {ckpt['run']}, given {run_info}")
-    prepare_run_folder(out, resume=resume, overwrite=overwrite, checkpoint_name=CHECKPOINT_NAME)
-    if not resume:
-        wm_cfg.to_json(out / CONFIG_NAME)
-        (out / RUN_NAME).write_text(json.dumps(config_to_dict(cfg) | {"out": str(out)}, indent=2) + "\n")
+            raise UserError(f"--resume needs the run's --seed, --holdout-envs and number of torchrun processes: saved "
+                            f"{ckpt['run']}, given {run_info}")
+    share = env_share(N - holdout, ctx)
+    if ctx.is_main:
+        prepare_run_folder(out, resume=resume, overwrite=overwrite, checkpoint_name=CHECKPOINT_NAME)
+        if not resume:
+            wm_cfg.to_json(out / CONFIG_NAME)
+            (out / RUN_NAME).write_text(json.dumps(config_to_dict(cfg) | {"out": str(out), "world_size": ctx.world_size},
+                                                   indent=2) + "\n")
+    barrier()  # the folder is ready before any rank goes on
 
     torch.manual_seed(cfg.seed)
-    data = reader.load("cpu", slice(0, N - holdout))
-    replay = SequenceReplay.from_sequences(data, fields_for(wm_cfg), device, wm_cfg.replay.image_dtype, seed=cfg.seed)
+    data = reader.load("cpu", share)
+    replay = SequenceReplay.from_sequences(data, fields_for(wm_cfg), device, wm_cfg.replay.image_dtype,
+                                           seed=cfg.seed + ctx.rank)
     del data
     model = WorldModel(wm_cfg).to(device)
+    broadcast_module(model)  # one model on every rank (the same seed made it; torchrun: to be sure)
     trainer = WMTrainer(model, compile=wm_cfg.compile or cfg.compile)
     step = 0
     if ckpt is not None:
@@ -163,36 +212,46 @@ def train_world_model(cfg: WorldModelRunConfig, out: str | Path, *, resume: bool
         except (KeyError, RuntimeError, ValueError) as e:
             raise CheckpointError(f"{ckpt_path}: does not fit the model of {out / CONFIG_NAME} ({type(e).__name__}: "
                                   f"{str(e).strip().splitlines()[0][:300]})") from e
-        replay.generator.set_state(ckpt["replay_generator"])
-        set_rng_state(ckpt["rng"], device)
+        gens, rngs = ckpt.get("replay_generators"), ckpt.get("rngs")
+        replay.generator.set_state(gens[ctx.rank] if gens is not None else ckpt["replay_generator"])
+        set_rng_state(rngs[ctx.rank] if rngs is not None else ckpt["rng"], device)
         step = int(ckpt["step"])
         log.info("resumed %s at step %d", out, step)
 
-    def save() -> None:
-        save_checkpoint(ckpt_path, {"trainer": trainer.state_dict(), "step": step, "replay_generator": replay.generator.get_state(),
-                                    "rng": rng_state(), "config": wm_cfg.to_dict(), "run": run_info})
+    def save() -> None:  # every rank calls it (the gathers); rank 0 writes
+        gens, rngs = _gather(replay.generator.get_state(), ctx), _gather(rng_state(), ctx)
+        if ctx.is_main:
+            state = {"trainer": trainer.state_dict(), "step": step, "replay_generator": gens[0], "rng": rngs[0],
+                     "config": wm_cfg.to_dict(), "run": run_info}
+            if ctx.world_size > 1:
+                state |= {"replay_generators": gens, "rngs": rngs}
+            save_checkpoint(ckpt_path, state)
 
     B, L = wm_cfg.replay.batch, wm_cfg.replay.length
-    log.info("train-wm: preset %s, %d params, %d train envs x %d steps, batch %d x %d, device %s", wm_cfg.preset,
-             sum(p.numel() for p in model.parameters()), N - holdout, reader.steps, B, L, device)
+    if ctx.is_main:
+        log.info("train-wm: preset %s, %d params, %d train envs x %d steps, batch %d x %d, device %s, %d rank(s)",
+                 wm_cfg.preset, sum(p.numel() for p in model.parameters()), N - holdout, reader.steps, B, L, device,
+                 ctx.world_size)
     t0, s0 = time.perf_counter(), step
-    with MetricsSink(out, step_key="step") as sink:
+    with MetricsSink(out, step_key="step") if ctx.is_main else contextlib.nullcontext() as sink:
         while step < cfg.steps:
             trainer.train_step(replay.sample(B, L))
             step += 1
             if step % cfg.log_every == 0 or step == cfg.steps:
-                m = trainer.pop_metrics()
+                m = all_reduce_mean(trainer.pop_metrics(), device)  # the same keys on every rank (skips are global)
                 dt = time.perf_counter() - t0
-                m["seq_steps_per_s"] = (step - s0) * B * L / max(dt, 1e-9)
-                sink.log(step, m)
-                log.info("step %d loss %.3f kl %.3f obj_pos_err %.1f cm (%.0f seq-steps/s)", step, m.get("loss", float("nan")),
-                         m.get("kl", float("nan")), m.get("obj_pos_err_cm", float("nan")), m["seq_steps_per_s"])
+                m["seq_steps_per_s"] = (step - s0) * B * L * ctx.world_size / max(dt, 1e-9)
                 t0, s0 = time.perf_counter(), step
+                if sink is not None:
+                    sink.log(step, m)
+                    log.info("step %d loss %.3f kl %.3f obj_pos_err %.1f cm (%.0f seq-steps/s)", step,
+                             m.get("loss", float("nan")), m.get("kl", float("nan")), m.get("obj_pos_err_cm", float("nan")),
+                             m["seq_steps_per_s"])
             if step % cfg.save_every == 0:
                 save()
     save()
     result = WorldModelRunResult(model=model, config=wm_cfg, step=step, eval=None)
-    if holdout > 0 and wm_cfg.heads.obj_state:
+    if holdout > 0 and wm_cfg.heads.obj_state and ctx.is_main:
         from dreamwarp.eval.wm_quality import evaluate_world_model
 
         q = evaluate_world_model(model, reader.load("cpu", slice(N - holdout, N)))

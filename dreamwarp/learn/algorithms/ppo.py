@@ -50,6 +50,13 @@ class PPOConfig:
     bootstrap_truncated: bool = True
     actor_group: str = "teacher"  # observation group the actor (and by default the critic) reads
     critic_group: str | None = None  # None = the actor's group
+    # update levers (issue 16 section 2), off by default: the defaults are the reference's numbers exactly.
+    # fused_optimizer: torch.optim.Adam(fused=True), one kernel for every parameter's step where the device has the
+    # fused kernel (CUDA; CPU since torch 2.4), else the default implementation; equal to it up to float rounding
+    fused_optimizer: bool = False
+    # autocast_bf16: the update's network forward in bfloat16 autocast (hidden layers; the output layers, the
+    # normaliser and the loss stay float32, see PPO.evaluate_batch); measured tolerance in tests/learn/test_ppo_levers.py
+    autocast_bf16: bool = False
 
     @classmethod
     def student(cls, **overrides: Any) -> PPOConfig:
@@ -67,9 +74,10 @@ class PPO:
 
     def __init__(self, policy: ActorCritic, cfg: PPOConfig, num_envs: int, device: str | torch.device = "cpu") -> None:
         self.policy, self.cfg, self.device = policy.to(device), cfg, torch.device(device)
-        self.optimizer = torch.optim.Adam(
-            self.policy.parameters(), lr=cfg.learning_rate, eps=cfg.adam_eps, weight_decay=cfg.weight_decay
-        )
+        self.optimizer = make_adam(self.policy.parameters(), cfg, self.device)
+        if cfg.autocast_bf16 and not _autocast_ready(self.policy):
+            raise ValueError(f"PPOConfig.autocast_bf16 needs an ActorCritic whose actor and critic are nn.Sequential MLPs "
+                             f"ending in nn.Linear, got {type(self.policy).__name__}")
         self.storage = RolloutStorage(
             num_envs, cfg.horizon, policy.obs_dim, policy.action_dim, self.device,
             critic_obs_dim=policy.critic_obs_dim, extra=self._extra_fields(),
@@ -163,7 +171,7 @@ class PPO:
     def minibatch_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """PPO loss of one minibatch and its parts (detached)."""
         cfg = self.cfg
-        log_prob, value, mu, entropy = self.policy.evaluate(batch["obs"], batch["actions"], batch.get("critic_obs"))
+        log_prob, value, mu, entropy = self.evaluate_batch(batch["obs"], batch["actions"], batch.get("critic_obs"))
         ratio = torch.exp(log_prob - batch["log_probs"])
         adv = batch["advantages"]
         actor = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip)).mean()
@@ -181,6 +189,23 @@ class PPO:
         stats = {"actor_loss": actor, "critic_loss": critic, "bounds_loss": bound, "entropy": ent,
                  "clip_frac": clip_frac, "kl": kl}
         return loss, {k: v.detach() for k, v in stats.items()}
+
+    def evaluate_batch(self, obs: torch.Tensor, actions: torch.Tensor, critic_obs: torch.Tensor | None = None
+                       ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(log_prob [B], value [B], mu [B, A], entropy [B]) of the update's forward: ``ActorCritic.evaluate``, or with
+        ``autocast_bf16`` the same with the hidden layers in bfloat16 autocast. The output layers run in float32 on the
+        float32 cast of the last hidden features: with sigma ~ 0.055 a bfloat16 mu (8 significant bits) would move
+        log-probabilities summed over 153 actions by O(1), so the PPO ratio would be noise."""
+        if not self.cfg.autocast_bf16:
+            return self.policy.evaluate(obs, actions, critic_obs)
+        p = self.policy
+        x_a = p.normalize(obs)
+        x_c = p.normalize_critic(critic_obs, obs)
+        with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16):
+            h_a, h_c = p.actor[:-1](x_a), p.critic[:-1](x_c)
+        mu = p.actor[-1](h_a.float())
+        value = p.critic[-1](h_c.float()).squeeze(-1)
+        return p.log_prob(mu, actions), value, mu, p.entropy(mu)
 
     def update(self) -> dict[str, torch.Tensor]:
         """Mini-epochs over the stored batch; returns mean statistics (device scalars)."""
@@ -200,7 +225,7 @@ class PPO:
         self.storage.clear()
         self.iteration += 1
         out = {k: v / count for k, v in sums.items()}
-        out["learning_rate"] = torch.tensor(self.optimizer.param_groups[0]["lr"])
+        out["learning_rate"] = torch.full((), float(self.optimizer.param_groups[0]["lr"]), device=self.device)  # no host-to-device copy
         return out
 
     # ------------------------------------------------------------------ persistence
@@ -223,6 +248,28 @@ class PPO:
 
     def eval_mode(self) -> None:
         self.policy.eval()
+
+
+def fused_adam_supported(device: str | torch.device) -> bool:
+    """Whether torch has the fused Adam kernel for ``device``'s type."""
+    try:
+        from torch.optim.optimizer import _get_fused_kernels_supported_devices
+    except ImportError:  # pragma: no cover - older torch: CUDA only
+        return torch.device(device).type == "cuda"
+    return torch.device(device).type in _get_fused_kernels_supported_devices()
+
+
+def make_adam(params: Any, cfg: PPOConfig, device: str | torch.device) -> torch.optim.Adam:
+    """The update's Adam (lr, eps, weight decay of ``cfg``), fused where ``cfg.fused_optimizer`` asks and ``device``
+    supports it (else the default implementation)."""
+    fused = cfg.fused_optimizer and fused_adam_supported(device)
+    return torch.optim.Adam(params, lr=cfg.learning_rate, eps=cfg.adam_eps, weight_decay=cfg.weight_decay,
+                            **({"fused": True} if fused else {}))
+
+
+def _autocast_ready(policy: Any) -> bool:
+    nets = [getattr(policy, "actor", None), getattr(policy, "critic", None)]
+    return all(isinstance(n, torch.nn.Sequential) and isinstance(n[-1], torch.nn.Linear) for n in nets)
 
 
 def _finite(x: torch.Tensor) -> torch.Tensor:

@@ -16,6 +16,7 @@ an online world model) are the base preset itself: its row is "DreamMimic".
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass
 from typing import Any
@@ -49,7 +50,8 @@ def _heads(**on: bool) -> dict[str, Any]:
 
 
 def _wm(**fields: Any) -> dict[str, Any]:
-    """wm_overrides of dotted WorldModelConfig fields given with "__" for "." (encoder__channels=(0,))."""
+    """wm_overrides of dotted WorldModelConfig fields given with "__" for "." (encoder__channels=[0]); values as JSON
+    holds them (lists, not tuples), so that a run's config.json reads back equal."""
     return {"wm_overrides": {k.replace("__", "."): v for k, v in fields.items()}}
 
 
@@ -82,9 +84,9 @@ ABLATIONS: dict[str, Preset] = {
     "object-goal-only": Preset(GPU, {"policy.goal_mode": "object_pose"}, "goal = object pose per horizon only - "
                                "Table I 'object-pose-goal-only policy'", "object-pose-goal-only policy"),
     # visual modality: which image channels the world model's encoder sees (and RecH reconstructs)
-    "depth-only": Preset(GPU, _wm(encoder__channels=(0,)), "world model sees the depth channel only - visual-modality "
+    "depth-only": Preset(GPU, _wm(encoder__channels=[0]), "world model sees the depth channel only - visual-modality "
                          "ablation 'depth only' (OMOMO 88.2 %)", "depth only", table=MODALITY),
-    "segmentation-only": Preset(GPU, _wm(encoder__channels=(1,)), "world model sees the segmentation (object mask) "
+    "segmentation-only": Preset(GPU, _wm(encoder__channels=[1]), "world model sees the segmentation (object mask) "
                                 "channel only - visual-modality ablation 'segmentation only' (OMOMO 86.3 %)",
                                 "segmentation only", table=MODALITY),
     # multi-step latent distillation
@@ -174,7 +176,7 @@ def build(name: str, **fields: Any):  # -> StudentRunConfig
     base = base or entry.base
     if base not in STUDENT_PRESETS:
         raise KeyError(f"preset {name!r}: unknown base {base!r}; choose one of {', '.join(STUDENT_PRESETS)}")
-    cfg = replace_fields(StudentRunConfig.from_preset(base), entry.overrides)
+    cfg = replace_fields(StudentRunConfig.from_preset(base), copy.deepcopy(entry.overrides))  # the registry stays as is
     cfg = dataclasses.replace(cfg, **{k: v for k, v in fields.items() if v is not None})
     return dataclasses.replace(cfg, preset=name)
 

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """``dreamwarp train-student``: the DreamMimic vision student (STUDENT.md 6.1-6.7), resumable.
 
-    dreamwarp train-student --teacher T/model_000500.pt [--teacher T2/...] [--world-model WM_RUN] --preset tiny|gpu-1k
+    dreamwarp train-student --teacher T/model_000500.pt [--teacher T2/...] [--world-model WM_RUN] --preset tiny|gpu-1k|[BASE/]ABLATION
                             --device D --out RUN [--data D --assets A --object O] [--time-limit S] [--resume]
                             [--overwrite] [--schedule pcg|anneal|fixed] [--wm online|frozen]
                             [--features wm|resnet18|cnn|vit] [--signal dagger+rl|dagger|rl]
@@ -35,6 +35,7 @@ def _flags() -> list:
         positive_int,
     )
     from dreamwarp.commands._config_flags import Flag
+    from dreamwarp.commands.presets import student_preset_name
     from dreamwarp.data.segments import SEGMENT_MODES
     from dreamwarp.learn.algorithms.pcg import PCG_MODES
     from dreamwarp.learn.algorithms.student_distillation import SIGNALS
@@ -65,7 +66,10 @@ def _flags() -> list:
                                                    "--reference retarget"),
         Flag("data", type=absolute), Flag("assets", type=absolute), Flag("scene", type=absolute), Flag("object_name"),
         Flag("subjects"),
-        Flag("preset", choices=sorted(STUDENT_PRESETS), help=f"size and recipe (default: {DEFAULT_PRESET})"),
+        Flag("preset", type=student_preset_name, help=f"size and recipe: {', '.join(STUDENT_PRESETS)} or an ablation / "
+                                                      "baseline of train/presets.py on its base (NAME) or another "
+                                                      f"(tiny/NAME); dreamwarp presets lists them (default: "
+                                                      f"{DEFAULT_PRESET})"),
         Flag("device", type=device, default="cpu"),
         Flag("num_envs", type=positive_int), Flag("iterations", type=positive_int), Flag("seed"),
         Flag("object_mass_scale", type=positive_float), Flag("episode_length", type=positive_int),
@@ -108,6 +112,7 @@ def run_config(args: argparse.Namespace):  # -> StudentRunConfig
     checked (a teacher run's checkpoint, or its folder: its newest) before anything is built."""
     from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
     from dreamwarp.commands._config_flags import overrides_from_args
+    from dreamwarp.commands.presets import student_config
     from dreamwarp.config_io import replace_fields
     from dreamwarp.learn.runners.student import (
         FLAGS,
@@ -124,7 +129,7 @@ def run_config(args: argparse.Namespace):  # -> StudentRunConfig
         return resume_config(args.out, given, cls=StudentRunConfig, resumable=RESUMABLE, flags=FLAGS,
                              path_fields=PATH_FIELDS)
     top = {k: v for k, v in given.items() if "." not in k and k != "preset"}
-    cfg = StudentRunConfig.from_preset(given.get("preset", DEFAULT_PRESET), **top)
+    cfg = student_config(given.get("preset", DEFAULT_PRESET), **top)  # a student preset or an ablation of one
     return replace_fields(cfg, {k: v for k, v in given.items() if "." in k})
 
 

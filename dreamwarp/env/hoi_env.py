@@ -53,6 +53,8 @@ from dreamwarp.tasks.tracking_error import tracking_errors
 log = logging.getLogger(__name__)
 
 SKELETONS = ("fitted", "generic")
+_GROUP_ORDER = ("teacher", "proprio", "goal", "privileged")  # the order groups are built in (then the image)
+_ANY_BATCH = ("proprio", "goal", "privileged")  # groups whose terms take any batch (no per-world kernel)
 
 
 @dataclass
@@ -111,6 +113,9 @@ class HoiEnv:
     """
 
     num_actions = default_robot().num_dofs  # the default robot's (153); an instance has its robot's
+    # build the batch-agnostic observation groups once per step for both sides of the auto-reset (False: once before
+    # and once after it, as before; the same values, tests/env/test_hoi_env_fused_observation.py)
+    fuse_observation: bool = True
 
     def __init__(self, cfg: HoiEnvConfig, clips: Sequence[HoiClip], *, assets_dir: str | Path | None = None,
                  robot: RobotSpec | None = None) -> None:
@@ -156,6 +161,7 @@ class HoiEnv:
         self._obs: dict[str, torch.Tensor] | None = None
         self.action_term = ActionTerm(cfg.action_mode, cfg.actions, robot, self.device, cfg.residual_scale)
         self.timer = PhaseTimer(self.device)  # ``env.timer.enabled = True``: per-phase times (bench env --profile)
+        self._groups = tuple(g for g in _GROUP_ORDER if g in cfg.groups) + (("image",) if cfg.camera else ())
 
         def c(fn):  # noqa: ANN001, ANN202
             return maybe_compile(fn, cfg.compile, backend=cfg.compile_backend)
@@ -185,9 +191,11 @@ class HoiEnv:
             contact=self.contacts.body_contact_any, obj_contact=self.contacts.object_contact[:, 0], ig=ig_world,
         )
 
-    def reference(self, offsets: Sequence[int]) -> BodyState:
-        """Reference frames progress + offset for every env, batch [N, K], with their IG."""
-        r = self.motion.reference(self.clip, self.progress, offsets)
+    def reference(self, offsets: Sequence[int], clip: torch.Tensor | None = None, progress: torch.Tensor | None = None
+                  ) -> BodyState:
+        """Reference frames progress + offset for every env (default: the env's own clip and progress [N]), batch
+        [N, K], with their IG."""
+        r = self.motion.reference(self.clip if clip is None else clip, self.progress if progress is None else progress, offsets)
         igs = []
         for k in range(len(offsets)):
             ig, _ = self.ig_ref.nearest(r.body_pos[:, k], r.root_quat[:, k], r.obj_pos[:, k], r.obj_quat[:, k])
@@ -195,24 +203,52 @@ class HoiEnv:
         return BodyState.from_object(r, ig=torch.stack(igs, dim=1))
 
     # ------------------------------------------------------------------ observations
-    def _observe(self, sim: BodyState) -> dict[str, torch.Tensor]:
-        groups = self.cfg.groups
+    def _observe(self, sim: BodyState, groups: Sequence[str] | None = None, clip: torch.Tensor | None = None,
+                 progress: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        """The observation ``groups`` (default: the config's, and the image with the camera on) of ``sim`` [B] at the
+        reference of ``clip`` / ``progress`` [B] (default: the env's, B = N). The teacher group and the image need
+        B = N (their IG and camera kernels run on the env's worlds); proprio, goal and privileged take any B."""
+        groups = self._groups if groups is None else groups
+        clip = self.clip if clip is None else clip
+        progress = self.progress if progress is None else progress
         obs: dict[str, torch.Tensor] = {}
         if "teacher" in groups:
-            obs["teacher"] = self._teacher_obs(sim, self.reference(self.teacher_cfg.offsets), self.teacher_cfg)
+            obs["teacher"] = self._teacher_obs(sim, self.reference(self.teacher_cfg.offsets, clip, progress), self.teacher_cfg)
         if "proprio" in groups:
             obs["proprio"] = self._proprio_obs(sim)
         if "goal" in groups:
-            r = self.motion.reference(self.clip, self.progress, self.student_cfg.goal_offsets)
+            r = self.motion.reference(clip, progress, self.student_cfg.goal_offsets)
             ref = BodyState.from_object(r, ig=torch.zeros(r.body_pos.shape, device=self.device))
             obs["goal"] = self._goal_obs(sim, ref, self.student_cfg)
         if "privileged" in groups:
             obs["privileged"] = self._privileged_obs(sim)
-        if self.camera is not None:
+        if "image" in groups:
             # observations own their memory: render() returns the camera's output buffer, which the next render
             # overwrites (the pre-reset info["final_obs"] image and any kept observation would change under the caller)
             obs["image"] = self.camera.render(self.sim.state_0.body_q).clone()
         return obs
+
+    def _observe_around_reset(self, done: torch.Tensor, pre: BodyState, clip_pre: torch.Tensor, progress_pre: torch.Tensor,
+                              obs_pre: dict[str, torch.Tensor], post: BodyState
+                              ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """(obs, final_obs) of a step whose ended envs ``done`` [N] were just reset: ``obs_pre`` holds the groups built
+        before the reset (the first group, which the terminations read, and those needing B = N), ``pre`` the
+        pre-reset state (a copy), ``post`` the state after it. The batch-agnostic groups (proprio, goal, privileged;
+        not the first) are built once, on [pre ; post] stacked to 2N rows, instead of once before and once after the
+        reset; the others after the reset on N rows. Rows of envs that did not reset are the pre-reset observation in
+        both (their state did not change)."""
+        n = self.num_envs
+        stack = [g for g in self._groups if g in _ANY_BATCH and g not in obs_pre]
+        fresh = self._observe(post, [g for g in self._groups if g not in stack])
+        final = dict(obs_pre)
+        if stack:
+            both = BodyState(**{k: torch.cat([getattr(pre, k), getattr(post, k)]) for k in pre.__dataclass_fields__})
+            out = self._observe(both, stack, torch.cat([clip_pre, self.clip]), torch.cat([progress_pre, self.progress]))
+            for g in stack:
+                final[g], fresh[g] = out[g][:n], out[g][n:]
+        final = {g: final[g] for g in self._groups}  # the groups' order as built unfused
+        obs = {k: torch.where(done.view((-1,) + (1,) * (v.dim() - 1)), fresh[k], v) for k, v in final.items()}
+        return obs, final
 
     # ------------------------------------------------------------------ resets
     def _sample_resets(self, mask: torch.Tensor) -> None:
@@ -295,8 +331,12 @@ class HoiEnv:
             self.hand_counter.update(self._hand_lost(sim.contact, ref0.contact, tc.left_hand_ids, tc.right_hand_ids, tc.contact_threshold))
             kb_err, obj_err = self._errors(sim.body_pos, ref0.body_pos, sim.obj_pos, sim.obj_quat, ref0.obj_pos, ref0.obj_quat,
                                            self.object_points, self.robot.key_body_ids)
+        fused = auto_reset and self.fuse_observation
         with t("observe"):
-            obs = self._observe(sim)
+            # fused: before the reset only the groups that cannot wait (the first, which the terminations read, and
+            # those built on the env's N worlds); the others once for both sides of the reset (_observe_around_reset)
+            pre_groups = [g for i, g in enumerate(self._groups) if i == 0 or g not in _ANY_BATCH] if fused else None
+            obs = self._observe(sim, pre_groups)
         first = next(iter(obs.values()))
         with t("terminations"):
             term = self._terminations(
@@ -326,11 +366,12 @@ class HoiEnv:
             "clip": self.clip.clone(),
             "episode_return": self.episode_return.clone(),
             "episode_length": self.episode_length.clone(),
-            "final_obs": obs,
+            "final_obs": obs,  # fused: completed below
         }
         if self.sim.nan_guard is not None:
             info["nan_repaired"] = self.sim.nan_guard.last_bad.clone()  # [N] bool: rewarded 0 this step
         self.prev = sim.clone()
+        clip_pre, progress_pre = self.clip, self.progress  # replaced (not written in place) by the reset
         if auto_reset:
             with t("reset"):
                 eligible = psi_eligible if self.cfg.init.student_only else None
@@ -339,9 +380,13 @@ class HoiEnv:
             # contact flags of reset worlds come from the last physics step until the next one
             # (as in InterMimic, whose contact buffer is refreshed by the simulation step)
             with t("reset_observe"):
+                pre = self.prev
                 sim = self.sim_state()
-                fresh = self._observe(sim)
-            obs = {k: torch.where(done.view((-1,) + (1,) * (v.dim() - 1)), fresh[k], v) for k, v in obs.items()}
+                if fused:
+                    obs, info["final_obs"] = self._observe_around_reset(done, pre, clip_pre, progress_pre, obs, sim)
+                else:
+                    fresh = self._observe(sim)
+                    obs = {k: torch.where(done.view((-1,) + (1,) * (v.dim() - 1)), fresh[k], v) for k, v in obs.items()}
             self.prev = BodyState(**{k: torch.where(done.view((-1,) + (1,) * (getattr(sim, k).dim() - 1)), getattr(sim, k), getattr(self.prev, k))
                                      for k in self.prev.__dataclass_fields__})
         self._obs = obs

@@ -48,6 +48,7 @@ from typing import Any
 from dreamwarp.config_io import config_to_dict, load_config_json, replace_fields
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES
+from dreamwarp.distributed import DistContext, barrier, broadcast_module, setup, shard, stop_together
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.env.multi_object_env import MultiObjectEnv
 from dreamwarp.errors import UserError
@@ -387,12 +388,15 @@ def split_envs(total: int, parts: int) -> list[int]:
     return [total // parts + (1 if i < total % parts else 0) for i in range(parts)]
 
 
-def make_train_env(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) -> HoiEnv | MultiObjectEnv:
-    """The training env: one HoiEnv per teacher (its clips, camera on, TRAIN_GROUPS); several in a MultiObjectEnv."""
+def make_train_env(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig],
+                   ctx: DistContext = DistContext()) -> HoiEnv | MultiObjectEnv:
+    """The training env: one HoiEnv per teacher (its clips, camera on, TRAIN_GROUPS); several in a MultiObjectEnv.
+    Under torchrun each rank takes its share of every teacher's clips (``ctx``)."""
     envs = []
     for k, (t, n) in enumerate(zip(teachers, split_envs(cfg.num_envs, len(teachers)))):
         env_cfg = cfg.env_config(t, num_envs=n, seed_offset=k)
-        envs.append(HoiEnv(env_cfg, select_clips(cfg, t), assets_dir=cfg.assets))
+        clips = shard(select_clips(cfg, t), ctx, f"clips of teacher {k}")
+        envs.append(HoiEnv(env_cfg, clips, assets_dir=cfg.assets))
     return envs[0] if len(envs) == 1 else MultiObjectEnv(envs)
 
 
@@ -414,15 +418,26 @@ def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = Fals
 
     A fresh run refuses a folder that already holds one (``overwrite`` moves that aside). ``resume`` continues from
     the newest good checkpoint with the saved settings: ``cfg`` must agree with them except in :data:`RESUMABLE`
-    (:class:`~dreamwarp.learn.runners.teacher.ResumeConflictError` otherwise)."""
-    out = Path(out)
+    (:class:`~dreamwarp.learn.runners.teacher.ResumeConflictError` otherwise).
+
+    Under ``torchrun`` (``train/student.py``) every rank runs ``num_envs`` envs of its own share of each teacher's clips
+    (:func:`dreamwarp.distributed.shard`) on ``cuda:LOCAL_RANK`` with seed ``seed + rank x teachers``, from the same
+    initial policy and world model; the policy's and the world model's gradients and normaliser statistics are
+    averaged over ranks, so they stay one model. Rank 0 writes the folder (and its reference/), logs and checkpoints; a
+    resume gives ranks > 0 fresh episodes; an error on one rank stops every rank with it."""
+    ctx = setup(cfg.device)
+    with stop_together():
+        return _train_student(cfg, Path(out), ctx, resume, overwrite)
+
+
+def _train_student(cfg: StudentRunConfig, out: Path, ctx: DistContext, resume: bool, overwrite: bool) -> OnPolicyRunner:
     prepare_run_folder(out, resume=resume, overwrite=overwrite, write=False)  # cheap refusals first
     saved = saved_config(out, StudentRunConfig) if resume else None
     if saved is not None and not cfg.teachers:
         cfg = dataclasses.replace(cfg, teachers=saved.teachers)
     if saved is not None and cfg.reference == saved.reference and cfg.reference_data is None:
         cfg = dataclasses.replace(cfg, reference_data=saved.reference_data)  # the folder the run made
-    loaded = [load_teacher(p, cfg.device) for p in cfg.teachers]
+    loaded = [load_teacher(p, ctx.device) for p in cfg.teachers]
     teacher_cfgs = [c for _, c in loaded]
     cfg = resolve_config(cfg, teacher_cfgs)
     found = None
@@ -432,25 +447,35 @@ def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = Fals
             shown = "; ".join(f"{k}: {new!r} (the run has {old!r})" for k, old, new in diffs[:5])
             raise ResumeConflictError(f"resume of {out}: the given config differs from the run's own in {shown}")
         cfg = dataclasses.replace(saved, **{k: getattr(cfg, k) for k in RESUMABLE})
-        found = load_latest_good(out, cfg.device, CHECKPOINT_KEYS)
+        found = load_latest_good(out, ctx.device, CHECKPOINT_KEYS, move_corrupt=ctx.is_main)
         if found is None:
             raise UserError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
-    prepare_run_folder(out, resume=resume, overwrite=overwrite)
-    cfg = ensure_reference(cfg, out)  # --reference retarget: the teachers' retarget into RUN/reference/ when none given
-    seed_everything(cfg.seed)
+    if ctx.is_main:
+        prepare_run_folder(out, resume=resume, overwrite=overwrite)
+        cfg = ensure_reference(cfg, out)  # --reference retarget: the teachers' retarget into RUN/reference/ if none given
+    barrier()  # torchrun: the folder and its reference/ are ready before another rank reads them
+    cfg = ensure_reference(cfg, out, make=False)
+    run_cfg, cfg = cfg, dataclasses.replace(cfg, device=ctx.device, seed=cfg.seed + ctx.rank * len(loaded))
+    seed_everything(run_cfg.seed)  # the same initial weights on every rank (then broadcast to be sure)
     world_model = WorldModel(cfg.wm_config) if cfg.wm_config is not None else None  # None: a direct student
     if world_model is not None and cfg.world_model is not None and found is None:
         load_warm_start(cfg, world_model)
     policy = build_policy(cfg)
-    env = make_train_env(cfg, teacher_cfgs)
+    for module in (policy, world_model):
+        if module is not None:
+            broadcast_module(module)
+    env = make_train_env(cfg, teacher_cfgs, ctx)
     ensemble = TeacherEnsemble([p for p, _ in loaded])
     alg = StudentDistillation(policy, world_model, ensemble, cfg.algorithm, env.num_envs, env.device)
     runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval,
-                                                   seed=cfg.seed, progress_bar=os.environ.get("CI") is None,
-                                                   time_limit_s=cfg.time_limit_s, save_every_s=cfg.save_every_s),
-                            log_dir=out, run_config=cfg)
+                                                   seed=cfg.seed, progress_bar=ctx.is_main and os.environ.get("CI") is None,
+                                                   tensorboard=ctx.is_main, time_limit_s=cfg.time_limit_s,
+                                                   save_every_s=cfg.save_every_s),
+                            log_dir=out if ctx.is_main else None, run_config=run_cfg)
     if found is not None:
-        runner.load(found[0], found[1])
+        runner.load(found[0], found[1], restore_env=ctx.is_main)  # ranks > 0: rank 0's envs were saved, not theirs
+        if not ctx.is_main:
+            alg.reset_episodes()  # their envs start from reset(): the filter restarts
         log.info("resumed %s from %s at iteration %d", out, found[0].name, runner.iteration)
     runner.learn(cfg.iterations)
     return runner

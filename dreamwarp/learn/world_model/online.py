@@ -25,7 +25,9 @@ Training (``OnlineWMConfig.train``): ``update()`` once per PPO iteration runs th
 never reach it (phi is detached, the latent distillation freezes the RSSM). The head-target normalisers are frozen
 once the student starts (``freeze_head_normalizers="start"``, STUDENT.md 2), so phi's normalised predictions keep
 their meaning; ``"first_update"`` lets the first update fit them (a world model not warm-started), ``"never"``
-keeps updating them. No call per step syncs with the host.
+keeps updating them. No call per step syncs with the host. Under torchrun every rank runs the same number of
+gradient steps per iteration (the fewest any rank is due), whose gradients and head statistics :class:`WMTrainer`
+averages over the ranks.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from typing import Any
 
 import torch
 
+from dreamwarp.distributed import is_distributed
 from dreamwarp.learn.world_model.filter import WorldModelFilter
 from dreamwarp.learn.world_model.replay import SequenceReplay
 from dreamwarp.learn.world_model.trainer import UpdateSchedule, WMTrainer
@@ -77,6 +80,15 @@ def _group(obs: Mapping[str, torch.Tensor], name: str, where: str) -> torch.Tens
         raise KeyError(f"{where}: observation group {name!r} missing (groups: {sorted(obs)}); the student's env needs "
                        "camera=True and the groups teacher, proprio, goal, privileged")
     return obs[name]
+
+
+def _fewest_on_any_rank(n: int, device: torch.device) -> int:
+    """The smallest ``n`` over the torchrun ranks (``n`` itself for one process; one small all-reduce otherwise)."""
+    if not is_distributed():
+        return n
+    t = torch.tensor([float(n)], device=device)
+    torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.MIN)
+    return int(t.item())
 
 
 def _finite(x: torch.Tensor) -> torch.Tensor:
@@ -221,8 +233,10 @@ class OnlineWorldModel:
             return {}
         t, r = self.trainer, self.model.cfg.replay
         n = t.schedule.take()
+        n = n if t.replay is not None and t.replay.ready(r.length + 1) else 0
+        n = _fewest_on_any_rank(n, self.device)  # torchrun: every rank takes the same steps (each joins their all-reduces)
         out: dict[str, torch.Tensor] = {}
-        if n and t.replay is not None and t.replay.ready(r.length + 1):
+        if n:
             sums: dict[str, torch.Tensor] = {}
             counts: dict[str, int] = {}
             for _ in range(n):

@@ -107,6 +107,9 @@ class RobotSpec:
     knee_quirk_dofs: tuple[int, ...] = ()  # B.5: DoFs whose action scale is the knee quirk's
     armature: float = 0.02  # every hinge
     clip_body_ids: tuple[int, ...] | None = None  # clip (SMPL-X) body each body follows; None = the clip's own
+    # term-config values of this robot: ((config class name, ((field, value), ...)), ...), applied by for_robot to
+    # fields still at their class default (the G1's termination height, camera offset, reward body set)
+    config_overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()
 
     def __post_init__(self) -> None:
         names = [b.name for b in self.bodies]
@@ -219,9 +222,14 @@ def default_robot() -> RobotSpec:
 def for_robot(cfg: Any, robot: RobotSpec, fields: Mapping[str, str]) -> Any:
     """A copy of the (dataclass) config ``cfg`` for ``robot``: each config field of ``fields`` (config field ->
     RobotSpec attribute) that still holds the default robot's value takes ``robot``'s; a field set to anything
-    else was chosen on purpose and is kept, and must then fit ``robot`` (ids < its body count)."""
+    else was chosen on purpose and is kept, and must then fit ``robot`` (ids < its body count). Then the robot's
+    :attr:`RobotSpec.config_overrides` for this config class apply to fields still at the class default."""
     base = default_robot()
     changes = {}
+    overrides = dict(robot.config_overrides).get(type(cfg).__name__, ())
+    if overrides:
+        defaults = type(cfg)()
+        changes.update({k: v for k, v in overrides if getattr(cfg, k) == getattr(defaults, k)})
     for name, attr in fields.items():
         value = getattr(cfg, name)
         if value == getattr(base, attr):

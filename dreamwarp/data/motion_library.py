@@ -80,6 +80,10 @@ def clip_bodies(robot: RobotSpec) -> tuple[int, ...]:
     """The clip body each body of ``robot`` follows (see the module docstring); ValueError naming the body when
     the robot's tree is not a subtree of the clip's."""
     sel = robot.clip_body_ids
+    if getattr(robot, "keypoint_reference", False):  # follows clip positions and rotations only (the G1): any map
+        if sel is None or any(not 0 <= c < CLIP_ROBOT.num_bodies for c in sel):
+            raise ValueError(f"robot {robot.name!r}: clip_body_ids must name a clip body for every body")
+        return tuple(sel)
     if sel is None:
         if robot.parents != CLIP_ROBOT.parents:
             raise ValueError(f"robot {robot.name!r} has another tree than the clips' {CLIP_ROBOT.name} bodies: give it "
@@ -166,15 +170,23 @@ class MotionLibrary:
     def _frames(self, c: HoiClip, first: str) -> dict[str, torch.Tensor]:
         sel = index_tensor(self._bodies, c.body_quat.device)
         body_pos, body_quat, contact = c.body_pos[:, sel], c.body_quat[:, sel], c.contact[:, sel]
-        jq = joint_coords_from_body_quat(body_quat, self.robot.parents)
+        root_pos, obj_pos = c.root_pos, c.obj_pos
+        if getattr(self.robot, "keypoint_reference", False):  # the robot's own reference placement and DoF pose
+            root_pos, body_pos, obj_pos = self.robot.reference_positions(root_pos, body_pos, obj_pos)
+            tracked = torch.zeros(self.robot.num_bodies, dtype=torch.bool, device=contact.device)
+            tracked[list(self.robot.contact_body_ids)] = True
+            contact = torch.where(tracked, contact, torch.zeros_like(contact))
+            jq = self.robot.reference_joint_q(c.num_frames, body_quat.dtype, body_quat.device)
+        else:
+            jq = joint_coords_from_body_quat(body_quat, self.robot.parents)
         jqd = torch.zeros_like(jq)
         jqd[1:] = wrap_angle(jq[1:] - jq[:-1]) * c.fps
         if first == "next":
             jqd[0] = jqd[1]
         return {
-            "root_pos": c.root_pos,
+            "root_pos": root_pos,
             "root_quat": c.root_quat,
-            "root_lin_vel": linear_velocity(c.root_pos, c.fps, first),
+            "root_lin_vel": linear_velocity(root_pos, c.fps, first),
             "root_ang_vel": angular_velocity(c.root_quat, c.fps, first),
             "joint_q": jq,
             "joint_qd": jqd,
@@ -182,9 +194,9 @@ class MotionLibrary:
             "body_quat": body_quat,
             "body_lin_vel": linear_velocity(body_pos, c.fps, first),
             "body_ang_vel": angular_velocity(body_quat, c.fps, first),
-            "obj_pos": c.obj_pos,
+            "obj_pos": obj_pos,
             "obj_quat": c.obj_quat,
-            "obj_lin_vel": linear_velocity(c.obj_pos, c.fps, first),
+            "obj_lin_vel": linear_velocity(obj_pos, c.fps, first),
             "obj_ang_vel": angular_velocity(c.obj_quat, c.fps, first),
             "contact": contact,
             "obj_contact": c.obj_contact,

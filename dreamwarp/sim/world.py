@@ -198,6 +198,12 @@ def build_world(cfg: SimConfig, obj: ObjectAsset, offsets: torch.Tensor | None =
     from dreamwarp.sim.scene_usd import load_scene
 
     robot = robot or default_robot()
+    if getattr(robot, "urdf", None):  # a URDF robot (the G1): Newton's URDF importer, the object from USD
+        from dreamwarp.sim.urdf_world import build_urdf_world
+
+        if offsets is not None:
+            log.debug("robot %s is built from its URDF: the clips' fitted skeleton is not used", robot.name)
+        return build_urdf_world(robot, cfg, obj)
     if cfg.scene is not None:
         if offsets is not None:
             log.warning("scene %s: its humanoid is simulated as authored (its own skeleton), not with the skeleton "

@@ -67,6 +67,12 @@ class RewardConfig:
     foot_body_ids: tuple[int, ...] = default_robot().foot_body_ids  # r_p weight 1: L_Ankle, L_Toe, R_Ankle, R_Toe
     ankle_weight_quirk: bool = True
     other_contact_quirk: bool = True
+    # a robot that tracks the clip's bodies through a subset of its own (the G1, REFERENCE.md H): r_r over these
+    # bodies only (None: every body); set by the robot's config_overrides
+    rotation_body_ids: tuple[int, ...] | None = None
+    # (lo, hi): every factor clamped to [lo, hi] before the product (DreamMimic's G1 rewards clamp their factors,
+    # REFERENCE.md H; the bounds are not given there); None: no clamp
+    factor_clamp: tuple[float, float] | None = None
 
     @classmethod
     def omomo_train(cls) -> RewardConfig:
@@ -116,6 +122,9 @@ def rotation_reward(sim: BodyState, ref: BodyState, cfg: RewardConfig) -> torch.
     """r_r = exp(-r * mean_52(angle(ref^-1 q_b) * (1 - w_b))) -> [N]."""
     angle = quat_angle(quat_normalize(quat_mul(quat_conjugate(ref.body_quat), sim.body_quat)))
     w = 1.0 - ig_body_weights(ref.ig, cfg.ig_weight_decay)
+    if cfg.rotation_body_ids is not None:
+        ids = index_tensor(cfg.rotation_body_ids, angle.device)
+        angle, w = angle[:, ids], w[:, ids]
     return torch.exp(-cfg.r * (angle * w).mean(-1))
 
 
@@ -289,6 +298,11 @@ def compute_reward(
     t["cg_other"] = other_contact_reward(sim, ref, cfg)
     t["cg_all"] = all_contact_reward(sim, ref, cfg)
     t["energy_c"] = contact_energy(contact_force, cfg)
+    if cfg.factor_clamp is not None:
+        lo, hi = cfg.factor_clamp
+        t = {k: v.clamp(lo, hi) for k, v in t.items()}
+        t["b"] = t["p"] * t["r"] * t["pv"] * t["rv"] * t["energy_h"]
+        t["o"] = t["op"] * t["or"] * t["opv"] * t["orv"] * t["energy_o"]
     t["cg"] = t["cg_hand"] * t["cg_other"] * t["cg_all"] * t["energy_c"]
     reward = t["b"] * t["o"] * t["ig"] * t["cg"]
     return reward, t

@@ -1,0 +1,38 @@
+# SPDX-License-Identifier: MIT
+"""The robots a run can name (``--robot``, config field ``robot``): name -> :class:`RobotSpec`.
+
+``smplx``: the SMPL-X humanoid (:data:`dreamwarp.assets.smplx.SMPLX`, the default); ``g1``: the Unitree G1 with
+three-finger hands from its URDF (:mod:`dreamwarp.assets.g1`; the asset lives in the assets folder, never in git).
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+from dreamwarp.assets.robot import RobotSpec
+
+ROBOT_NAMES: tuple[str, ...] = ("smplx", "g1")
+DEFAULT_ROBOT = "smplx"
+
+
+@functools.lru_cache(maxsize=8)
+def _g1(urdf: str) -> RobotSpec:
+    from dreamwarp.assets.g1 import g1_spec
+
+    return g1_spec(urdf)
+
+
+def get_robot(name: str, assets_dir: str | Path | None = None) -> RobotSpec:
+    """The robot called ``name`` (one of :data:`ROBOT_NAMES`); assets_dir: where the G1's asset is (else
+    $DREAMWARP_ASSETS or the checkout's ../shared/assets). ValueError for an unknown name, FileNotFoundError for
+    a missing asset."""
+    if name == "smplx":
+        from dreamwarp.assets.smplx import SMPLX
+
+        return SMPLX
+    if name == "g1":
+        from dreamwarp.assets.g1 import locate_g1
+
+        return _g1(str(locate_g1(assets_dir)))
+    raise ValueError(f"unknown robot {name!r}; robots are {', '.join(ROBOT_NAMES)}")

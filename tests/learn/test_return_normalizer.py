@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from dreamwarp.learn.algorithms.return_normalizer import PercentileReturnNormalizer, ReturnNormConfig
+from dreamwarp.learn.algorithms.return_normalizer import (
+    PercentileReturnNormalizer,
+    ReturnNormConfig,
+)
 
 
 def test_one_update_from_zero_and_the_scale_floor():

@@ -5,7 +5,6 @@
                             --device D --out RUN [--data D --assets A --object O] [--time-limit S] [--resume]
                             [--overwrite] [--schedule pcg|anneal|fixed] [--wm online|frozen]
                             [--features wm|resnet18|cnn|vit] [--signal dagger+rl|dagger|rl]
-                            [--features wm|resnet18|cnn|vit] [--signal dagger+rl|dagger|rl]
                             [--reference mocap|retarget [--reference-data RETARGET_DIR]]
 
 RUN gets ``model_<iteration>.pt``, ``config.json``, ``metrics.jsonl`` and TensorBoard events as train-teacher's
@@ -40,10 +39,8 @@ def _flags() -> list:
     from dreamwarp.data.segments import SEGMENT_MODES
     from dreamwarp.learn.algorithms.pcg import PCG_MODES
     from dreamwarp.learn.algorithms.student_distillation import SIGNALS
-    from dreamwarp.learn.algorithms.student_distillation import SIGNALS
     from dreamwarp.learn.runners.reference import REFERENCES
     from dreamwarp.learn.runners.student import STUDENT_PRESETS, WM_MODES
-    from dreamwarp.models.image_encoders import FEATURES
     from dreamwarp.models.image_encoders import FEATURES
     from dreamwarp.models.wm_config import PRESETS as WM_PRESETS
 
@@ -57,10 +54,6 @@ def _flags() -> list:
                                                "(default); frozen: it only filters"),
         Flag("algorithm.pcg.mode", choices=PCG_MODES, help="teacher/student roles: pcg (performance-conditioned "
                                                           "guidance, default), anneal (naive annealing), fixed"),
-        Flag("features", choices=FEATURES, help="the policy's features: wm (the world model's, default) or a direct "
-                                                "image encoder trained with the policy (resnet18, cnn, vit; baselines)"),
-        Flag("algorithm.signal", choices=SIGNALS, help="training signal: dagger+rl (default), dagger (action matching "
-                                                       "only, no PPO), rl (PPO on the task reward only, no teacher)"),
         Flag("features", choices=FEATURES, help="the policy's features: wm (the world model's, default) or a direct "
                                                 "image encoder trained with the policy (resnet18, cnn, vit; baselines)"),
         Flag("algorithm.signal", choices=SIGNALS, help="training signal: dagger+rl (default), dagger (action matching "

@@ -77,8 +77,9 @@ ABLATIONS: dict[str, Preset] = {
                               "Table I 'auxiliary heads as losses only'", "auxiliary heads as losses only"),
     "stoch-only": Preset(GPU, _wm(feature__source="stoch"), "the student reads s_t instead of h_t - Table I "
                          "'stochastic latent feature only'", "stochastic latent feature only"),
-    "no-action-cond": Preset(GPU, _wm(rssm__action_conditioning=False), "RSSM without the action input - Table I "
-                             "'RSSM w/o action conditioning'", "RSSM w/o action conditioning"),
+    "no-action-cond": Preset(GPU, _wm(rssm__action_conditioning=False), "RSSM without the action input (the latent "
+                             "distillation then has no signal: both prior rollouts agree) - Table I 'RSSM w/o action "
+                             "conditioning'", "RSSM w/o action conditioning"),
     "no-recurrent": Preset(GPU, _wm(rssm__recurrent=False), "RSSM without h_{t-1} in the transition - Table I "
                            "'RSSM w/o recurrent deter. state'", "RSSM w/o recurrent deter. state"),
     "object-goal-only": Preset(GPU, {"policy.goal_mode": "object_pose"}, "goal = object pose per horizon only - "

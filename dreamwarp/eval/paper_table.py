@@ -240,8 +240,16 @@ def read_evaluation(path: str | Path, run: str | Path | None = None) -> Evaluati
     run_dir = Path(run) if run is not None else _run_of(path, ckpt)
     cfg = _config(run_dir) if run_dir is not None else None
     mass = float(meta.get("mass_scale", 1.0))
-    data = meta.get("data") if isinstance(meta.get("data"), str) else (cfg.get("data") if cfg else None)
-    ev = Evaluation(path, dataset_name(data), mass, total, run_dir)
+    if isinstance(meta.get("data"), str):
+        data = meta["data"]
+    elif meta.get("reference", "mocap") == "mocap" and "clips" in meta:  # eval's meta names the clips scored against
+        data = meta["clips"]
+    else:
+        data = cfg.get("data") if cfg else None
+    dataset = dataset_name(data)
+    if meta.get("reference") == "retarget":  # scored against retargeted clips: not the paper's measurement
+        dataset += " (retarget ref.)"
+    ev = Evaluation(path, dataset, mass, total, run_dir)
     if cfg is not None:
         ev.kind, ev.preset = _kind(cfg), cfg.get("preset")
         ev.iteration = _iteration(ckpt, run_dir)

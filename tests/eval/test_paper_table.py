@@ -116,6 +116,16 @@ def test_only_given_rows_budget_and_datasets(runs, tmp_path):
     for name in ("teacher", "zero"):
         doc = {"meta": {"policy": name, "env_steps": 10}, "summary": {"all": _summary(50.0, 10.0, 1.0, 2.0)}}
         (pipe / "eval" / f"{name}.json").write_text(json.dumps(doc))
+    # eval's meta names the clips scored against; scores against retargeted clips get columns of their own
+    rt = tmp_path / "rt"
+    (rt / "config.json").parent.mkdir()
+    (rt / "config.json").write_text((runs["nl"] / "config.json").read_text())
+    _eval(rt / "eval_a", rt / "model_000016.pt", 1.0, _summary(1.0, 2.0, 3.0, 4.0), reference="mocap",
+          clips="/d/BEHAVE")
+    _eval(rt / "eval_b", rt / "model_000016.pt", 1.0, _summary(1.0, 2.0, 3.0, 4.0), reference="retarget",
+          clips="/r/ret")
+    t = paper_table([rt], rows=ROWS, paper_rows=False, masses=(1.0,))
+    assert t.column_names() == ["BEHAVE", "OMOMO (retarget ref.)"]
     t = paper_table([pipe], rows=ROWS, paper_rows=False)
     assert [(r.method, r.run, r.status) for r in t.rows] == [("InterMimic teacher", "pipe/teacher", "budget unknown"),
                                                              ("pipe/zero", "pipe/zero", "budget unknown")]

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp table RUN... [--out F.md] [--csv F.csv] [--only-given]``: the evaluations of any runs in the paper's
+"""``dreamwarp table RUN... [--out F.md] [--csv F.csv] [--only-given] [--paper]``: the evaluations of any runs in the paper's
 layout (Succ / Time / E_r / E_o per dataset and object mass), rows missing or trained with less than the paper's
 budget marked (:func:`dreamwarp.eval.paper_table.paper_table`).
 
@@ -21,6 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--csv", default=None, help="also write the table as CSV here")
     p.add_argument("--only-given", action="store_true",
                    help="only the given runs' rows (default: every paper row, those without a run marked missing)")
+    p.add_argument("--paper", action="store_true",
+                   help="show the paper's numbers (MISSION.md) above each paper row, and its dataset columns")
     p.add_argument("--title", default=None, help="a heading above the Markdown table")
     p.set_defaults(func=run)
 
@@ -33,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
         check_out_file(args.out, (".md",), "--out")
     if args.csv is not None:
         check_out_file(args.csv, (".csv",), "--csv")
-    table = paper_table(args.runs, paper_rows=not args.only_given)
+    table = paper_table(args.runs, paper_rows=not args.only_given, with_paper=args.paper)
     written = write_table(table, args.out, args.csv, title=args.title)
     if args.out is None:
         emit(table.to_markdown(args.title).rstrip("\n"))

@@ -61,6 +61,40 @@ PAPER_ROWS: tuple[tuple[str, str, str], ...] = (
     ("Tables I, II", "DreamMimic", "DAgger+RL (PCG)"),
 )
 
+# the paper's cells (MISSION.md), by (method, distill) and (dataset, mass); "-" where the paper gives none
+_T1 = {("InterMimic teacher", "teacher"): ("100.0 / 190.51 / 9.4 / 6.8", "68.6 / 157.96 / 11.7 / 15.0"),
+       ("ResNet-18 + policy", "RL"): ("0.0 / 18.53 / 19.8 / -", "0.0 / 18.51 / 20.0 / -"),
+       ("Dreamer (single-stage)", "RL"): ("0.0 / 28.73 / 25.6 / -", "0.0 / 28.22 / 25.9 / -"),
+       ("ResNet-18 + policy", "DAgger"): ("66.7 / 163.22 / 8.9 / 10.1", "25.5 / 105.98 / 11.3 / 16.0"),
+       ("ResNet-18 + policy", "DAgger+RL"): ("72.6 / 169.49 / 7.8 / 9.7", "29.4 / 102.92 / 10.5 / 15.7"),
+       ("Simple-CNN + policy", "DAgger+RL"): ("76.5 / 173.82 / 7.4 / 9.7", "29.4 / 115.06 / 11.5 / 16.5"),
+       ("ViT + policy", "DAgger+RL"): ("72.6 / 166.69 / 6.4 / 10.1", "27.5 / 107.96 / 9.5 / 15.2"),
+       ("without multi-step latent distill.", "DAgger+RL"): ("70.6 / 178.69 / 7.9 / 12.8",
+                                                            "39.2 / 117.62 / 9.2 / 15.9"),
+       ("RecH-only WM", "DAgger+RL"): ("86.3 / 177.88 / 7.5 / 12.7", "31.4 / 117.78 / 9.3 / 16.4"),
+       ("RecH + object-state pred.", "DAgger+RL"): ("86.3 / 178.06 / 6.2 / 10.0", "39.2 / 117.69 / 8.5 / 15.1"),
+       ("auxiliary heads as losses only", "DAgger+RL"): ("84.3 / 182.22 / 6.2 / 8.8", "33.3 / 116.92 / 8.9 / 16.1"),
+       ("stochastic latent feature only", "DAgger+RL"): ("74.5 / 174.98 / 7.7 / 13.2", "31.4 / 110.90 / 8.9 / 16.1"),
+       ("RSSM w/o action conditioning", "DAgger+RL"): ("90.2 / 183.08 / 5.8 / 9.7", "39.2 / 121.59 / 8.3 / 15.5"),
+       ("RSSM w/o recurrent deter. state", "DAgger+RL"): ("88.2 / 184.12 / 6.0 / 9.8", "37.3 / 120.37 / 8.5 / 15.8"),
+       ("object-pose-goal-only policy", "DAgger+RL"): ("88.2 / 184.12 / 5.7 / 9.3", "39.2 / 116.45 / 8.0 / 14.8"),
+       ("DreamMimic", "DAgger+RL (PCG)"): ("92.2 / 184.18 / 5.4 / 8.8", "41.2 / 120.29 / 8.1 / 14.8")}
+_T2 = {("InterMimic teacher", "teacher"): ("100.0 / 304.45 / 9.7 / 10.4", "90.1 / 303.82 / 10.3 / 12.3"),
+       ("ResNet-18 + policy", "RL"): ("0.0 / 30.52 / 20.9 / 18.6", "0.0 / 29.11 / 23.5 / 19.1"),
+       ("Dreamer (single-stage)", "RL"): ("0.0 / 35.22 / 18.1 / 17.8", "0.0 / 32.63 / 19.1 / 18.3"),
+       ("ResNet-18 + policy", "DAgger+RL (naive annealing)"): ("26.6 / 130.42 / 17.7 / 16.2",
+                                                              "18.2 / 102.33 / 18.8 / 18.6"),
+       ("DreamMimic", "DAgger+RL (naive annealing)"): ("72.7 / 275.21 / 15.2 / 14.9", "63.6 / 266.86 / 16.8 / 15.4"),
+       ("DreamMimic", "DAgger+RL (PCG)"): ("72.7 / 289.53 / 10.2 / 13.3", "63.6 / 268.42 / 13.2 / 15.1")}
+PAPER_RESULTS: dict[tuple[str, str], dict[tuple[str, float], str]] = {}
+for _k, (_a, _b) in _T1.items():
+    PAPER_RESULTS.setdefault(_k, {}).update({("OMOMO", 1.0): _a, ("OMOMO", 5.0): _b})
+for _k, (_a, _b) in _T2.items():
+    PAPER_RESULTS.setdefault(_k, {}).update({("BEHAVE", 1.0): _a, ("BEHAVE", 2.0): _b})
+for _m, _succ in (("depth only", "88.2"), ("segmentation only", "86.3"), ("RGB", "88.2")):  # Succ only
+    PAPER_RESULTS[(_m, "DAgger+RL")] = {("OMOMO", 1.0): f"{_succ} / - / - / -"}
+PAPER_RESULTS[("DreamMimic", "DAgger+RL (PCG)")][("OMOMO", 1.0)] = _T1[("DreamMimic", "DAgger+RL (PCG)")][0]
+
 
 @dataclass(frozen=True)
 class PaperBudget:
@@ -107,6 +141,7 @@ class TableRow:
 class PaperTable:
     rows: list[TableRow]
     columns: list[tuple[str, float]]
+    with_paper: bool = False  # a "paper" line (MISSION.md's numbers) under each paper row
 
     def column_names(self) -> list[str]:
         return [column_name(d, m) for d, m in self.columns]
@@ -116,7 +151,12 @@ class PaperTable:
         lines = [f"### {title}", ""] if title else []
         lines += ["| method | distill | run | " + " | ".join(self.column_names()) + " | env-steps | status |",
                   "|---|---|---|" + "---|" * len(self.columns) + "---:|---|"]
+        shown: set[tuple[str, str]] = set()
         for r in self.rows:
+            paper = self._paper_line(r) if (r.method, r.distill) not in shown else None
+            shown.add((r.method, r.distill))
+            if paper is not None:  # the paper's numbers first, then the runs of the row
+                lines.append(paper)
             mark = {STATUS_UNDER: " †", STATUS_MISSING: " ∅"}.get(r.status, "")
             cells = [paper_cell(r.cells[c]) if c in r.cells else ("missing" if r.status == STATUS_MISSING else "–")
                      for c in self.columns]
@@ -126,16 +166,34 @@ class PaperTable:
                   "† trained with fewer env-steps than the paper's recipe; ∅ missing (no run or no evaluation)."]
         return "\n".join(lines) + "\n"
 
+    def _paper_line(self, r: TableRow) -> str | None:
+        """The paper's line of row ``r``'s (method, distill), when shown and the paper has one."""
+        cells = PAPER_RESULTS.get((r.method, r.distill)) if self.with_paper else None
+        if not cells:
+            return None
+        return (f"| *{r.method}* | {r.distill} | *paper* | " + " | ".join(f"*{cells[c]}*" if c in cells else "–"
+                                                                         for c in self.columns) + " | – | paper |")
+
     def to_csv(self) -> str:
         """CSV: section, method, distill, run, status, env_steps, paper_env_steps, then clips / succ / time / e_r /
-        e_o per column (empty where not evaluated)."""
+        e_o per column (empty where not evaluated); with ``with_paper`` the paper's numbers as rows of run and status
+        ``paper``."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         head = ["section", "method", "distill", "run", "status", "env_steps", "paper_env_steps"]
         for name in self.column_names():
             head += [f"{name} {k}" for k in ("clips", "succ", "time", "e_r_cm", "e_o_cm")]
         w.writerow(head)
+        shown: set[tuple[str, str]] = set()
         for r in self.rows:
+            paper = PAPER_RESULTS.get((r.method, r.distill)) if self.with_paper else None
+            if paper and (r.method, r.distill) not in shown:  # the paper's numbers, as in the Markdown
+                line = [r.section, r.method, r.distill, "paper", "paper", "", ""]
+                for c in self.columns:
+                    vals = paper[c].split(" / ") if c in paper else [""] * 4
+                    line += [""] + ["" if v in ("-", "") else float(v) for v in vals]
+                w.writerow(line)
+            shown.add((r.method, r.distill))
             line: list[Any] = [r.section, r.method, r.distill, r.run, r.status, _blank(r.env_steps), _blank(r.budget)]
             for c in self.columns:
                 s = r.cells.get(c)
@@ -147,7 +205,7 @@ class PaperTable:
 
 def paper_table(sources: Sequence[str | Path], *, rows: Mapping[str, tuple[str, str]] | None = None,
                 budget: PaperBudget = PaperBudget(), masses: Sequence[float] = MASSES,
-                paper_rows: bool = True) -> PaperTable:
+                paper_rows: bool = True, with_paper: bool = False) -> PaperTable:
     """The paper-layout table of the evaluations under ``sources`` (see the module docstring).
 
     Args:
@@ -160,6 +218,8 @@ def paper_table(sources: Sequence[str | Path], *, rows: Mapping[str, tuple[str, 
         budget: the paper's env-steps per run kind (runs below it are marked ``under budget``).
         masses: mass columns shown for every dataset (masses evaluated beside these are added).
         paper_rows: list every paper row (PAPER_ROWS), those without a run marked ``missing``.
+        with_paper: show the paper's numbers (PAPER_RESULTS) under each paper row, and its columns (OMOMO x1 / x5,
+            BEHAVE x1 / x2) even where no run was evaluated on them.
     Returns:
         the table (``to_markdown()``, ``to_csv()``): paper rows in the paper's order, then other rows as given.
     """
@@ -201,7 +261,8 @@ def paper_table(sources: Sequence[str | Path], *, rows: Mapping[str, tuple[str, 
                 table_rows.append(by_key[k])
                 used.add(k)
     table_rows += [by_key[k] for k in order if k not in used]
-    return PaperTable(table_rows, _columns(table_rows, masses))
+    extra = {c for cells in PAPER_RESULTS.values() for c in cells} if with_paper else set()
+    return PaperTable(table_rows, _columns(table_rows, masses, extra), with_paper)
 
 
 def column_name(dataset: str, mass: float) -> str:
@@ -379,8 +440,9 @@ def _budget_status(row: TableRow) -> str:
     return STATUS_UNDER if row.env_steps < row.budget else STATUS_OK
 
 
-def _columns(rows: Sequence[TableRow], masses: Sequence[float]) -> list[tuple[str, float]]:
-    have = {c for r in rows for c in r.cells}
+def _columns(rows: Sequence[TableRow], masses: Sequence[float],
+             extra: set[tuple[str, float]] = frozenset()) -> list[tuple[str, float]]:
+    have = {c for r in rows for c in r.cells} | set(extra)
     datasets = sorted({d for d, _ in have}, key=lambda d: (DATASET_ORDER.index(d) if d in DATASET_ORDER else 9, d))
     out = []
     for d in datasets:

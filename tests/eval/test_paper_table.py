@@ -104,6 +104,19 @@ def test_table_equals_the_hand_computed_one(runs):
     assert next(r for r in rows if r["method"] == "ViT + policy")["status"] == "missing"
 
 
+def test_the_papers_numbers_beside_the_runs(runs):
+    t = paper_table([runs["dm"]], rows=ROWS, paper_rows=False, with_paper=True)
+    assert t.column_names() == ["OMOMO", "OMOMO mass x2", "OMOMO mass x5", "BEHAVE", "BEHAVE mass x2", "BEHAVE mass x5"]
+    md = t.to_markdown().splitlines()
+    i = md.index("| *DreamMimic* | DAgger+RL (PCG) | *paper* | *92.2 / 184.18 / 5.4 / 8.8* | – | "
+                 "*41.2 / 120.29 / 8.1 / 14.8* | *72.7 / 289.53 / 10.2 / 13.3* | *63.6 / 268.42 / 13.2 / 15.1* | – | – "
+                 "| paper |")  # MISSION.md Tables I and II
+    assert md[i + 1].startswith("| DreamMimic | DAgger+RL (PCG) | dm | 92.2 / 184.18 / 5.4 / 8.8 |")
+    rows = list(csv.DictReader(io.StringIO(t.to_csv())))
+    assert [r["run"] for r in rows] == ["paper", "dm"]
+    assert float(rows[0]["BEHAVE mass x2 time"]) == 268.42 and rows[0]["OMOMO mass x2 succ"] == ""
+
+
 def test_only_given_rows_budget_and_datasets(runs, tmp_path):
     t = paper_table([runs["nl"]], rows=ROWS, paper_rows=False, budget=PaperBudget(student_env_steps=768))
     assert [(r.method, r.status) for r in t.rows] == [("without multi-step latent distill.", "ok")]  # 768 >= 768

@@ -107,3 +107,26 @@ def test_an_error_on_one_rank_stops_both_with_it(rollouts, tmp_path):
     assert c0 == 2, e0[-2000:]  # bad input (a ValueError): status 2 on every rank, not a hang
     assert "error: rank 1 of 2 failed: ValueError: a bad batch on rank 1" in e0
     assert not (tmp_path / "r.pt").exists()
+
+
+@pytest.mark.slow
+def test_torchrun_with_the_c10d_rendezvous_runs_the_entry_point(rollouts, tmp_path):
+    """``torchrun --nnodes 1 --rdzv-backend c10d`` (the several-node launch, on one node) of train/world_model.py."""
+    import os
+    import shutil
+    import subprocess
+
+    from ranks import free_port
+
+    torchrun = shutil.which("torchrun") or str(Path(sys.executable).with_name("torchrun"))
+    out = tmp_path / "run"
+    cmd = [torchrun, "--nnodes", "1", "--nproc-per-node", "2", "--rdzv-backend", "c10d", "--rdzv-endpoint",
+           f"127.0.0.1:{free_port()}", "--rdzv-id", "test", str(Path(__file__).parents[2] / "train" / "world_model.py"),
+           "--rollouts", str(rollouts), "--preset", "tiny", "--steps", "2", "--log-every", "1", "--threads", "1",
+           "--out", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout == ""  # train-wm prints nothing on stdout, on any rank
+    state = ck.load_checkpoint(out / "checkpoint.pt")
+    assert state["step"] == 2 and state["run"]["world_size"] == 2
+    assert [m["step"] for m in read_metrics(out)] == [1, 2]

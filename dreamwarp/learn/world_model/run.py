@@ -189,6 +189,7 @@ def _train(cfg: WorldModelRunConfig, out: Path, ctx: DistContext, resume: bool, 
             raise UserError(f"--resume needs the run's --seed, --holdout-envs and number of torchrun processes: saved "
                             f"{ckpt['run']}, given {run_info}")
     share = env_share(N - holdout, ctx)
+    barrier()  # torchrun: every rank checked the folder (above) before rank 0 writes into it
     if ctx.is_main:
         prepare_run_folder(out, resume=resume, overwrite=overwrite, checkpoint_name=CHECKPOINT_NAME)
         if not resume:

@@ -49,6 +49,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=positive_int, default=None, help="timed control steps per world count (default 20 CPU, 200 GPU)")
     _sim_options(p)
     p.add_argument("--actions", choices=("zero", "random"), default="zero", help="zero: PD hold of the T-pose; random: uniform in [-0.1, 0.1]")
+    p.add_argument("--robot", choices=("smplx", "g1"), default="smplx", help="the humanoid (g1: its URDF in the assets folder)")
     p.add_argument("--profile", action="store_true", help="also break one control step down (see the module docstring)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run_sim)
@@ -154,7 +155,9 @@ def _bench_worlds(args: argparse.Namespace, obj, n: int, steps: int) -> dict:
 
     cfg = _config(args, n)
     t0 = time.perf_counter()
-    sim = Simulator(cfg, obj)
+    from dreamwarp.assets.robots import get_robot
+
+    sim = Simulator(cfg, obj, None, get_robot(getattr(args, "robot", "smplx"), args.assets))
     _sync(args.device)
     build_s = time.perf_counter() - t0
     gen = torch.Generator(device=sim.torch_device).manual_seed(0)
@@ -179,7 +182,7 @@ def _bench_worlds(args: argparse.Namespace, obj, n: int, steps: int) -> dict:
     row = {
         "worlds": n, "solver": cfg.solver, "substeps": cfg.substeps, "iterations": cfg.iterations,
         "ls_iterations": cfg.ls_iterations, "graph": sim.graph_captured, "nan_guard": cfg.nan_guard, "actions": args.actions,
-        "object": obj.name, "build_s": round(build_s, 2), "first_step_s": round(first_s, 2), "steps": steps,
+        "object": obj.name, "robot": sim.robot.name, "build_s": round(build_s, 2), "first_step_s": round(first_s, 2), "steps": steps,
         "control_steps_per_s": 1.0 / dt, "env_steps_per_s": n / dt, "step_ms": 1e3 * dt,
         "reset_ms": 1e3 * reset_s, "reset_worlds": k,
         "nan_repairs": int(sim.nan_guard.count) if sim.nan_guard is not None else None,
@@ -247,7 +250,7 @@ def _mujoco_phases(sim, device: str, reps: int) -> dict:
 
 def _print_sim_row(row: dict, info: dict | None) -> None:
     if info is not None:
-        emit(f"bench sim on {info['device']} ({info['gpu'] or info['cpu']}), newton {info['newton']}, warp {info['warp']}")
+        emit(f"bench sim of {row.get('robot', '?')} on {info['device']} ({info['gpu'] or info['cpu']}), newton {info['newton']}, warp {info['warp']}")
         emit(f"{'worlds':>7} {'solver':>12} {'sub':>4} {'graph':>6} {'ctrl steps/s':>13} {'env-steps/s':>12} {'step ms':>9} "
               f"{'reset ms':>9} {'build s':>8} {'first s':>8} {'root z min':>10}")
     if "error" in row:

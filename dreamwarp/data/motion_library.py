@@ -14,7 +14,10 @@ The clips hold the SMPL-X bodies (:data:`dreamwarp.data.clip.CLIP_ROBOT`). A lib
 (``robot``) follows the clip bodies its :attr:`RobotSpec.clip_body_ids` names: their positions, rotations
 and contact labels, the hinge angles of its own tree and the fitted offsets of those bones. The robot's
 tree must be a subtree of the clip's (each body's parent follows the clip parent of the body it follows),
-so that its forward kinematics reproduces those bodies exactly.
+so that its forward kinematics reproduces those bodies exactly. A robot with ``keypoint_reference`` (the G1,
+:mod:`dreamwarp.assets.g1`) follows any clip bodies' positions and rotations without that condition: its
+``reference_positions`` places root, bodies and object (xy x 0.75 for the G1), its reference joint angles are its
+``reference_joint_q`` (a fixed pose), and only its contact bodies keep the clip's contact labels.
 """
 
 from __future__ import annotations

@@ -19,6 +19,8 @@ Per-world layout (identical in every world, :class:`WorldLayout`), for a humanoi
 D = 3 (B - 1) hinges (SMPL-X: B = 52, D = 153): bodies 0..B-1 humanoid, B the object; joints 0
 humanoid free root, 1..B-1 D6, B object free joint; coordinates 0..6 root, 7..7+D-1 hinges, then 7
 object; DoFs 0..5 root, 6..6+D-1 hinges, then 6 object (SMPL-X: 53 bodies, 167 coordinates, 165 DoFs).
+A URDF robot (the G1: ``RobotSpec.urdf``, one DoF per revolute joint) is built by
+:func:`dreamwarp.sim.urdf_world.build_urdf_world` instead (Newton's URDF importer, the object from USD; same layout).
 One object type per simulator: MuJoCo-Warp batches worlds of a single MjModel, so all worlds must
 have the same shapes.
 """

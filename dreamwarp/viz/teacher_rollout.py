@@ -77,7 +77,9 @@ def view_env(cfg: TeacherRunConfig, clips: list[HoiClip], *, num_envs: int, auto
     init = cfg.init if auto_reset else ReferenceInitConfig(mode="start", psi=1)
     term = TerminationConfig() if auto_reset else TerminationConfig(rollout_length=EVAL_ROLLOUT_LENGTH)
     env_cfg = dataclasses.replace(cfg.env_config(num_envs=num_envs, init=init, terminations=term), camera=camera)
-    return HoiEnv(env_cfg, clips, assets_dir=cfg.assets)
+    from dreamwarp.learn.runners.teacher import run_robot
+
+    return HoiEnv(env_cfg, clips, assets_dir=cfg.assets, robot=run_robot(cfg))  # the run's robot (config field robot)
 
 
 def teacher_actor(policy: ActorCritic) -> Actor:

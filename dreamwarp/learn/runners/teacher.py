@@ -21,6 +21,7 @@ from typing import Any
 
 import torch
 
+from dreamwarp.assets.robot import RobotSpec
 from dreamwarp.config_io import config_from_dict, config_to_dict
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.dataset import clips_of_object, load_clips
@@ -51,7 +52,7 @@ from dreamwarp.learn.runners.teacher_presets import get_preset
 from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.sim.config import SimConfig
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
-from dreamwarp.tasks.teacher_observation import teacher_obs_dim
+from dreamwarp.tasks.teacher_observation import TeacherObsConfig, teacher_obs_dim
 from dreamwarp.tasks.terminations import TerminationConfig
 
 log = logging.getLogger(__name__)
@@ -93,6 +94,7 @@ class TeacherRunConfig:
     save_every_s: float | None = None  # also save when this much wall time passed since the last save
     action_mode: str = "absolute"  # HoiEnvConfig.action_mode: "absolute" (docs/task.md#actions) or "residual"
     residual_scale: float = 1.0  # HoiEnvConfig.residual_scale
+    robot: str = "smplx"  # the humanoid: smplx (default) or g1 (Unitree G1 with hands, its URDF in the assets folder)
     # "whole": the clips as they are; "still": only their still phases (dreamwarp.data.segments: the root
     # moves < still_max_speed m/s for >= still_min_frames frames), a posture-and-contact curriculum stage
     segments: str = "whole"
@@ -142,11 +144,20 @@ def select_clips(cfg: TeacherRunConfig) -> list[HoiClip]:
 def make_env(cfg: TeacherRunConfig, *, num_envs: int | None = None, init: ReferenceInitConfig | None = None,
              terminations: TerminationConfig | None = None, clips: list[HoiClip] | None = None) -> HoiEnv:
     clips = select_clips(cfg) if clips is None else clips
-    return HoiEnv(cfg.env_config(num_envs=num_envs, init=init, terminations=terminations), clips, assets_dir=cfg.assets)
+    return HoiEnv(cfg.env_config(num_envs=num_envs, init=init, terminations=terminations), clips, assets_dir=cfg.assets,
+                  robot=run_robot(cfg))
+
+
+def run_robot(cfg: Any) -> RobotSpec:
+    """The RobotSpec a run config names (``cfg.robot``; configs without the field: SMPL-X)."""
+    from dreamwarp.assets.robots import get_robot
+
+    return get_robot(getattr(cfg, "robot", "smplx"), getattr(cfg, "assets", None))
 
 
 def make_policy(cfg: TeacherRunConfig) -> ActorCritic:
-    return ActorCritic(teacher_obs_dim(), HoiEnv.num_actions, cfg.network)
+    robot = run_robot(cfg)
+    return ActorCritic(teacher_obs_dim(TeacherObsConfig().for_robot(robot)), robot.num_dofs, cfg.network)
 
 
 def config_differences(a: Any, b: Any, ignore: tuple[str, ...] = ()) -> list[tuple[str, Any, Any]]:

@@ -162,8 +162,8 @@ class PaperTable:
                      for c in self.columns]
             lines.append(f"| {r.method}{mark} | {r.distill} | {r.run or '–'} | " + " | ".join(cells)
                          + f" | {_steps(r.env_steps)} | {_status(r)} |")
-        lines += ["", "Cells: Succ (%) / Time (steps) / E_r (cm) / E_o (cm) of each dataset's clips; – not evaluated. "
-                  "† trained with fewer env-steps than the paper's recipe; ∅ missing (no run or no evaluation)."]
+        lines += ["", ("Cells: Succ (%) / Time (steps) / E_r (cm) / E_o (cm) of each dataset's clips; – not evaluated. "
+                       "† trained with fewer env-steps than the paper's recipe; ∅ missing (no run or no evaluation).")]
         return "\n".join(lines) + "\n"
 
     def _paper_line(self, r: TableRow) -> str | None:
@@ -400,7 +400,7 @@ def _env_steps_per_iteration(cfg: Mapping[str, Any], kind: str | None) -> int | 
 
 
 def _summary_row(d: Mapping[str, Any]) -> SummaryRow:
-    num = lambda k: math.nan if d.get(k) is None else float(d[k])  # noqa: E731  (NaN is stored as null)
+    num = lambda k: math.nan if d.get(k) is None else float(d[k])  # NaN is stored as null
     return SummaryRow(clips=int(d["clips"]), success_rate=num("success_rate"), time=num("time"),
                       duration_s=num("duration_s"), e_r_cm=num("e_r_cm"), e_o_cm=num("e_o_cm"))
 
@@ -423,7 +423,7 @@ def _row_of(kind: str | None, preset: str | None, label: str,
 
 
 def _same_distill(a: str, b: str) -> bool:
-    norm = lambda s: s.replace(" (PCG)", "").replace(" ", "")  # noqa: E731  (Table I writes DreamMimic's as DAgger+RL)
+    norm = lambda s: s.replace(" (PCG)", "").replace(" ", "")  # Table I writes DreamMimic's as DAgger+RL
     return norm(a) == norm(b)
 
 
@@ -446,7 +446,7 @@ def _columns(rows: Sequence[TableRow], masses: Sequence[float],
     datasets = sorted({d for d, _ in have}, key=lambda d: (DATASET_ORDER.index(d) if d in DATASET_ORDER else 9, d))
     out = []
     for d in datasets:
-        ms = sorted(set(float(m) for m in masses) | {m for dd, m in have if dd == d})
+        ms = sorted({float(m) for m in masses} | {m for dd, m in have if dd == d})
         out += [(d, m) for m in ms]
     return out
 

@@ -11,7 +11,12 @@ import torch
 from torch import nn
 
 from dreamwarp.models.distributions import symexp, symlog
-from dreamwarp.models.encoder import ChannelLayerNorm, image_to_float, mlp, select_channels
+from dreamwarp.models.encoder import (
+    ChannelLayerNorm,
+    image_to_float,
+    mlp,
+    select_channels,
+)
 from dreamwarp.models.wm_config import WorldModelConfig
 
 

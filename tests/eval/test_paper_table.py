@@ -13,7 +13,12 @@ import pytest
 
 from dreamwarp.cli import main
 from dreamwarp.errors import UserError
-from dreamwarp.eval.paper_table import PAPER_ROWS, PaperBudget, dataset_name, paper_table
+from dreamwarp.eval.paper_table import (
+    PAPER_ROWS,
+    PaperBudget,
+    dataset_name,
+    paper_table,
+)
 
 OMOMO = "/data/omomo"
 ROWS = {"student:gpu-1k": ("DreamMimic", "DAgger+RL (PCG)"), "no-latent": ("without multi-step latent distill.",

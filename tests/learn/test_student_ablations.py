@@ -16,7 +16,11 @@ from dreamwarp.commands.presets import preset_rows, student_config, train_preset
 from dreamwarp.errors import UserError
 from dreamwarp.learn.runners import student as sr
 from dreamwarp.learn.runners.checkpoint import latest_checkpoint
-from dreamwarp.learn.runners.student import StudentRunConfig, resolve_config, train_student
+from dreamwarp.learn.runners.student import (
+    StudentRunConfig,
+    resolve_config,
+    train_student,
+)
 from dreamwarp.learn.runners.teacher import TeacherRunConfig
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

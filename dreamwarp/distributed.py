@@ -176,7 +176,7 @@ def stop_together(poll_s: float = POLL_S) -> Iterator[None]:
                     continue
                 code, _, message = store.get(ERROR_KEY).decode().partition("|")
             except Exception:  # noqa: BLE001 - the store's host (rank 0, outside torchrun) has exited
-                if done.is_set():
+                if done.wait(5.0):  # ... because the run ended (this rank is leaving too)
                     return
                 sys.stderr.write(f"error: rank {rank}: lost the process group's store (another rank exited)\n")
                 sys.stderr.flush()

@@ -94,3 +94,17 @@ def test_single_process_is_untouched():
     p.grad = torch.full((3,), 2.0)
     all_reduce_gradients([p])
     assert torch.equal(p.grad, torch.full((3,), 2.0))
+
+
+def test_shard_and_stop_together_of_one_process():
+    from dreamwarp.distributed import DistContext, all_reduce_mean, shard, stop_together
+
+    items = list(range(7))
+    shares = [shard(items, DistContext(rank=r, world_size=3)) for r in range(3)]
+    assert shares == [[0, 3, 6], [1, 4], [2, 5]]  # every item once, sizes within one
+    assert shard(items, DistContext()) == items
+    with pytest.raises(ValueError, match="2 clips for 3 ranks"):
+        shard([0, 1], DistContext(rank=2, world_size=3))
+    assert all_reduce_mean({"a": 1.5}) == {"a": 1.5}
+    with pytest.raises(KeyError, match="mine"), stop_together():  # one process: the error itself, untouched
+        raise KeyError("mine")

@@ -423,8 +423,10 @@ def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = Fals
     Under ``torchrun`` (``train/student.py``) every rank runs ``num_envs`` envs of its own share of each teacher's clips
     (:func:`dreamwarp.distributed.shard`) on ``cuda:LOCAL_RANK`` with seed ``seed + rank x teachers``, from the same
     initial policy and world model; the policy's and the world model's gradients and normaliser statistics are
-    averaged over ranks, so they stay one model. Rank 0 writes the folder (and its reference/), logs and checkpoints; a
-    resume gives ranks > 0 fresh episodes; an error on one rank stops every rank with it."""
+    averaged over ranks, so they stay one model. PCG's ratio rho and its reward EMAs are each rank's own (they move
+    every env step; pooling them would cost a collective per step); a checkpoint holds rank 0's. Rank 0 writes the
+    folder (and its reference/: retarget beforehand for data that takes longer than the process group's timeout),
+    logs and checkpoints; a resume gives ranks > 0 fresh episodes; an error on one rank stops every rank with it."""
     ctx = setup(cfg.device)
     with stop_together():
         return _train_student(cfg, Path(out), ctx, resume, overwrite)

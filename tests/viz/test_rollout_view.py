@@ -297,7 +297,7 @@ def test_cli_view_eval_mode_writes_rows_up_to_each_end(tiny_teacher_run, tmp_pat
     assert not list(tmp_path.glob(".*partial*"))
 
 
-def test_cli_view_refuses_a_student_checkpoint(tmp_path, capsys):
+def test_cli_view_of_a_broken_student_checkpoint_is_one_error_line(tmp_path, capsys):
     run = tmp_path / "student"
     run.mkdir()
     (run / "config.json").write_text(json.dumps({"teachers": ["t/model_000001.pt"], "algorithm": {}, "world_model": "wm",
@@ -305,7 +305,7 @@ def test_cli_view_refuses_a_student_checkpoint(tmp_path, capsys):
     (run / "model_000001.pt").write_bytes(b"")
     assert main(["view", str(run), "--out", str(tmp_path / "s.rrd")]) == 2
     err = capsys.readouterr().err
-    assert "student run" in err and "student checkpoints are not supported" in err and len(err.strip().splitlines()) == 1
+    assert err.startswith("error:") and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "s.rrd").exists()
 
 

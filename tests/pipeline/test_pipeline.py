@@ -1,0 +1,190 @@
+# SPDX-License-Identifier: MIT
+"""dreamwarp pipeline: budgets, pipeline.json, the table, resume of a failed stage (fake stages, fast) and the whole
+recipe on a very small configuration through the real stages, interrupted in the student stage and resumed."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from dreamwarp.cli import main
+from dreamwarp.errors import UserError
+from dreamwarp.eval.metrics import SummaryRow
+from dreamwarp.eval.tables import write_json
+from dreamwarp.learn.algorithms.ppo import PPOConfig
+from dreamwarp.learn.runners.checkpoint import checkpoints
+from dreamwarp.learn.runners.metrics_sink import read_metrics
+from dreamwarp.learn.runners.teacher_presets import PRESETS as TEACHER_PRESETS
+from dreamwarp.pipeline import STAGES, PipelineConfig, PipelineState, get_preset, run_pipeline, stage_budgets
+from dreamwarp.pipeline import stages as st
+from dreamwarp.pipeline.table import run_table
+
+# ------------------------------------------------------------------ budgets, presets
+def test_budget_split_by_the_preset_shares_and_per_stage_overrides():
+    tiny = get_preset("tiny")
+    b = stage_budgets(tiny, 20.0)
+    assert b == {"teacher": pytest.approx(20 * 60 * 0.4), "world_model": pytest.approx(20 * 60 * 0.1),
+                 "student": pytest.approx(20 * 60 * 0.35)}
+    assert stage_budgets(tiny, None)["teacher"] == pytest.approx(tiny.default_budget_minutes * 60 * 0.4)
+    assert stage_budgets(tiny, 20.0, {"student": 2.0})["student"] == 120.0
+    assert stage_budgets(get_preset("gpu-1k"), None) == {"teacher": None, "world_model": None, "student": None}
+    with pytest.raises(ValueError, match="eval"):
+        stage_budgets(tiny, 10.0, {"eval": 1.0})
+    with pytest.raises(ValueError, match="sum to at most 1"):
+        tiny.replace(budget_shares={"teacher": 0.8, "student": 0.5})
+    with pytest.raises(KeyError, match="gpu-1k"):
+        get_preset("huge")
+
+
+# ------------------------------------------------------------------ orchestration with fake stages
+@pytest.fixture
+def fake_stages(monkeypatch):
+    """Every stage replaced by a fake that records (stage, resume, budget) and writes a marker; ``fail`` names a
+    stage that raises once."""
+    calls: list[tuple[str, bool, float | None]] = []
+    fail = {"stage": None}
+
+    def make(name):
+        def fn(ctx, resume, budget):
+            calls.append((name, resume, budget))
+            if fail["stage"] == name:
+                fail["stage"] = None
+                raise RuntimeError(f"{name} exploded\nsecond line")
+            (ctx.run / f"{name}.done").write_text("x")
+            return st.StageOutcome(str(ctx.run / name), 10 * (STAGES.index(name) + 1), {"stage": name},
+                                   hit_budget=name == "teacher")
+        return fn
+
+    for name in STAGES:
+        monkeypatch.setitem(st.STAGE_FUNCTIONS, name, make(name))
+    return calls, fail
+
+
+def test_a_failed_stage_is_recorded_and_resume_redoes_only_it_and_the_rest(fake_stages, tmp_path):
+    calls, fail = fake_stages
+    out = tmp_path / "run"
+    cfg = PipelineConfig(object_name="box", budget_minutes=10.0)
+    fail["stage"] = "student"
+    with pytest.raises(RuntimeError, match="student exploded"):
+        run_pipeline(cfg, out, progress=False)
+    state = PipelineState.load(out)
+    status = {s: r.status for s, r in state.stages.items()}
+    assert status == {"teacher": "done", "rollouts": "done", "world_model": "done", "student": "failed", "eval": "pending",
+                      "table": "pending"}
+    assert state.stages["student"].error == "RuntimeError: student exploded"
+    assert state.stages["teacher"].hit_budget and state.stages["teacher"].env_steps == 10
+    assert state.stages["world_model"].checkpoint == str(out / "world_model")
+    assert [c[0] for c in calls] == ["teacher", "rollouts", "world_model", "student"]
+    assert calls[0][2] == pytest.approx(10 * 60 * 0.4) and calls[1][2] is None  # budgets of the training stages only
+    with pytest.raises(UserError, match="already holds a pipeline run"):
+        run_pipeline(cfg, out, progress=False)
+    with pytest.raises(UserError, match="object_name"):
+        run_pipeline(dataclasses.replace(cfg, object_name="chair"), out, resume=True, progress=False)
+    calls.clear()
+    state = run_pipeline(dataclasses.replace(cfg, device="cpu", budget_minutes=20.0), out, resume=True, progress=False)
+    assert [(c[0], c[1]) for c in calls] == [("student", True), ("eval", False), ("table", False)]  # the student resumes
+    assert all(r.status == "done" for r in state.stages.values())
+    assert state.stages["student"].attempts == 2 and state.stages["teacher"].attempts == 1
+    saved = json.loads((out / "pipeline.json").read_text())
+    assert saved["settings"]["config"]["budget_minutes"] == 20.0 and saved["stages"]["table"]["env_steps"] == 60
+    assert state.stages["student"].wall_s >= 0 and state.stages["student"].finished is not None
+    # --overwrite starts over, the old run moved aside
+    calls.clear()
+    run_pipeline(cfg, out, overwrite=True, progress=False)
+    assert [c[0] for c in calls] == list(STAGES) and len(list(tmp_path.glob("run.old-*"))) == 1
+
+
+def test_a_stage_budget_left_over_after_a_failure_is_what_remains(fake_stages, tmp_path):
+    calls, fail = fake_stages
+    out = tmp_path / "run"
+    cfg = PipelineConfig(object_name="box", stage_minutes={"teacher": 1.0})
+    fail["stage"] = "teacher"
+    with pytest.raises(RuntimeError):
+        run_pipeline(cfg, out, progress=False)
+    state = PipelineState.load(out)
+    state.stages["teacher"].wall_s = 45.0  # as if it had run 45 s before it failed
+    state.save()
+    calls.clear()
+    run_pipeline(cfg, out, resume=True, progress=False)
+    assert calls[0] == ("teacher", True, pytest.approx(15.0))
+
+
+# ------------------------------------------------------------------ table
+def _row(clips, succ, time, er, eo):
+    return SummaryRow(clips=clips, success_rate=succ, time=time, duration_s=time / 30, e_r_cm=er, e_o_cm=eo)
+
+
+def test_the_table_has_a_row_per_policy_in_the_paper_layout(tmp_path):
+    write_json({"box": _row(4, 50.0, 120.5, 5.25, 8.0), "all": _row(4, 50.0, 120.5, 5.25, 8.0)}, [], tmp_path / "eval" / "teacher.json")
+    write_json({"box": _row(2, 0.0, 10.0, 30.0, float("nan")), "chair": _row(2, 100.0, 200.0, 4.0, 6.0),
+                "all": _row(4, 50.0, 105.0, 17.0, 6.0)}, [], tmp_path / "eval" / "student.json")
+    lines = run_table(tmp_path, ["teacher", "student"]).splitlines()
+    rows = [ln for ln in lines if ln.startswith("| ") and not ln.startswith("| policy")]
+    assert rows[0] == "| teacher (privileged) | box | 4 | 50.0 | 120.50 | 5.2 | 8.0 | 50.0 / 120.50 / 5.2 / 8.0 |"
+    assert [r.split(" | ")[1] for r in rows[1:]] == ["box", "chair", "all"]
+    assert rows[1].endswith("| 0.0 / 10.00 / 30.0 / - |")  # NaN (stored as null) shown as -
+    with pytest.raises(UserError, match="zero.json"):
+        run_table(tmp_path, ["teacher", "zero"])
+
+
+# ------------------------------------------------------------------ the real stages
+def _micro():
+    """Every stage at its smallest: 2 envs x 4 steps x 1 iteration teacher, 2 x 12 recorded rows, 4 world-model
+    steps, 2 student iterations of 2 envs x 4 steps."""
+    return get_preset("tiny").replace(
+        name="micro", teacher_envs=2, teacher_iterations=1,
+        teacher_ppo=dataclasses.replace(TEACHER_PRESETS["tiny"].ppo, horizon=4, minibatch_size=8, mini_epochs=1),
+        record_envs=2, record_steps=12, wm_steps=4, wm_save_every=2, student_envs=2, student_iterations=2,
+        student_ppo=PPOConfig.student(horizon=4, minibatch_size=8, mini_epochs=1, learning_rate=1e-3),
+        student_episode_length=12, default_budget_minutes=None)
+
+
+@pytest.mark.slow
+def test_the_whole_pipeline_interrupted_in_the_student_stage_and_resumed(tmp_path, monkeypatch, one_torch_thread, capsys):
+    out, preset = tmp_path / "run", _micro()
+    cfg = PipelineConfig(object_name="box", baselines=("untrained",))
+    real_student = st.STAGE_FUNCTIONS["student"]
+
+    def killed_after_one_iteration(ctx, resume, budget):  # the job dies after the student saved iteration 1
+        real_student(dataclasses.replace(ctx, preset=ctx.preset.replace(student_iterations=1)), resume, budget)
+        raise RuntimeError("killed at the wall-time limit")
+
+    monkeypatch.setitem(st.STAGE_FUNCTIONS, "student", killed_after_one_iteration)
+    with pytest.raises(RuntimeError, match="killed"):
+        run_pipeline(cfg, out, preset=preset, progress=False)
+    first = PipelineState.load(out)
+    assert [first.stages[s].status for s in STAGES] == ["done", "done", "done", "failed", "pending", "pending"]
+    teacher_ckpt = first.stages["teacher"].checkpoint
+    mtime = (out / "teacher" / "model_000001.pt").stat().st_mtime_ns
+    assert [p.name for p in checkpoints(out / "student")] == ["model_000001.pt"]
+
+    monkeypatch.setitem(st.STAGE_FUNCTIONS, "student", real_student)
+    state = run_pipeline(cfg, out, resume=True, preset=preset, progress=False)
+    r = state.stages
+    assert all(x.status == "done" for x in r.values())
+    assert (r["teacher"].attempts, r["rollouts"].attempts, r["world_model"].attempts, r["student"].attempts) == (1, 1, 1, 2)
+    assert (out / "teacher" / "model_000001.pt").stat().st_mtime_ns == mtime and r["teacher"].checkpoint == teacher_ckpt
+    # the student continued at iteration 2 from its saved iteration 1 (metrics.jsonl holds each iteration once)
+    assert r["student"].checkpoint == str(out / "student" / "model_000002.pt")
+    assert [m["iteration"] for m in read_metrics(out / "student")] == [1, 2]
+    assert r["student"].env_steps == 2 * 2 * 4 and r["teacher"].env_steps == 1 * 2 * 4 and r["rollouts"].env_steps == 24
+    assert r["world_model"].metrics["step"] == 4 and (out / "world_model" / "checkpoint.pt").is_file()
+    assert (out / "rollouts" / "header.json").is_file()
+    for name in ("teacher", "student", "untrained"):
+        doc = json.loads((out / "eval" / f"{name}.json").read_text())
+        assert doc["summary"]["all"]["clips"] == 4 and r["eval"].metrics[name]["clips"] == 4  # the 4 box clips
+    table = (out / "table.md").read_text()
+    assert all(label in table for label in ("teacher (privileged)", "student (vision)", "untrained student"))
+    saved = json.loads((out / "pipeline.json").read_text())
+    assert set(saved["stages"]) == set(STAGES) and saved["stages"]["student"]["checkpoint"] == r["student"].checkpoint
+
+    # the student checkpoint in Rerun through the CLI: its world-model streams are there
+    rrd = tmp_path / "s.rrd"
+    assert main(["view", str(out / "student"), "--steps", "3", "--out", str(rrd)]) == 0
+    assert "(student)" in capsys.readouterr().out
+    from dreamwarp.viz.rerun_log import read_rrd
+
+    data = read_rrd(rrd)
+    assert {"/world/env_0/predicted_object", "/camera/env_0/reconstructed_depth", "/plots/env_0/world_model"} <= set(data)

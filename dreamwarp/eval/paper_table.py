@@ -149,7 +149,7 @@ class PaperTable:
     def to_markdown(self, title: str | None = None) -> str:
         """Markdown: method, distill, run, a ``Succ / Time / E_r / E_o`` cell per column, env-steps, status."""
         lines = [f"### {title}", ""] if title else []
-        lines += ["| method | distill | run | " + " | ".join(self.column_names()) + " | env-steps | status |",
+        lines += [_line(["method", "distill", "run", *self.column_names(), "env-steps", "status"]),
                   "|---|---|---|" + "---|" * len(self.columns) + "---:|---|"]
         shown: set[tuple[str, str]] = set()
         for r in self.rows:
@@ -160,8 +160,7 @@ class PaperTable:
             mark = {STATUS_UNDER: " †", STATUS_MISSING: " ∅"}.get(r.status, "")
             cells = [paper_cell(r.cells[c]) if c in r.cells else ("missing" if r.status == STATUS_MISSING else "–")
                      for c in self.columns]
-            lines.append(f"| {r.method}{mark} | {r.distill} | {r.run or '–'} | " + " | ".join(cells)
-                         + f" | {_steps(r.env_steps)} | {_status(r)} |")
+            lines.append(_line([f"{r.method}{mark}", r.distill, r.run or "–", *cells, _steps(r.env_steps), _status(r)]))
         lines += ["", ("Cells: Succ (%) / Time (steps) / E_r (cm) / E_o (cm) of each dataset's clips; – not evaluated. "
                        "† trained with fewer env-steps than the paper's recipe; ∅ missing (no run or no evaluation).")]
         return "\n".join(lines) + "\n"
@@ -171,8 +170,8 @@ class PaperTable:
         cells = PAPER_RESULTS.get((r.method, r.distill)) if self.with_paper else None
         if not cells:
             return None
-        return (f"| *{r.method}* | {r.distill} | *paper* | " + " | ".join(f"*{cells[c]}*" if c in cells else "–"
-                                                                         for c in self.columns) + " | – | paper |")
+        shown = [f"*{cells[c]}*" if c in cells else "–" for c in self.columns]
+        return _line([f"*{r.method}*", r.distill, "*paper*", *shown, "–", "paper"])
 
     def to_csv(self) -> str:
         """CSV: section, method, distill, run, status, env_steps, paper_env_steps, then clips / succ / time / e_r /
@@ -449,6 +448,11 @@ def _columns(rows: Sequence[TableRow], masses: Sequence[float],
         ms = sorted({float(m) for m in masses} | {m for dd, m in have if dd == d})
         out += [(d, m) for m in ms]
     return out
+
+
+def _line(cells: Sequence[str]) -> str:
+    """One Markdown table line."""
+    return "| " + " | ".join(cells) + " |"
 
 
 def _steps(n: int | None) -> str:

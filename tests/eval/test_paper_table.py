@@ -153,6 +153,10 @@ def test_only_given_rows_budget_and_datasets(runs, tmp_path):
     (tmp_path / "bad.json").write_text('{"meta": {}}')
     with pytest.raises(UserError, match="bad.json: not an evaluation summary"):
         paper_table([tmp_path / "bad.json"], rows=ROWS)
+    # a run without evaluations alone: no result columns, a well-formed table
+    md = paper_table([runs["ro"]], rows=ROWS, paper_rows=False).to_markdown().splitlines()
+    assert md[:3] == ["| method | distill | run | env-steps | status |", "|---|---|---|---:|---|",
+                      "| RecH-only WM ∅ | DAgger+RL | ro | – | missing |"]
     (tmp_path / "empty").mkdir()
     with pytest.raises(UserError, match="neither a run folder"):
         paper_table([tmp_path / "empty"], rows=ROWS)

@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: MIT
 """Pipeline presets: the size of every stage of ``dreamwarp pipeline`` and how a time budget is split.
 
-``tiny`` is ``dreamwarp demo``'s: the whole recipe on the embedded box clips on a laptop CPU within about
-10 minutes (each training stage is also capped by its share of the default 11-minute budget, so a slow
-machine still finishes). Its numbers show that every stage runs and how they compare; they are not the
+``tiny`` is ``dreamwarp demo``'s: the whole recipe on the embedded box clips on a laptop CPU (each training
+stage is capped by its share of the default 11-minute budget, so a slow machine still finishes; recording,
+evaluation and the table are not capped). Its numbers show that every stage runs and how they compare; they are not the
 paper's. ``gpu-1k`` is DreamMimic's recipe at 1024 envs (the teacher and student presets of that name, E.2).
 """
 
@@ -57,9 +57,11 @@ class PipelinePreset:
 
 
 PRESETS: dict[str, PipelinePreset] = {
-    # measured on the 2-core VM (BENCHMARKS.md "dreamwarp demo"): teacher 16 envs x 32 steps x 8 iterations (4k
-    # env-steps), 16 x 100 recorded rows, 200 world-model steps, a student of 4 envs x 16 steps x 8 iterations
-    # (the c_RL ramp starts at 8: the demo student is distilled by action matching only), one run per clip
+    # sized from BENCHMARKS.md's CPU rates (~50 env-steps/s for the task step, ~3.5 for the tiny student): teacher
+    # 16 envs x 32 steps x 8 iterations (4k env-steps), 16 x 100 recorded rows, 200 world-model steps, a student of
+    # 4 envs x 16 steps x 8 iterations (the c_RL ramp starts at 8: the demo student is distilled by action matching
+    # only), one run per clip. Measured once on the 2-core VM at load 14 from other jobs: 461 CPU-s, 35 min of
+    # wall time, every training stage stopped by its budget share (teacher 2 of 8 iterations, student 3 of 8)
     "tiny": PipelinePreset(name="tiny", teacher_preset="tiny", teacher_envs=16, teacher_iterations=8,
                            record_envs=16, record_steps=100, wm_preset="tiny", wm_steps=200, student_preset="tiny",
                            student_envs=4, student_iterations=8, eval_repeats=1, eval_max_steps=300, view_steps=150,

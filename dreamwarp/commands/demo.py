@@ -6,9 +6,9 @@
 Trains a privileged teacher, records its rollouts with the camera, trains the world model on them, distils the
 vision student, evaluates the teacher, the student and an untrained student for contrast, prints the table and
 writes DIR/demo.rrd (the student on the first box clip: what it sees, the world model's predicted object beside
-the simulated one, rewards and errors; open it with ``rerun DIR/demo.rrd``). About 10 minutes on a 2-core CPU; the
-training stages stop at their share of an 11-minute budget (``--budget-minutes``) so that a slow machine still
-finishes. DIR (default ``dreamwarp-demo``) is a pipeline run folder: ``--resume`` continues an interrupted demo.
+the simulated one, rewards and errors; open it with ``rerun DIR/demo.rrd``). Sized for about 10 minutes on 2 idle
+cores; the training stages stop at their share of an 11-minute budget (``--budget-minutes``) so that a slow machine
+still finishes (recording and evaluation are not capped). DIR (default ``dreamwarp-demo``) is a pipeline run folder: ``--resume`` continues an interrupted demo.
 """
 
 from __future__ import annotations
@@ -39,7 +39,11 @@ def write_recording(checkpoint: str | Path, path: Path, device: str, steps: int 
     """A student rollout (the first clip, evaluation mode) with its world-model streams, written to ``path``."""
     from dreamwarp.commands._args import atomic_output
     from dreamwarp.viz.rerun_log import close_recording, open_recording
-    from dreamwarp.viz.rollout_view import RolloutViewConfig, log_rollout, rollout_blueprint
+    from dreamwarp.viz.rollout_view import (
+        RolloutViewConfig,
+        log_rollout,
+        rollout_blueprint,
+    )
     from dreamwarp.viz.student_rollout import view_student
 
     view = view_student(checkpoint, device=device, steps=steps)

@@ -21,7 +21,15 @@ import argparse
 import signal
 import sys
 
-from dreamwarp.commands._args import absolute, assets_near, check_in_path, check_out_dir, device, emit, positive_float
+from dreamwarp.commands._args import (
+    absolute,
+    assets_near,
+    check_in_path,
+    check_out_dir,
+    device,
+    emit,
+    positive_float,
+)
 
 
 def _stage_budget(text: str) -> tuple[str, float]:
@@ -78,7 +86,13 @@ def run_and_report(cfg, out: str, args: argparse.Namespace, preset=None) -> int:
     from pathlib import Path
 
     from dreamwarp.errors import UserError
-    from dreamwarp.pipeline import STATE_NAME, PipelineInterrupted, PipelineState, run_pipeline, summary_lines
+    from dreamwarp.pipeline import (
+        STATE_NAME,
+        PipelineInterrupted,
+        PipelineState,
+        run_pipeline,
+        summary_lines,
+    )
 
     try:
         state = run_pipeline(cfg, out, resume=args.resume, overwrite=args.overwrite, preset=preset)

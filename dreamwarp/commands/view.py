@@ -66,6 +66,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dreamwarp.commands._checkpoints import read_run_config, run_kind
     from dreamwarp.viz.rerun_log import (
         DEFAULT_GRPC_URL,
         ViewerUnavailable,
@@ -77,7 +78,6 @@ def run(args: argparse.Namespace) -> int:
         log_rollout,
         rollout_blueprint,
     )
-    from dreamwarp.commands._checkpoints import read_run_config, run_kind
     from dreamwarp.viz.student_rollout import view_student
     from dreamwarp.viz.teacher_rollout import view_teacher
 

@@ -3,7 +3,14 @@
 evaluation -> table), each stage its library function, resumable, with per-stage time budgets; see
 :mod:`dreamwarp.pipeline.run` and :mod:`dreamwarp.pipeline.stages`."""
 
-from dreamwarp.pipeline.presets import BASELINES, PRESETS, STAGES, PipelinePreset, get_preset, stage_budgets
+from dreamwarp.pipeline.presets import (
+           BASELINES,
+           PRESETS,
+           STAGES,
+           PipelinePreset,
+           get_preset,
+           stage_budgets,
+)
 from dreamwarp.pipeline.run import PipelineInterrupted, run_pipeline, summary_lines
 from dreamwarp.pipeline.stages import PipelineConfig
 from dreamwarp.pipeline.state import STATE_NAME, PipelineState

@@ -26,7 +26,13 @@ from tqdm import tqdm
 from dreamwarp.config_io import config_to_dict
 from dreamwarp.errors import UserError
 from dreamwarp.pipeline import stages as st
-from dreamwarp.pipeline.presets import BASELINES, STAGES, PipelinePreset, get_preset, stage_budgets
+from dreamwarp.pipeline.presets import (
+    BASELINES,
+    STAGES,
+    PipelinePreset,
+    get_preset,
+    stage_budgets,
+)
 from dreamwarp.pipeline.state import STATE_NAME, PipelineState
 
 log = logging.getLogger(__name__)

@@ -117,7 +117,11 @@ def rollouts_stage(ctx: PipelineContext, resume: bool, budget_s: float | None) -
 def world_model_stage(ctx: PipelineContext, resume: bool, budget_s: float | None) -> StageOutcome:
     """train-wm (dreamwarp.learn.world_model.run.train_world_model) on RUN/rollouts into RUN/world_model, in pieces of
     ``wm_save_every`` steps (each a resume of the last): the budget is checked between them."""
-    from dreamwarp.learn.world_model.run import CHECKPOINT_NAME, WorldModelRunConfig, train_world_model
+    from dreamwarp.learn.world_model.run import (
+        CHECKPOINT_NAME,
+        WorldModelRunConfig,
+        train_world_model,
+    )
 
     p, c, out = ctx.preset, ctx.cfg, ctx.run / WM_DIR
     ckpt = out / CHECKPOINT_NAME

@@ -17,9 +17,17 @@ from dreamwarp.learn.algorithms.ppo import PPOConfig
 from dreamwarp.learn.runners.checkpoint import checkpoints
 from dreamwarp.learn.runners.metrics_sink import read_metrics
 from dreamwarp.learn.runners.teacher_presets import PRESETS as TEACHER_PRESETS
-from dreamwarp.pipeline import STAGES, PipelineConfig, PipelineState, get_preset, run_pipeline, stage_budgets
+from dreamwarp.pipeline import (
+    STAGES,
+    PipelineConfig,
+    PipelineState,
+    get_preset,
+    run_pipeline,
+    stage_budgets,
+)
 from dreamwarp.pipeline import stages as st
 from dreamwarp.pipeline.table import run_table
+
 
 # ------------------------------------------------------------------ budgets, presets
 def test_budget_split_by_the_preset_shares_and_per_stage_overrides():

@@ -11,6 +11,7 @@ stdout unless ``--out`` is given.
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,6 +40,6 @@ def run(args: argparse.Namespace) -> int:
     written = write_table(table, args.out, args.csv, title=args.title)
     if args.out is None:
         emit(table.to_markdown(args.title).rstrip("\n"))
-    for p in written:
-        emit(f"wrote {p}")
+    for p in written:  # stdout carries only the table
+        print(f"wrote {p}", file=sys.stderr)
     return 0

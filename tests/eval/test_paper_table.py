@@ -170,7 +170,8 @@ def test_table_command_and_the_registry_rows(runs, tmp_path, capsys):
     assert "| without multi-step latent distill. † | DAgger+RL | nl |" in text
     assert "| DreamMimic | DAgger+RL (PCG) | dm |" in text
     assert sum(1 for _ in csv.reader(cs.open())) == 1 + len(PAPER_ROWS)
-    assert f"wrote {md}" in capsys.readouterr().out
+    out = capsys.readouterr()
+    assert f"wrote {md}" in out.err and out.out == ""  # stdout carries only a table
     assert main(["table", str(runs["nl"]), "--only-given"]) == 0
     out = capsys.readouterr().out
     assert out.count("| nl |") == 1 and "ViT" not in out

@@ -122,6 +122,10 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     if args.data is not None:
         check_in_path(args.data, "--data")
+    if not args.resume:  # the object is checked before any stage runs (a resume checks the run's own settings)
+        from dreamwarp.data.dataset import clips_of_object, load_clips
+
+        clips_of_object(load_clips(args.data).clips, args.object_name, args.data or "the embedded clips")
     cfg = PipelineConfig(preset=args.preset, data=absolute(args.data), assets=assets_near(args.assets, args.data),
                          object_name=args.object_name, device=args.device, seed=args.seed, budget_minutes=args.budget_minutes,
                          stage_minutes=dict(args.stage_budget), baselines=args.baselines)

@@ -331,3 +331,96 @@ def standing_height(spec: UrdfRobotSpec, links, joints) -> float:
             w = pts @ (x[:3, :3] @ rpy_matrix(rpy)).T + x[:3, :3] @ np.asarray(xyz) + x[:3, 3]
             low = min(low, float(w[:, 2].min()))
     return -low + 0.005
+
+
+# ----------------------------------------------------------------------------------- the hand-less G1 (MJCF)
+G1_NOHANDS_MJCF = Path("g1") / "g1_29dof_no_mesh.xml"  # ProtoMotions' 29-DoF G1, primitive geoms, no hands
+NOHAND_KEY_NAMES: tuple[str, ...] = tuple(n for n in KEY_BODY_NAMES if "_hand_" not in n and n != "mid360_link")
+NOHAND_KEY_INDEX: tuple[int, ...] = tuple(i for n, i in zip(KEY_BODY_NAMES, KEY_INDEX) if "_hand_" not in n and n != "mid360_link")
+
+
+def _wxyz_matrix(q: tuple[float, ...]) -> np.ndarray:
+    w, x, y, z = (np.asarray(q, dtype=np.float64) / np.linalg.norm(q)).tolist()
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def parse_mjcf(path: str | Path) -> tuple[tuple[UrdfLink, ...], tuple[UrdfJoint, ...]]:
+    """The bodies of a MuJoCo humanoid (one hinge or none per body, body ``quat`` as the joint frame's rotation) in
+    the same form as :func:`parse_urdf` (MJCF document order = Newton's); geoms are not read."""
+    from scipy.spatial.transform import Rotation
+
+    root = ET.parse(path).getroot().find("worldbody")
+    base = root.find("body")
+    links, joints = [UrdfLink(base.get("name"), float(base.find("inertial").get("mass")), ())], []
+
+    def visit(body) -> None:
+        for child in body.findall("body"):
+            j = child.find("joint")
+            inertial = child.find("inertial")
+            rpy = tuple(Rotation.from_matrix(_wxyz_matrix(_floats(child.get("quat"), 4) if child.get("quat") else (1, 0, 0, 0)))
+                        .as_euler("xyz"))
+            lo, hi = _floats(j.get("range"), 2) if j is not None else (0.0, 0.0)
+            joints.append(UrdfJoint(j.get("name") if j is not None else f"{child.get('name')}_fixed",
+                                    "revolute" if j is not None else "fixed", body.get("name"), child.get("name"),
+                                    _floats(child.get("pos")), rpy, _floats(j.get("axis")) if j is not None else (0.0, 0.0, 0.0),
+                                    lo, hi))
+            links.append(UrdfLink(child.get("name"), float(inertial.get("mass")) if inertial is not None else 0.0, ()))
+            visit(child)
+
+    visit(base)
+    return tuple(links), tuple(joints)
+
+
+def g1_nohands_spec(mjcf: str | Path) -> UrdfRobotSpec:
+    """The hand-less G1 (``g1_29dof_no_mesh.xml``): 29 DoFs, 14 tracked bodies (the G1's key bodies without the
+    finger tips and the mid360; the wrists are the hands), the camera on torso_link at the with-hand URDF's d435
+    origin (the MJCF has no camera link)."""
+    links, joints = parse_mjcf(mjcf)
+    names = tuple(link.name for link in links)
+    parent_of = {j.child: j.parent for j in joints}
+    joint_of = {j.child: j for j in joints}
+    v = 4.0 / 3.0 * math.pi * SPEC_SPHERE_RADIUS**3
+    rows = []
+    for link in links:
+        j = joint_of.get(link.name)
+        rev = j is not None and j.kind == "revolute"
+        kp, kd = _gains(j.name) if rev else (0.0, 0.0)
+        lo_hi = ((math.degrees(j.lower),), (math.degrees(j.upper),)) if rev else ((), ())
+        rows.append(BodySpec(link.name, parent_of.get(link.name), j.xyz if j is not None else (0.0, 0.0, 0.0),
+                             sphere((0.0, 0.0, 0.0), SPEC_SPHERE_RADIUS), link.mass / v, kp, kd, *lo_hi))
+    idx = {n: i for i, n in enumerate(names)}
+    key = tuple(idx[n] for n in NOHAND_KEY_NAMES)
+    follow = dict(zip(key, NOHAND_KEY_INDEX))
+    clip = []
+    for b in range(len(names)):
+        a = b
+        while a not in follow and a != 0:
+            a = idx[parent_of[names[a]]]
+        clip.append(follow.get(a, 0))
+    dofs = [(i, joint_of[n]) for i, n in enumerate(names) if n in joint_of and joint_of[n].kind == "revolute"]
+    dof_names = tuple(j.name for _, j in dofs)
+    left = tuple(i for i, n in enumerate(names) if n.startswith(("left_wrist", "left_rubber")))
+    right = tuple(i for i, n in enumerate(names) if n.startswith(("right_wrist", "right_rubber")))
+    d435_xyz, d435_pitch = (0.0576235, 0.01753, 0.42987), 0.8307767239493009  # the with-hand URDF's d435_joint
+    spec = UrdfRobotSpec(
+        name="G1-nohands", bodies=tuple(rows), key_body_ids=key, contact_body_ids=key, left_hand_ids=left,
+        right_hand_ids=right, no_hand_body_ids=tuple(i for i in range(len(names)) if i not in left and i not in right),
+        foot_body_ids=(idx["left_ankle_roll_link"], idx["right_ankle_roll_link"]), camera_mount_body=idx["torso_link"],
+        knee_quirk_dofs=(), armature=0.03, clip_body_ids=tuple(clip),  # armature: the MJCF's
+        config_overrides=(("TerminationConfig", (("termination_height", TERMINATION_HEIGHT),)),
+                          ("DepthCameraConfig", (("offset", d435_xyz), ("pitch_rad", d435_pitch))),
+                          ("RewardConfig", (("rotation_body_ids", key), ("factor_clamp", (0.0, 1.0))))),
+        urdf=str(Path(mjcf).resolve()), dof_bodies=tuple(i for i, _ in dofs), dof_joint_names=dof_names,
+        dof_lo=tuple(j.lower for _, j in dofs), dof_hi=tuple(j.upper for _, j in dofs),
+        dof_kp=tuple(_gains(j.name)[0] for _, j in dofs), dof_kd=tuple(_gains(j.name)[1] for _, j in dofs),
+        init_dof=_init_dof(dof_names), reference_xy_scale=SCALING, collision="primitives")
+    pose = link_transforms(links, joints, dict(zip(spec.dof_names, spec.init_dof)))
+    low = 0.0  # the foot boxes: half height 0.02 at z -0.005 in the ankle roll frame
+    for foot in ("left_ankle_roll_link", "right_ankle_roll_link"):
+        x = pose[foot]
+        for dx in (-0.054, 0.132):
+            for dy in (-0.0365, 0.0365):
+                low = min(low, float((x[:3, :3] @ np.array([dx, dy, -0.025]) + x[:3, 3])[2]))
+    return dataclasses.replace(spec, init_root_height=-low + 0.005)

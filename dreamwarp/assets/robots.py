@@ -2,7 +2,8 @@
 """The robots a run can name (``--robot``, config field ``robot``): name -> :class:`RobotSpec`.
 
 ``smplx``: the SMPL-X humanoid (:data:`dreamwarp.assets.smplx.SMPLX`, the default); ``g1``: the Unitree G1 with
-three-finger hands from its URDF (:mod:`dreamwarp.assets.g1`; the asset lives in the assets folder, never in git).
+three-finger hands from its URDF (:mod:`dreamwarp.assets.g1`; the asset lives in the assets folder, never in git);
+``g1-nohands``: the 29-DoF G1 without hands from ``g1/g1_29dof_no_mesh.xml`` (primitive collision geoms).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 
 from dreamwarp.assets.robot import RobotSpec
 
-ROBOT_NAMES: tuple[str, ...] = ("smplx", "g1")
+ROBOT_NAMES: tuple[str, ...] = ("smplx", "g1", "g1-nohands")
 DEFAULT_ROBOT = "smplx"
 
 
@@ -21,6 +22,13 @@ def _g1(urdf: str) -> RobotSpec:
     from dreamwarp.assets.g1 import g1_spec
 
     return g1_spec(urdf)
+
+
+@functools.lru_cache(maxsize=8)
+def _g1_nohands(mjcf: str) -> RobotSpec:
+    from dreamwarp.assets.g1 import g1_nohands_spec
+
+    return g1_nohands_spec(mjcf)
 
 
 def get_robot(name: str, assets_dir: str | Path | None = None) -> RobotSpec:
@@ -35,4 +43,8 @@ def get_robot(name: str, assets_dir: str | Path | None = None) -> RobotSpec:
         from dreamwarp.assets.g1 import locate_g1
 
         return _g1(str(locate_g1(assets_dir)))
+    if name == "g1-nohands":
+        from dreamwarp.assets.g1 import G1_NOHANDS_MJCF, locate_g1
+
+        return _g1_nohands(str(locate_g1(assets_dir, G1_NOHANDS_MJCF)))
     raise ValueError(f"unknown robot {name!r}; robots are {', '.join(ROBOT_NAMES)}")

@@ -48,8 +48,8 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--worlds", type=positive_int, nargs="+", default=None, help="world counts (default: 1 4 16 on CPU, 256 1024 4096 8192 on GPU)")
     p.add_argument("--steps", type=positive_int, default=None, help="timed control steps per world count (default 20 CPU, 200 GPU)")
     _sim_options(p)
-    p.add_argument("--actions", choices=("zero", "random"), default="zero", help="zero: PD hold of the T-pose; random: uniform in [-0.1, 0.1]")
-    p.add_argument("--robot", choices=("smplx", "g1"), default="smplx", help="the humanoid (g1: its URDF in the assets folder)")
+    p.add_argument("--actions", choices=("zero", "random"), default="zero", help="zero: PD hold of the default pose (SMPL-X: the T-pose); random: that + uniform in [-0.1, 0.1]")
+    p.add_argument("--robot", choices=("smplx", "g1", "g1-nohands"), default="smplx", help="the humanoid (g1: its URDF in the assets folder)")
     p.add_argument("--profile", action="store_true", help="also break one control step down (see the module docstring)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run_sim)
@@ -161,12 +161,14 @@ def _bench_worlds(args: argparse.Namespace, obj, n: int, steps: int) -> dict:
     _sync(args.device)
     build_s = time.perf_counter() - t0
     gen = torch.Generator(device=sim.torch_device).manual_seed(0)
-    acts = torch.zeros(n, sim.layout.num_dofs, device=sim.torch_device)
     action_map = PdActionMap(device=sim.torch_device, robot=sim.robot)  # the env's B.5 mapping: actions -> PD targets
+    # "zero": the actions that hold the default pose (SMPL-X: 0 = its T-pose; a robot whose offsets are not 0, the G1: not 0)
+    hold = action_map.inverse(sim.default_state.joint_q[0]).expand(n, -1)
+    acts = hold.clone()
 
     def one_step() -> None:
         if args.actions == "random":
-            acts.uniform_(-0.1, 0.1, generator=gen)
+            acts.uniform_(-0.1, 0.1, generator=gen).add_(hold)
         sim.step(action_map(acts))
 
     t0 = time.perf_counter()

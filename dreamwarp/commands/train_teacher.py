@@ -34,7 +34,7 @@ def _flags() -> list:
 
     return [
         Flag("data", type=absolute), Flag("assets", type=absolute), Flag("scene", type=absolute), Flag("object_name"),
-        Flag("subjects"), Flag("robot", choices=("smplx", "g1")),
+        Flag("subjects"), Flag("robot", choices=("smplx", "g1", "g1-nohands")),
         Flag("preset", choices=sorted(PRESETS), help=f"size and recipe (default: {DEFAULT_PRESET})"),
         Flag("device", type=device, default="cpu"),
         Flag("num_envs", type=positive_int), Flag("iterations", type=positive_int), Flag("seed"), Flag("solver"),

@@ -55,13 +55,19 @@ def _hulls(mesh_file: Path, mode: str) -> list[trimesh.Trimesh]:
 
 
 def add_urdf_robot(b: newton.ModelBuilder, robot: UrdfRobotSpec, cfg: SimConfig) -> None:
-    """Add ``robot`` to ``b`` (see the module docstring); RuntimeError when Newton's layout is not the spec's."""
+    """Add ``robot`` to ``b`` (see the module docstring; a ``.xml`` file is read by ``add_mjcf``: the hand-less G1,
+    primitive geoms); RuntimeError when Newton's layout is not the spec's."""
     path = Path(robot.urdf)
     if not path.is_file():
         raise FileNotFoundError(f"robot {robot.name!r}: URDF {path} not found")
     start = b.body_count
-    b.add_urdf(_collision_free_urdf(path), floating=True, enable_self_collisions=False, joint_ordering="dfs",
-               xform=wp.transform((0.0, 0.0, robot.init_root_height), wp.quat_identity()))
+    xform = wp.transform((0.0, 0.0, robot.init_root_height), wp.quat_identity())
+    mjcf = path.suffix.lower() == ".xml"
+    if mjcf:  # the hand-less G1: primitive collision geoms, no meshes
+        b.add_mjcf(str(path), floating=True, enable_self_collisions=False, xform=xform)
+    else:
+        b.add_urdf(_collision_free_urdf(path), floating=True, enable_self_collisions=False, joint_ordering="dfs",
+                   xform=xform)
     names = [b.body_label[i].rsplit("/", 1)[-1] for i in range(start, b.body_count)]
     if tuple(names) != robot.body_names:
         raise RuntimeError(f"{path}: Newton ordered the links {names[:4]}..., the spec {robot.body_names[:4]}...")
@@ -80,6 +86,8 @@ def add_urdf_robot(b: newton.ModelBuilder, robot: UrdfRobotSpec, cfg: SimConfig)
         b.shape_material_mu[s] = cfg.humanoid_friction
     shape_cfg = newton.ModelBuilder.ShapeConfig(density=0.0, mu=cfg.humanoid_friction, margin=0.0, gap=cfg.contact_gap,
                                                 collision_group=HUMANOID_COLLISION_GROUP)
+    if mjcf:
+        return
     links, _ = parse_urdf(path)
     for body, link in enumerate(links):
         for kind, xyz, rpy, data in link.collisions:

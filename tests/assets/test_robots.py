@@ -11,7 +11,7 @@ from dreamwarp.assets.smplx import SMPLX
 
 def test_names_and_default():
     assert ROBOT_NAMES[0] == "smplx" and get_robot("smplx") is SMPLX
-    with pytest.raises(ValueError, match="unknown robot 'h1'; robots are smplx, g1"):
+    with pytest.raises(ValueError, match="unknown robot .h1.; robots are smplx, g1, g1-nohands"):
         get_robot("h1")
 
 

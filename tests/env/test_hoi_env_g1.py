@@ -174,3 +174,53 @@ def test_two_tiny_teacher_iterations_on_the_g1(g1, assets_dir, tiny_teacher_conf
     policy, saved = load_teacher(tmp_path / "g1" / "model_000002.pt")
     assert saved.robot == "g1" and policy.action_dim == 43
     assert policy.obs_dim == teacher_obs_dim(TeacherObsConfig().for_robot(g1))
+
+
+def mjcf_fk(xml, q: dict[str, float], root: np.ndarray) -> dict[str, np.ndarray]:
+    """World 4x4 pose of every MJCF body: body pos / quat (wxyz) in the parent, then its hinge (axis, angle)."""
+    out = {}
+
+    def visit(body, parent: np.ndarray) -> None:
+        t = np.eye(4)
+        t[:3, 3] = [float(v) for v in body.get("pos", "0 0 0").split()]
+        w, x, y, z = (float(v) for v in body.get("quat", "1 0 0 0").split())
+        t[:3, :3] = _quat_to_matrix(np.array([x, y, z, w]) / np.linalg.norm([x, y, z, w]))
+        j = body.find("joint")
+        if j is not None:
+            r = np.eye(4)
+            r[:3, :3] = _rot([float(v) for v in j.get("axis").split()], q[j.get("name")])
+            t = t @ r
+        out[body.get("name")] = pose = parent @ t
+        for child in body.findall("body"):
+            visit(child, pose)
+
+    base = ET.parse(xml).getroot().find("worldbody/body")
+    out[base.get("name")] = root
+    for child in base.findall("body"):
+        visit(child, root)
+    return out
+
+
+def test_the_handless_g1_follows_its_mjcf(assets_dir):
+    from dreamwarp.assets.objects import get_object
+    from dreamwarp.assets.robots import get_robot
+    from dreamwarp.sim.config import SimConfig
+    from dreamwarp.sim.simulator import Simulator
+
+    r = get_robot("g1-nohands", assets_dir)
+    assert (r.num_bodies, r.num_dofs, len(r.key_body_ids)) == (33, 29, 13)
+    sim = Simulator(SimConfig(num_worlds=1), get_object("box"), None, r)
+    lo, hi = r.dof_limits(torch.float64)
+    q = (lo + (hi - lo) * torch.rand(r.num_dofs, generator=torch.Generator().manual_seed(5), dtype=torch.float64)).float()
+    d = sim.default_state
+    sim.reset(torch.arange(1), ResetState(torch.tensor([[0.2, 0.1, 1.0]]), d.root_quat, q[None], d.obj_pos, d.obj_quat))
+    root = np.eye(4)
+    root[:3, 3] = [0.2, 0.1, 1.0]
+    fk = mjcf_fk(r.urdf, dict(zip(r.dof_names, q.double().tolist())), root)
+    for b in r.key_body_ids:
+        assert np.allclose(sim.state.body_pos[0, b].numpy(), fk[r.body_names[b]][:3, 3], atol=2e-4), r.body_names[b]
+    init = torch.tensor(r.init_dof)[None]
+    sim.reset(torch.arange(1), ResetState(torch.tensor([[0.0, 0.0, r.init_root_height]]), d.root_quat, init, d.obj_pos, d.obj_quat))
+    for _ in range(15):
+        sim.step(init)
+    assert sim.state.root_pos[0, 2] > 0.6  # PD hold of the initial pose: still standing after 0.5 s

@@ -16,6 +16,7 @@ streams), ``budget_s`` is the seconds it may still run (None: no limit). Layout 
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -231,8 +232,6 @@ def eval_stage(ctx: PipelineContext, resume: bool, budget_s: float | None) -> St
 
 
 def read_eval(path: Path) -> dict[str, Any]:
-    import json
-
     return json.loads(Path(path).read_text())
 
 

@@ -20,6 +20,7 @@ from dreamwarp.learn.runners.teacher_presets import PRESETS as TEACHER_PRESETS
 from dreamwarp.pipeline import (
     STAGES,
     PipelineConfig,
+    PipelineInterrupted,
     PipelineState,
     get_preset,
     run_pipeline,
@@ -97,11 +98,31 @@ def test_a_failed_stage_is_recorded_and_resume_redoes_only_it_and_the_rest(fake_
     assert state.stages["student"].attempts == 2 and state.stages["teacher"].attempts == 1
     saved = json.loads((out / "pipeline.json").read_text())
     assert saved["settings"]["config"]["budget_minutes"] == 20.0 and saved["stages"]["table"]["env_steps"] == 60
-    assert state.stages["student"].wall_s >= 0 and state.stages["student"].finished is not None
+    assert state.stages["student"].finished is not None and state.stages["student"].error is None
     # --overwrite starts over, the old run moved aside
     calls.clear()
     run_pipeline(cfg, out, overwrite=True, progress=False)
     assert [c[0] for c in calls] == list(STAGES) and len(list(tmp_path.glob("run.old-*"))) == 1
+
+
+def test_a_signal_in_a_training_stage_stops_the_pipeline_and_resume_continues_it(fake_stages, tmp_path, monkeypatch):
+    calls, _ = fake_stages
+    out = tmp_path / "run"
+    fake_teacher = st.STAGE_FUNCTIONS["teacher"]
+
+    def signalled(ctx, resume, budget):  # a runner that saved and stopped on SIGTERM returns interrupted="SIGTERM"
+        return dataclasses.replace(fake_teacher(ctx, resume, budget), interrupted="SIGTERM")
+
+    monkeypatch.setitem(st.STAGE_FUNCTIONS, "teacher", signalled)
+    with pytest.raises(PipelineInterrupted, match="SIGTERM.*teacher.*--resume"):
+        run_pipeline(PipelineConfig(object_name="box"), out, progress=False)
+    rec = PipelineState.load(out).stages["teacher"]
+    assert (rec.status, rec.error, rec.checkpoint) == ("interrupted", "stopped by SIGTERM", str(out / "teacher"))
+    assert [c[0] for c in calls] == ["teacher"]  # nothing after the stopped stage
+    monkeypatch.setitem(st.STAGE_FUNCTIONS, "teacher", fake_teacher)
+    calls.clear()
+    run_pipeline(PipelineConfig(object_name="box"), out, resume=True, progress=False)
+    assert calls[0][:2] == ("teacher", True) and [c[0] for c in calls] == list(STAGES)
 
 
 def test_a_stage_budget_left_over_after_a_failure_is_what_remains(fake_stages, tmp_path):

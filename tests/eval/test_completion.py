@@ -13,7 +13,12 @@ import torch
 
 from dreamwarp.assets.kinematics import hinges_from_rotvec
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.eval.metrics import ClipResult, EvalTracker, MetricsConfig, clip_completed
+from dreamwarp.eval.metrics import (
+    ClipResult,
+    EvalTracker,
+    MetricsConfig,
+    clip_completed,
+)
 from dreamwarp.eval.retarget import FAILURES, _keep_or_drop
 
 L = 10  # frames of the hand-made clip

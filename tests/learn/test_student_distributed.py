@@ -15,10 +15,10 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))  # ranks.py
-from ranks import run_ranks  # noqa: E402
+from ranks import run_ranks
 
-from dreamwarp.learn.runners.checkpoint import latest_checkpoint  # noqa: E402
-from dreamwarp.learn.runners.metrics_sink import read_metrics  # noqa: E402
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.metrics_sink import read_metrics
 
 ITERATIONS = 3  # the tiny world model's replay (length 8 + 1) is ready after 3 iterations of 4 steps
 

@@ -22,7 +22,11 @@ from dreamwarp.eval.retarget import REPORT_NAME, retarget_checkpoint
 from dreamwarp.learn.runners import student as sr
 from dreamwarp.learn.runners.checkpoint import latest_checkpoint
 from dreamwarp.learn.runners.reference import REFERENCE_DIR, clip_source
-from dreamwarp.learn.runners.student import StudentRunConfig, load_student, train_student
+from dreamwarp.learn.runners.student import (
+    StudentRunConfig,
+    load_student,
+    train_student,
+)
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

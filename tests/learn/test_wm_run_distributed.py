@@ -13,13 +13,17 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))  # ranks.py
-from ranks import run_ranks  # noqa: E402
+from ranks import run_ranks
 
-from dreamwarp.distributed import DistContext  # noqa: E402
-from dreamwarp.learn.rollouts.synthetic import write_synthetic_rollouts  # noqa: E402
-from dreamwarp.learn.runners import checkpoint as ck  # noqa: E402
-from dreamwarp.learn.runners.metrics_sink import read_metrics  # noqa: E402
-from dreamwarp.learn.world_model.run import WorldModelRunConfig, env_share, load_world_model  # noqa: E402
+from dreamwarp.distributed import DistContext
+from dreamwarp.learn.rollouts.synthetic import write_synthetic_rollouts
+from dreamwarp.learn.runners import checkpoint as ck
+from dreamwarp.learn.runners.metrics_sink import read_metrics
+from dreamwarp.learn.world_model.run import (
+    WorldModelRunConfig,
+    env_share,
+    load_world_model,
+)
 
 
 def _cfg(rollouts: Path, steps: int) -> WorldModelRunConfig:
@@ -124,7 +128,7 @@ def test_torchrun_with_the_c10d_rendezvous_runs_the_entry_point(rollouts, tmp_pa
            f"127.0.0.1:{free_port()}", "--rdzv-id", "test", str(Path(__file__).parents[2] / "train" / "world_model.py"),
            "--rollouts", str(rollouts), "--preset", "tiny", "--steps", "2", "--log-every", "1", "--threads", "1",
            "--out", str(out)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout == ""  # train-wm prints nothing on stdout, on any rank
     state = ck.load_checkpoint(out / "checkpoint.pt")

@@ -48,7 +48,14 @@ from typing import Any
 from dreamwarp.config_io import config_to_dict, load_config_json, replace_fields
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES
-from dreamwarp.distributed import DistContext, barrier, broadcast_module, setup, shard, stop_together
+from dreamwarp.distributed import (
+    DistContext,
+    barrier,
+    broadcast_module,
+    setup,
+    shard,
+    stop_together,
+)
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.env.multi_object_env import MultiObjectEnv
 from dreamwarp.errors import UserError
@@ -73,7 +80,11 @@ from dreamwarp.learn.runners.on_policy import (
     RunnerConfig,
     seed_everything,
 )
-from dreamwarp.learn.runners.reference import check_reference, clip_source, ensure_reference
+from dreamwarp.learn.runners.reference import (
+    check_reference,
+    clip_source,
+    ensure_reference,
+)
 from dreamwarp.learn.runners.teacher import (
     ResumeConflictError,
     TeacherRunConfig,
@@ -389,9 +400,10 @@ def split_envs(total: int, parts: int) -> list[int]:
 
 
 def make_train_env(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig],
-                   ctx: DistContext = DistContext()) -> HoiEnv | MultiObjectEnv:
+                   ctx: DistContext | None = None) -> HoiEnv | MultiObjectEnv:
     """The training env: one HoiEnv per teacher (its clips, camera on, TRAIN_GROUPS); several in a MultiObjectEnv.
-    Under torchrun each rank takes its share of every teacher's clips (``ctx``)."""
+    Under torchrun each rank takes its share of every teacher's clips (``ctx``; None: one process, all clips)."""
+    ctx = ctx or DistContext()
     envs = []
     for k, (t, n) in enumerate(zip(teachers, split_envs(cfg.num_envs, len(teachers)))):
         env_cfg = cfg.env_config(t, num_envs=n, seed_offset=k)

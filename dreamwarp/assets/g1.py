@@ -245,8 +245,6 @@ def locate_g1(assets_dir: str | Path | None = None, relative: Path = G1_URDF) ->
 
 def g1_spec(urdf: str | Path) -> UrdfRobotSpec:
     """The G1 (with hands) RobotSpec from its URDF (see the module docstring)."""
-    from dreamwarp.assets.smplx import SMPLX
-
     links, joints = parse_urdf(urdf)
     names = tuple(link.name for link in links)
     parent_of = {j.child: j.parent for j in joints}
@@ -287,8 +285,6 @@ def g1_spec(urdf: str | Path) -> UrdfRobotSpec:
         dof_lo=tuple(j.lower for _, j in dofs), dof_hi=tuple(j.upper for _, j in dofs),
         dof_kp=tuple(_gains(j.name)[0] for _, j in dofs), dof_kd=tuple(_gains(j.name)[1] for _, j in dofs),
         init_dof=_init_dof(dof_names), reference_xy_scale=SCALING)
-    if SMPLX.num_bodies <= max(KEY_INDEX):
-        raise ValueError("keyIndex names bodies outside the clip's SMPL-X bodies")
     return dataclasses.replace(spec, init_root_height=standing_height(spec, links, joints))
 
 

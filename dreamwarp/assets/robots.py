@@ -36,9 +36,9 @@ def get_robot(name: str, assets_dir: str | Path | None = None) -> RobotSpec:
     $DREAMWARP_ASSETS or the checkout's ../shared/assets). ValueError for an unknown name, FileNotFoundError for
     a missing asset."""
     if name == "smplx":
-        from dreamwarp.assets.smplx import SMPLX
+        from dreamwarp.assets.robot import default_robot
 
-        return SMPLX
+        return default_robot()
     if name == "g1":
         from dreamwarp.assets.g1 import locate_g1
 

@@ -15,6 +15,7 @@ builder after the robot, so the layout is :class:`dreamwarp.sim.world.WorldLayou
 
 from __future__ import annotations
 
+import functools
 import logging
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -45,13 +46,15 @@ def _collision_free_urdf(path: Path) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
-def _hulls(mesh_file: Path, mode: str) -> list[trimesh.Trimesh]:
+@functools.lru_cache(maxsize=256)
+def _hulls(mesh_file: Path, mode: str) -> tuple[trimesh.Trimesh, ...]:
+    """The convex piece(s) of one collision mesh (kept for the process: a second build of the robot reads no STL)."""
     mesh = trimesh.load(mesh_file, force="mesh")
     if mode == "coacd":
         from dreamwarp.assets.convex_decomposition import convex_decomposition
 
-        return convex_decomposition(mesh)
-    return [mesh.convex_hull]
+        return tuple(convex_decomposition(mesh))
+    return (mesh.convex_hull,)
 
 
 def add_urdf_robot(b: newton.ModelBuilder, robot: UrdfRobotSpec, cfg: SimConfig) -> None:

@@ -14,7 +14,7 @@ from dreamwarp import cli
 VERBS = {  # verb -> its sub-verbs
     "data": {"check", "synth"}, "humanoid": {"fk-error"}, "replay": set(), "scene": {"author", "check", "humanoid"},
     "train-teacher": set(), "train-generalist": set(), "eval": set(), "retarget": set(), "view": set(), "record-rollouts": set(),
-    "train-wm": set(), "train-student": set(), "eval-wm": set(), "export": set(), "presets": set(), "table": set(),
+    "train-wm": set(), "train-student": set(), "train-dreamer": set(), "eval-wm": set(), "export": set(), "presets": set(), "table": set(),
     "pipeline": set(), "demo": set(),
     "bench": {"sim", "pd-replay", "env", "render", "wm", "train", "student"},
 }

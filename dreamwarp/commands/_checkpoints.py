@@ -31,7 +31,10 @@ def read_run_config(path: Path) -> dict[str, Any]:
 
 def run_kind(cfg: dict[str, Any]) -> str:
     """"policy" (teacher / generalist runs: PPO settings), "student" (train-student runs: teacher checkpoints and
-    the student algorithm's settings) or "world-model" (train-wm runs)."""
+    the student algorithm's settings), "dreamer" (train-dreamer runs: the imagination actor-critic's settings) or
+    "world-model" (train-wm runs)."""
+    if isinstance(cfg.get("algorithm"), dict) and "imagination" in cfg["algorithm"]:
+        return "dreamer"
     if "teachers" in cfg and "algorithm" in cfg:
         return "student"
     if "ppo" in cfg:
@@ -72,8 +75,8 @@ def resolve_policy_checkpoint(path: str | Path, what: str = "checkpoint", kinds:
             reason = f": {e}" if zipfile.is_zipfile(p) else ""
         raise UserError(f"{what} {p}: neither a teacher exported by `dreamwarp export` nor a checkpoint with its run's "
                         f"{CONFIG_NAME} beside it{reason}")
-    if kind == "student" and kind not in kinds:
-        raise UserError(f"{what} {p}: is a student run (train-student); this command takes a teacher checkpoint "
+    if kind in ("student", "dreamer") and kind not in kinds:
+        raise UserError(f"{what} {p}: is a {kind} run (train-{kind}); this command takes a teacher checkpoint "
                         "model_<iteration>.pt of train-teacher / train-generalist (or its run folder)")
     if kind not in kinds:
         raise UserError(f"{what} {p}: {cfg_file} is not the config of a policy run (no PPO settings)")

@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from dreamwarp.eval.evaluate import evaluate_checkpoint
     from dreamwarp.eval.tables import format_table, write_clip_csv, write_json
 
-    ckpt = resolve_policy_checkpoint(args.checkpoint, kinds=("policy", "student"))
+    ckpt = resolve_policy_checkpoint(args.checkpoint, kinds=("policy", "student", "dreamer"))
     out = Path(args.out) if args.out else ckpt.parent / f"eval_{ckpt.stem}_mass{args.mass_scale:g}"
     check_out_dir(out)  # before the evaluation runs, not after
     if args.data is not None:

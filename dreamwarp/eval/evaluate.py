@@ -21,6 +21,7 @@ from typing import Any
 
 import torch
 
+from dreamwarp.errors import UserError
 from dreamwarp.eval.metrics import (
     ClipResult,
     EvalTracker,
@@ -28,9 +29,10 @@ from dreamwarp.eval.metrics import (
     SummaryRow,
     summarize,
 )
-from dreamwarp.eval.policy_adapter import PolicyAdapter, StudentAdapter, TeacherAdapter
-from dreamwarp.errors import UserError
+from dreamwarp.eval.policy_adapter import DreamerAdapter, PolicyAdapter, StudentAdapter, TeacherAdapter
+from dreamwarp.learn.runners import dreamer as dreamer_run
 from dreamwarp.learn.runners import student as student_run
+from dreamwarp.learn.runners.dreamer import DreamerRunConfig, load_dreamer
 from dreamwarp.learn.runners.reference import check_reference, clip_source, ensure_reference
 from dreamwarp.learn.runners.student import StudentRunConfig, load_student
 from dreamwarp.learn.runners.teacher import (
@@ -57,7 +59,7 @@ class EvalReport:
 @torch.no_grad()
 def evaluate_policy(
     policy: ActorCritic | PolicyAdapter | None,
-    cfg: TeacherRunConfig | StudentRunConfig,
+    cfg: TeacherRunConfig | StudentRunConfig | DreamerRunConfig,
     *,
     repeats: int = 1,
     max_steps: int = 1000,
@@ -68,11 +70,11 @@ def evaluate_policy(
     adapter = TeacherAdapter(policy) if policy is None or isinstance(policy, ActorCritic) else policy
     init = ReferenceInitConfig(mode="start", psi=1)  # F: stateInit Start, no PSI
     term = TerminationConfig(rollout_length=EVAL_ROLLOUT_LENGTH)
-    student = isinstance(cfg, StudentRunConfig)
-    clips = student_run.select_clips(cfg) if student else select_clips(cfg)
+    run = student_run if isinstance(cfg, StudentRunConfig) else dreamer_run if isinstance(cfg, DreamerRunConfig) else None
+    clips = run.select_clips(cfg) if run is not None else select_clips(cfg)
     m = len(clips)
     n = m * repeats
-    build = student_run.make_env if student else make_env
+    build = run.make_env if run is not None else make_env
     env = build(cfg, num_envs=n, init=init, terminations=term, clips=clips)
     dev = env.device
     adapter.reset(n, env.num_actions, dev)  # every env starts its episode (a student's filter restarts)
@@ -102,7 +104,7 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
                         mass_scale: float = 1.0, repeats: int = 1, object_name: str | None = None,
                         compile: bool = False, segments: str | None = None, scene: str | None = None,
                         reference: str | None = None, reference_data: str | None = None) -> EvalReport:
-    """Load a teacher or student checkpoint (the kind from its run's config.json) and evaluate it on ``data``
+    """Load a teacher, student or Dreamer checkpoint (the kind from its run's config.json) and evaluate it on ``data``
     (default: the data it was trained on).
     ``segments``: "whole" or "still" clips (default: as the run was trained).
     ``scene``: the USD stage of one world (default: the run's, ``TeacherRunConfig.scene``).
@@ -133,6 +135,13 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
             keep = cfg.reference_data if reference == cfg.reference == "retarget" else None
             cfg = dataclasses.replace(cfg, reference=reference, reference_data=reference_data or keep)
         cfg = ensure_reference(dataclasses.replace(cfg, device=device), Path(path).parent)
+    elif kind == "dreamer":
+        actor, model, cfg = load_dreamer(path, device)
+        policy = DreamerAdapter(actor, model, groups=cfg.algorithm.prop_groups, image_group=cfg.algorithm.image_group)
+        if reference == "retarget":
+            if reference_data is None:
+                raise UserError("--reference retarget for a Dreamer run needs --reference-data DIR")
+            data = reference_data
     else:
         policy, cfg = load_teacher(path, device)
         if reference == "retarget":

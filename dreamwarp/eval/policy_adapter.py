@@ -10,6 +10,8 @@ An adapter reads only its role's observation groups (``groups``; ``camera``: it 
   mean mu_S of [proprio | goal | phi]. It never reads the teacher or privileged groups. A direct visual student
   (``world_model=None``, a :class:`~dreamwarp.models.direct_student.DirectStudentPolicy`, STUDENT.md 6.8 (a)) reads
   the image itself as phi: no filter, its encoder is part of the policy.
+* :class:`DreamerAdapter` - the single-stage Dreamer baseline (train-dreamer): the same filter step on [proprio | goal],
+  the image and a_{t-1}, then the actor's deterministic mode tanh(mean) of feat = [stoch, deter].
 
 Protocol: ``reset(num_envs, num_actions, device)`` before the first step (every env starts an episode);
 ``act(obs) -> actions [N, A]``; ``episode_start(mask [N] bool)`` after an auto-reset (the filter restarts those
@@ -26,6 +28,7 @@ import torch
 
 from dreamwarp.learn.world_model.filter import WorldModelFilter
 from dreamwarp.models.actor_critic import ActorCritic
+from dreamwarp.models.dreamer_actor_critic import GaussianActor
 from dreamwarp.models.student_policy import StudentPolicy
 from dreamwarp.models.world_model import WorldModel
 
@@ -123,6 +126,52 @@ class StudentAdapter:
     def episode_start(self, mask: torch.Tensor) -> None:
         if self.is_first is None:
             raise RuntimeError("StudentAdapter: call reset() first")
+        self.is_first = self.is_first | mask
+
+    def executed(self, actions: torch.Tensor) -> None:
+        self.prev_action = actions.clamp(-self.clip, self.clip)
+
+
+class DreamerAdapter:
+    """The Dreamer baseline: posterior filter of [proprio | goal] + image (restarted at episode starts) -> feat
+    [N, F] -> the actor's mode [N, A]. ``sample``: the filter samples the posterior (None = the world model's setting)."""
+
+    camera = True
+
+    def __init__(self, actor: GaussianActor, world_model: WorldModel, *, groups: tuple[str, ...] = ("proprio", "goal"),
+                 image_group: str = "image", sample: bool | None = None, action_clip: float = 1.0) -> None:
+        self.actor, self.model, self.groups, self.image_group = actor, world_model, tuple(groups), image_group
+        self.sample = world_model.cfg.replay.filter_sample if sample is None else sample
+        self.clip = action_clip
+        self.state = None
+        self.prev_action: torch.Tensor | None = None
+        self.is_first: torch.Tensor | None = None
+
+    def reset(self, num_envs: int, num_actions: int, device: str | torch.device) -> None:
+        self.state = self.model.rssm.initial(num_envs)
+        self.prev_action = torch.zeros(num_envs, num_actions, device=device)
+        self.is_first = torch.ones(num_envs, dtype=torch.bool, device=device)
+
+    @torch.no_grad()
+    def act(self, obs: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        if self.state is None or self.prev_action is None or self.is_first is None:
+            raise RuntimeError("DreamerAdapter: call reset() before act()")
+        missing = [g for g in self.groups if g not in obs]
+        if missing:
+            raise KeyError(f"DreamerAdapter: observation groups {missing} missing (groups: {sorted(obs)})")
+        prop = torch.cat([obs[g] for g in self.groups], dim=-1)
+        image = obs[self.image_group] if self.model.cfg.encoder.use_image else None
+        m = self.model
+        embed = m.embed(prop, image, self.prev_action)
+        self.state, _ = m.rssm.obs_step(self.state, self.prev_action, embed, self.is_first, self.sample)
+        action = self.actor(m.rssm.features(self.state)).mode
+        self.prev_action = action.clamp(-self.clip, self.clip)
+        self.is_first = torch.zeros_like(self.is_first)
+        return action
+
+    def episode_start(self, mask: torch.Tensor) -> None:
+        if self.is_first is None:
+            raise RuntimeError("DreamerAdapter: call reset() first")
         self.is_first = self.is_first | mask
 
     def executed(self, actions: torch.Tensor) -> None:

@@ -74,7 +74,7 @@ def run_pipeline(cfg: st.PipelineConfig, out: str | Path, *, resume: bool = Fals
                  preset: PipelinePreset | None = None, progress: bool = True) -> PipelineState:
     """Run (or continue) every stage of the pipeline in ``out``; returns the final state (pipeline.json's content).
     ``preset``: the stage sizes (default: ``cfg.preset``'s)."""
-    out = Path(out)
+    out = Path(out).expanduser().absolute()  # the stages' configs store absolute paths (checkpoints, rollouts)
     preset = preset or get_preset(cfg.preset)
     bad = [b for b in cfg.baselines if b not in BASELINES]
     if bad:

@@ -49,7 +49,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=positive_int, default=None, help="timed control steps per world count (default 20 CPU, 200 GPU)")
     _sim_options(p)
     p.add_argument("--actions", choices=("zero", "random"), default="zero", help="zero: PD hold of the default pose (SMPL-X: the T-pose); random: that + uniform in [-0.1, 0.1]")
-    p.add_argument("--robot", choices=("smplx", "g1", "g1-nohands"), default="smplx", help="the humanoid (g1: its URDF in the assets folder)")
+    p.add_argument("--robot", choices=("smplx", "g1", "g1-nohands"), default="smplx", help="the humanoid (g1, g1-nohands: their asset in the assets folder)")
     p.add_argument("--profile", action="store_true", help="also break one control step down (see the module docstring)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run_sim)

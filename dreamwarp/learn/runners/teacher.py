@@ -94,7 +94,7 @@ class TeacherRunConfig:
     save_every_s: float | None = None  # also save when this much wall time passed since the last save
     action_mode: str = "absolute"  # HoiEnvConfig.action_mode: "absolute" (docs/task.md#actions) or "residual"
     residual_scale: float = 1.0  # HoiEnvConfig.residual_scale
-    robot: str = "smplx"  # the humanoid: smplx (default) or g1 (Unitree G1 with hands, its URDF in the assets folder)
+    robot: str = "smplx"  # the humanoid: smplx (default), g1 (Unitree G1 with hands) or g1-nohands (their asset in the assets folder)
     # "whole": the clips as they are; "still": only their still phases (dreamwarp.data.segments: the root
     # moves < still_max_speed m/s for >= still_min_frames frames), a posture-and-contact curriculum stage
     segments: str = "whole"

@@ -138,9 +138,14 @@ def parse_urdf(path: str | Path) -> tuple[tuple[UrdfLink, ...], tuple[UrdfJoint,
                 e = g.find(kind)
                 if e is None:
                     continue
-                data = {"mesh": lambda: (Path(e.get("filename")).name,), "box": lambda: _floats(e.get("size")),
-                        "cylinder": lambda: (float(e.get("radius")), float(e.get("length"))),
-                        "sphere": lambda: (float(e.get("radius")),)}[kind]()
+                if kind == "mesh":
+                    data: tuple = (Path(e.get("filename")).name,)
+                elif kind == "box":
+                    data = _floats(e.get("size"))
+                elif kind == "cylinder":
+                    data = (float(e.get("radius")), float(e.get("length")))
+                else:
+                    data = (float(e.get("radius")),)
                 cols.append((kind, xyz, rpy, data))
         links[ln.get("name")] = UrdfLink(ln.get("name"), mass, tuple(cols))
     roots = [n for n in links if n not in children]
@@ -232,10 +237,10 @@ def locate_g1(assets_dir: str | Path | None = None, relative: Path = G1_URDF) ->
 
     root = resolve_assets_dir(assets_dir)
     tried = [root] if root is not None else []
-    if root is None or not (root / relative).is_file():
-        if CHECKOUT_SHARED_ASSETS.is_dir() and assets_dir is None and not os.environ.get("DREAMWARP_ASSETS"):
-            root = CHECKOUT_SHARED_ASSETS
-            tried.append(root)
+    if ((root is None or not (root / relative).is_file()) and CHECKOUT_SHARED_ASSETS.is_dir() and assets_dir is None
+            and not os.environ.get("DREAMWARP_ASSETS")):
+        root = CHECKOUT_SHARED_ASSETS
+        tried.append(root)
     if root is None or not (root / relative).is_file():
         where = ", ".join(str(t / relative) for t in tried) or "nowhere (no assets folder given)"
         raise FileNotFoundError(f"the G1 asset {relative} was not found (looked at {where}): pass --assets DIR "

@@ -20,12 +20,12 @@ import logging
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import newton
 import numpy as np
 import torch
 import trimesh
 import warp as wp
 
-import newton
 from dreamwarp.assets.g1 import UrdfRobotSpec, parse_urdf, rpy_matrix
 from dreamwarp.assets.humanoid_newton import HUMANOID_COLLISION_GROUP, HumanoidInfo
 from dreamwarp.assets.objects import ObjectAsset
@@ -113,7 +113,13 @@ def _object_stage(obj: ObjectAsset, cfg: SimConfig):
     from pxr import UsdGeom
 
     from dreamwarp.assets.humanoid_usd import new_stage
-    from dreamwarp.sim.scene_usd import MATERIALS, WORLD, _bind, _material, author_object
+    from dreamwarp.sim.scene_usd import (
+        MATERIALS,
+        WORLD,
+        _bind,
+        _material,
+        author_object,
+    )
     from dreamwarp.sim.world import object_rest_pose
 
     stage = new_stage()
@@ -128,7 +134,12 @@ def _object_stage(obj: ObjectAsset, cfg: SimConfig):
 def build_urdf_world(robot: UrdfRobotSpec, cfg: SimConfig, obj: ObjectAsset):
     """(template builder, SceneInfo) of one world: ``robot`` + ``obj``, the ground as a description."""
     from dreamwarp.sim.scene_check import SceneError, _inherited_materials
-    from dreamwarp.sim.scene_usd import OBJECT, GroundInfo, SceneInfo, _ensure_newton_usd
+    from dreamwarp.sim.scene_usd import (
+        OBJECT,
+        GroundInfo,
+        SceneInfo,
+        _ensure_newton_usd,
+    )
     from dreamwarp.sim.world import OBJECT_GROUP, WorldLayout
 
     if cfg.scene is not None:

@@ -22,6 +22,7 @@ def test_missing_g1_asset_names_where_it_looked(tmp_path):
 
 def test_g1_overrides_reach_the_term_configs(assets_dir):
     from dreamwarp.kernels.depth_camera import DepthCameraConfig
+
     from dreamwarp.assets.robot import for_robot
     from dreamwarp.tasks.rewards import RewardConfig
     from dreamwarp.tasks.terminations import TerminationConfig

@@ -14,10 +14,10 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 import torch
+from dreamwarp.kernels.depth_camera import DepthCameraConfig
 
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
-from dreamwarp.kernels.depth_camera import DepthCameraConfig
 from dreamwarp.sim.state import ResetState
 from dreamwarp.tasks.student_observation import proprio_dim
 from dreamwarp.tasks.teacher_observation import teacher_obs_dim
@@ -154,7 +154,7 @@ def test_env_steps_the_g1_with_pd_targets(g1, g1_env):
     off, scale = g1.action_offset_scale()
     a = ((torch.tensor(g1.init_dof) - off) / scale).expand(N, -1)
     for _ in range(6):
-        obs, reward, term, trunc, info = env.step(a)
+        obs, reward, _, _, info = env.step(a)
         assert torch.isfinite(reward).all() and (reward >= 0).all()
     assert torch.allclose(env.sim.targets, torch.tensor(g1.init_dof).expand(N, -1), atol=1e-5)
     assert (env.sim.state.root_pos[:, 2] > 0.6).all()

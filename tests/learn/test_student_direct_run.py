@@ -55,7 +55,7 @@ def test_train_student_resnet18_dagger_rl_end_to_end_and_eval(tiny_teacher_run, 
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert len(rows) == 3 and rows[-1]["loss/c_rl"] > 0 and "loss/ppo_loss" in rows[-1]  # action matching + PPO
     assert all(math.isfinite(v) for r in rows for k, v in r.items() if k.startswith("loss/"))
-    policy, model, cfg = load_student(latest_checkpoint(out))
+    policy, model, _ = load_student(latest_checkpoint(out))
     assert isinstance(policy, DirectStudentPolicy) and model is None and policy.kind == "resnet18"
     data = _short_clips(tmp_path / "clips")
     assert main(["eval", str(out), "--data", str(data), "--out", str(tmp_path / "ev")]) == 0

@@ -140,7 +140,7 @@ def test_direct_student_reads_the_image_and_trains_its_encoder():
     assert not any(k.startswith("wm/") for k in stats)  # no world model to step
     assert any(not torch.equal(a, b) for a, b in zip(before, alg.policy.encoder.parameters()))
     # the algorithm state (policy with its encoder, optimiser, feature-source bookkeeping) round-trips
-    env2, alg2 = _make("cnn", "dagger+rl", seed=3)
+    _, alg2 = _make("cnn", "dagger+rl", seed=3)
     alg2.load_state_dict(alg.state_dict())
     torch.testing.assert_close(_params(alg2), _params(alg), rtol=0, atol=0)
     torch.testing.assert_close(alg2.wm.prev_action, alg.wm.prev_action, rtol=0, atol=0)

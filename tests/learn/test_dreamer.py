@@ -31,7 +31,7 @@ def test_actor_loss_backprop_sign_and_scale():
     ent = torch.tensor([[2.0, 4.0]])
     loss = actor_loss(ret, base, torch.tensor(2.0), weight, ent, None, 0.1, "backprop")
     # mean(w * (-(R - v) / S - eta H)) = mean(1 * (-1 - 0.2), 0.5 * (0 - 0.4)) = (-1.2 - 0.2) / 2
-    assert float(loss) == pytest.approx(-0.7)
+    assert float(loss.detach()) == pytest.approx(-0.7)
     loss.backward()
     torch.testing.assert_close(ret.grad, torch.tensor([[-0.25, -0.125]]))  # -w / (S * count): higher returns help
 
@@ -41,7 +41,7 @@ def test_actor_loss_reinforce_uses_the_detached_advantage():
     logpi = torch.tensor([[-1.0, -2.0]], requires_grad=True)
     loss = actor_loss(ret, torch.zeros(1, 2), torch.tensor(1.0), torch.ones(1, 2), torch.zeros(1, 2), logpi, 0.0,
                       "reinforce")
-    assert float(loss) == pytest.approx((3.0 * 1.0 + -1.0 * 2.0) / 2)  # mean(-logpi * adv)
+    assert float(loss.detach()) == pytest.approx((3.0 * 1.0 + -1.0 * 2.0) / 2)  # mean(-logpi * adv)
     loss.backward()
     torch.testing.assert_close(logpi.grad, torch.tensor([[-1.5, 0.5]]))  # raise log pi where adv > 0
     assert ret.grad is None or float(ret.grad.abs().sum()) == 0.0

@@ -60,8 +60,8 @@ PRESETS: dict[str, PipelinePreset] = {
     # sized from BENCHMARKS.md's CPU rates (~50 env-steps/s for the task step, ~3.5 for the tiny student): teacher
     # 16 envs x 32 steps x 8 iterations (4k env-steps), 16 x 100 recorded rows, 200 world-model steps, a student of
     # 4 envs x 16 steps x 8 iterations (the c_RL ramp starts at 8: the demo student is distilled by action matching
-    # only), one run per clip. Measured once on the 2-core VM at load 14 from other jobs: 461 CPU-s, 35 min of
-    # wall time, every training stage stopped by its budget share (teacher 2 of 8 iterations, student 3 of 8)
+    # only), one run per clip. `dreamwarp demo` on the 2-core VM shared with other jobs: 14.4 min wall / 618 CPU-s at
+    # load 5 (teacher stopped by its budget after 5 of 8 iterations, student 8 of 8); 35 min / 466 CPU-s at load 14
     "tiny": PipelinePreset(name="tiny", teacher_preset="tiny", teacher_envs=16, teacher_iterations=8,
                            record_envs=16, record_steps=100, wm_preset="tiny", wm_steps=200, student_preset="tiny",
                            student_envs=4, student_iterations=8, eval_repeats=1, eval_max_steps=300, view_steps=150,

@@ -114,11 +114,30 @@ ABLATIONS: dict[str, Preset] = {
 }
 
 # ---------------------------------------------------------------------------------------------------------------
-# Direct visual baselines (issue 14 §1: ResNet-18 / Simple-CNN / ViT students, RL / DAgger / DAgger+RL, single-stage
-# Dreamer). RESERVED for the baseline helper: add their presets here (kind="baseline", rows of Tables I/II such as
-# "ResNet-18 + policy", distill "RL" / "DAgger" / "DAgger+RL"), with the features/signal fields of StudentRunConfig
-# as overrides. Names must not collide with ABLATIONS.
-BASELINES: dict[str, Preset] = {}
+# Direct visual baselines (issue 14 §1): an image encoder in place of the world model (StudentRunConfig.features) and
+# the training signal (algorithm.signal). The single-stage Dreamer is its own run (dreamwarp train-dreamer, its presets
+# in dreamwarp.learn.runners.dreamer); ``dreamwarp table`` places its runs in the 'Dreamer (single-stage)' row.
+def _direct(features: str, signal: str) -> dict[str, Any]:
+    return {"features": features, "algorithm.signal": signal}
+
+
+_ENCODER_ROWS = {"resnet18": "ResNet-18 + policy", "cnn": "Simple-CNN + policy", "vit": "ViT + policy"}
+_SIGNAL_DISTILL = {"rl": "RL", "dagger": "DAgger", "dagger+rl": "DAgger+RL"}
+_PAPER_DIRECT = {("resnet18", "rl"), ("resnet18", "dagger"), ("resnet18", "dagger+rl"), ("cnn", "dagger+rl"),
+                 ("vit", "dagger+rl")}  # the direct students of Table I; the other combinations are ours
+BASELINES: dict[str, Preset] = {
+    f"{enc}-{sig.replace('+', '-')}": Preset(
+        GPU, _direct(enc, sig),
+        f"{row} trained with {_SIGNAL_DISTILL[sig]} (no world model: the image encoder's token in its place) - "
+        + (f"Table I '{row}, {_SIGNAL_DISTILL[sig]}'" if (enc, sig) in _PAPER_DIRECT else "ours, beside Table I"),
+        row, _SIGNAL_DISTILL[sig], TABLE_I if (enc, sig) in _PAPER_DIRECT else OURS, kind="baseline")
+    for enc, row in _ENCODER_ROWS.items() for sig in _SIGNAL_DISTILL
+}
+# Table II's direct student under naive annealing of the teacher ratio
+BASELINES["resnet18-dagger-rl-anneal"] = Preset(
+    GPU, {**_direct("resnet18", "dagger+rl"), "algorithm.pcg.mode": "anneal"},
+    "ResNet-18 + policy, DAgger+RL with naive annealing of the teacher ratio - Table II 'ResNet-18 + policy, "
+    "DAgger+RL (naive annealing)'", "ResNet-18 + policy", "DAgger+RL (naive annealing)", TABLE_II, kind="baseline")
 # ---------------------------------------------------------------------------------------------------------------
 
 # the rows of the base presets (the table places runs of these presets here)
@@ -140,6 +159,9 @@ BASE_DESCRIPTIONS: dict[tuple[str, str], str] = {
     ("world-model", "default"): "DreamMimic's world model (G.1-G.3): deter 128, 32x8 latents, 32x32 images",
     ("world-model", "gpu"): "a larger world model for thousands of envs (DreamerV3 'small' widths, ours)",
     ("student", "tiny"): "CPU student on the embedded clips: 4 envs x 16 steps, every phase within 16 iterations",
+    ("dreamer", "tiny"): "CPU single-stage Dreamer (train-dreamer) on the embedded clips: 2 envs, the tiny world model",
+    ("dreamer", "gpu-1k"): "single-stage Dreamer at 1024 envs: the student's world model, DreamerV3 v1 actor-critic in "
+                           "imagination - Table I 'Dreamer (single-stage), RL'",
     ("student", "gpu-1k"): "DreamMimic student (E.2): 1024 envs, horizon 16, minibatch 4096, c_RL 5000/2000 - Tables "
                            "I/II 'DreamMimic'",
 }

@@ -82,7 +82,10 @@ def listing() -> list[dict[str, Any]]:
 
     tp = train_presets()
     rows: list[dict[str, Any]] = []
-    for kind, names in (("teacher", TEACHER_PRESETS), ("world-model", WM_PRESETS), ("student", STUDENT_PRESETS)):
+    from dreamwarp.learn.runners.dreamer import DREAMER_PRESETS
+
+    for kind, names in (("teacher", TEACHER_PRESETS), ("world-model", WM_PRESETS), ("student", STUDENT_PRESETS),
+                        ("dreamer", DREAMER_PRESETS)):
         for name in names:
             rows.append({"kind": kind, "name": name, "base": None, "changes": {},
                          "description": tp.BASE_DESCRIPTIONS.get((kind, name), "")})

@@ -370,6 +370,8 @@ def _run_of(path: Path, ckpt: Path | None) -> Path | None:
 def _kind(cfg: Mapping[str, Any]) -> str | None:
     if "teachers" in cfg and "algorithm" in cfg:
         return "student"
+    if "algorithm" in cfg and isinstance(cfg["algorithm"], Mapping) and "imagination" in cfg["algorithm"]:
+        return "dreamer"  # DreamerRunConfig (train-dreamer): no teacher
     return "policy" if "ppo" in cfg else None
 
 
@@ -392,6 +394,8 @@ def _iteration(ckpt: Path | None, run: Path) -> int | None:
 
 def _env_steps_per_iteration(cfg: Mapping[str, Any], kind: str | None) -> int | None:
     try:
+        if kind == "dreamer":
+            return int(cfg["num_envs"]) * int(cfg["algorithm"]["horizon"])
         ppo = cfg["algorithm"]["ppo"] if kind == "student" else cfg["ppo"]
         return int(cfg["num_envs"]) * int(ppo["horizon"])
     except (KeyError, TypeError, ValueError):
@@ -416,6 +420,8 @@ def _row_of(kind: str | None, preset: str | None, label: str,
                 return rows[key]
     if kind == "policy":
         return "InterMimic teacher", "teacher"
+    if kind == "dreamer":
+        return "Dreamer (single-stage)", "RL"
     if kind == "student" and preset is None:
         return "DreamMimic", "DAgger+RL (PCG)"
     return label, "DAgger+RL" if kind == "student" else "?"

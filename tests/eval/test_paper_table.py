@@ -179,3 +179,16 @@ def test_table_command_and_the_registry_rows(runs, tmp_path, capsys):
     assert "no such run folder" in capsys.readouterr().err
     assert main(["table", str(runs["nl"]), "--csv", str(tmp_path / "t.txt")]) == 2
     assert "ending in .csv" in capsys.readouterr().err
+
+
+def test_a_dreamer_run_is_placed_in_the_single_stage_dreamer_row():
+    """A train-dreamer run's config.json (no teacher, an imagination actor-critic) is the 'Dreamer (single-stage)', RL
+    row of Table I, and its env-steps per iteration are envs x the loop's horizon."""
+    from dreamwarp.config_io import config_to_dict
+    from dreamwarp.eval import paper_table as pt
+    from dreamwarp.learn.runners.dreamer import DreamerRunConfig
+
+    cfg = config_to_dict(DreamerRunConfig.from_preset("tiny"))
+    assert pt._kind(cfg) == "dreamer"
+    assert pt._row_of("dreamer", "tiny", "run", {}) == ("Dreamer (single-stage)", "RL")
+    assert pt._env_steps_per_iteration(cfg, "dreamer") == cfg["num_envs"] * cfg["algorithm"]["horizon"]

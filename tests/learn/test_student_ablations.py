@@ -188,3 +188,25 @@ def test_train_student_takes_the_presets(tmp_path, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err
     assert "unknown preset 'no-such'" in err and "rech-only" in err
+
+
+def test_every_baseline_preset_resolves_to_its_encoder_and_signal():
+    """The direct visual students of Table I / II (and the encoder x signal combinations beside them): each preset is
+    the student preset with ``features`` and ``algorithm.signal`` changed, no world model, and its paper row."""
+    tp = train_presets()
+    assert not set(tp.BASELINES) & set(tp.ABLATIONS)
+    rows = preset_rows()
+    box = [TeacherRunConfig(object_name="box")]
+    paper = {("ResNet-18 + policy", "RL"), ("ResNet-18 + policy", "DAgger"), ("ResNet-18 + policy", "DAgger+RL"),
+             ("Simple-CNN + policy", "DAgger+RL"), ("ViT + policy", "DAgger+RL"),
+             ("ResNet-18 + policy", "DAgger+RL (naive annealing)")}
+    assert paper <= {rows[n] for n in tp.BASELINES}  # every paper row of a direct student has a preset
+    for name, preset in tp.BASELINES.items():
+        enc, _, rest = name.partition("-")
+        signal = {"rl": "rl", "dagger": "dagger", "dagger-rl": "dagger+rl", "dagger-rl-anneal": "dagger+rl"}[rest]
+        for full, base in ((name, "gpu-1k"), (f"tiny/{name}", "tiny")):
+            cfg = resolve_config(student_config(full, teachers=["/t/model_000001.pt"]), box)
+            assert (cfg.features, cfg.algorithm.signal) == (enc, signal), name
+            assert cfg.num_envs == StudentRunConfig.from_preset(base).num_envs
+            assert cfg.algorithm.pcg.mode == ("anneal" if name.endswith("anneal") else "pcg")
+        assert preset.kind == "baseline" and rows[name] == (preset.row, preset.distill)

@@ -139,6 +139,7 @@ def _tiny_run(name: str, teacher: str) -> StudentRunConfig:
 
 
 @pytest.mark.slow
+@pytest.mark.long  # minutes on 2 cores: not in the default run (pytest -m long)
 @pytest.mark.parametrize("name", sorted(EXPECT))
 def test_each_ablation_trains_one_iteration(name, tiny_teacher_run, env_cache, tmp_path, monkeypatch):
     build = sr.make_train_env

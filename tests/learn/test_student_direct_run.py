@@ -42,6 +42,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.mark.slow
+@pytest.mark.long  # minutes on 2 cores: not in the default run (pytest -m long)
 def test_train_student_resnet18_dagger_rl_end_to_end_and_eval(tiny_teacher_run, tmp_path, monkeypatch, capsys):
     small = _small(iterations=3)  # c_RL > 0 from the third update (warm-up 1, ramp 1)
     monkeypatch.setattr(StudentRunConfig, "from_preset", classmethod(
@@ -65,6 +66,7 @@ def test_train_student_resnet18_dagger_rl_end_to_end_and_eval(tiny_teacher_run, 
 
 
 @pytest.mark.slow
+@pytest.mark.long  # minutes on 2 cores: not in the default run (pytest -m long)
 def test_every_encoder_and_signal_trains_one_iteration(tiny_teacher_run):
     teacher, tcfg = load_teacher(latest_checkpoint(tiny_teacher_run))
     base = resolve_config(_small(str(latest_checkpoint(tiny_teacher_run)), iterations=1), [tcfg])

@@ -56,6 +56,7 @@ def _train(rank: int, world: int, teacher: str, out: str, result: str) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.long  # minutes on 2 cores: not in the default run (pytest -m long)
 @pytest.mark.timeout(1800)
 def test_two_ranks_train_one_student(tiny_teacher_run, tmp_path):
     teacher = str(latest_checkpoint(tiny_teacher_run))

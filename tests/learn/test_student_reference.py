@@ -75,6 +75,7 @@ def test_train_student_flags(tiny_teacher_run, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.long  # minutes on 2 cores: not in the default run (pytest -m long)
 def test_retarget_reference_is_made_trained_on_and_evaluated_against(tiny_teacher_run, tmp_path, capsys):
     teacher = str(latest_checkpoint(tiny_teacher_run))
     mocap = _cut_clips(tmp_path / "mocap")

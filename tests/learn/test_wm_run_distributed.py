@@ -80,6 +80,7 @@ def _ok(codes):
 
 
 @pytest.mark.slow
+@pytest.mark.long  # minutes on 2 cores: not in the default run (pytest -m long)
 def test_two_ranks_train_one_world_model_and_resume_exactly(rollouts, tmp_path):
     out = tmp_path / "run"
     _ok(run_ranks(_train, 2, tmp_path, str(rollouts), str(out), 3, False, str(tmp_path / "a.pt"), 0))
@@ -104,6 +105,7 @@ def test_two_ranks_train_one_world_model_and_resume_exactly(rollouts, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.long  # minutes on 2 cores: not in the default run (pytest -m long)
 def test_an_error_on_one_rank_stops_both_with_it(rollouts, tmp_path):
     (c0, e0), (c1, e1) = run_ranks(_train, 2, tmp_path, str(rollouts), str(tmp_path / "run"), 3, False,
                                    str(tmp_path / "r.pt"), 2, timeout=300)

@@ -171,6 +171,7 @@ def _micro():
 
 
 @pytest.mark.slow
+@pytest.mark.long  # minutes on 2 cores: not in the default run (pytest -m long)
 def test_the_whole_pipeline_interrupted_in_the_student_stage_and_resumed(tmp_path, monkeypatch, one_torch_thread, capsys):
     out, preset = tmp_path / "run", _micro()
     cfg = PipelineConfig(object_name="box", baselines=("untrained",))

@@ -67,10 +67,13 @@ class TwinEnv:
         self.g = torch.Generator().manual_seed(seed)
         self._seen: list[dict[str, torch.Tensor]] = []
         original = env._observe
+        # the twin follows the unfused step (a whole observation before the reset, one after it for the reset envs);
+        # the fused step gives the same observations (tests/env/test_hoi_env_fused_observation.py)
+        env.fuse_observation = False
 
-        def observe(sim: BodyState) -> dict[str, torch.Tensor]:
-            self._seen.append(original(self._scramble(sim)))
-            return original(sim)
+        def observe(sim: BodyState, *args, **kwargs) -> dict[str, torch.Tensor]:
+            self._seen.append(original(self._scramble(sim), *args, **kwargs))
+            return original(sim, *args, **kwargs)
 
         env._observe = observe
         self.twin: dict[str, torch.Tensor] = {}

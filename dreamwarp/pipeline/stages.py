@@ -111,7 +111,8 @@ def rollouts_stage(ctx: PipelineContext, resume: bool, budget_s: float | None) -
 
     p, out = ctx.preset, ctx.run / ROLLOUTS_DIR
     summary = record_teacher_rollouts(ctx.records["teacher"].checkpoint, out, steps=p.record_steps, num_envs=p.record_envs,
-                                      device=ctx.cfg.device, seed=ctx.cfg.seed, overwrite=True)
+                                      device=ctx.cfg.device, seed=ctx.cfg.seed, overwrite=True,
+                                      progress=ctx.progress)
     return StageOutcome(str(out), p.record_steps * p.record_envs, summary)
 
 

@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from tqdm import tqdm
 
 from dreamwarp.data.clip import ClipError
 from dreamwarp.env.hoi_env import HoiEnv
@@ -269,13 +270,15 @@ def record_teacher_rollouts(checkpoint: str | Path | None, out_dir: str | Path, 
                             device: str = "cpu", data: str | None = None, object_name: str | None = None, seed: int = 0,
                             action_noise: float | None = None, assets: str | None = None,
                             terminations: TerminationConfig | None = None, chunk_steps: int = 64,
-                            max_backlog: int | None = None, overwrite: bool = False) -> dict[str, Any]:
+                            max_backlog: int | None = None, overwrite: bool = False,
+                            progress: bool = True) -> dict[str, Any]:
     """Record ``steps`` rows per env (row 0 = the reset, then one per control step) of the teacher in
     ``checkpoint`` (None: zero actions) on ``num_envs`` envs into ``out_dir`` (rollout_file format).
 
     ``action_noise``: std of Gaussian noise on the actions (None = the teacher's fixed sigma, ~0.055, D.7).
-    ``terminations``: episode-end settings (default: InterMimic's, episodes of up to 300 steps). Returns the
-    summary written to the header's meta.
+    ``terminations``: episode-end settings (default: InterMimic's, episodes of up to 300 steps). ``progress``: a
+    tqdm bar "rollouts" over the ``steps - 1`` control steps with its ETA (the bar of the other stages, on stderr).
+    Returns the summary written to the header's meta.
     """
     if steps < 1:
         raise ValueError(f"record_teacher_rollouts: steps must be >= 1, got {steps}")
@@ -300,8 +303,10 @@ def record_teacher_rollouts(checkpoint: str | Path | None, out_dir: str | Path, 
                            image_dtype="uint8", meta=meta, overwrite=overwrite)
     rec = RolloutRecorder(env, writer, policy, noise, max_backlog, seed)
     rec.start(obs)
-    for _ in range(steps - 1):
-        rec.step()
+    with tqdm(total=steps - 1, unit="step", desc="rollouts", disable=not progress, dynamic_ncols=True) as bar:
+        for _ in range(steps - 1):
+            rec.step()
+            bar.update(1)
     summary = rec.finish()
     log.info("recorded %d rows x %d envs into %s (%d episodes ended: %d failures, %d timeouts; %d terminal records "
              "skipped; reward/step %.3f)", steps, num_envs, out_dir, summary["episodes_ended"], summary["failures"],

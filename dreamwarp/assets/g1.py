@@ -251,6 +251,20 @@ def locate_g1(assets_dir: str | Path | None = None, relative: Path = G1_URDF) ->
 def g1_spec(urdf: str | Path) -> UrdfRobotSpec:
     """The G1 (with hands) RobotSpec from its URDF (see the module docstring)."""
     links, joints = parse_urdf(urdf)
+    spec = _tree_spec(links, joints, urdf, name="G1", key_names=KEY_BODY_NAMES, key_index=KEY_INDEX,
+                      hand_parts=("wrist", "hand"), camera_body=CAMERA_LINK, camera=((0.0, 0.0, 0.0), 0.0),
+                      armature=JOINT_ARMATURE, collision="hull")
+    return dataclasses.replace(spec, init_root_height=standing_height(spec, links, joints))
+
+
+def _tree_spec(links: tuple[UrdfLink, ...], joints: tuple[UrdfJoint, ...], source: str | Path, *, name: str,
+               key_names: tuple[str, ...], key_index: tuple[int, ...], hand_parts: tuple[str, str], camera_body: str,
+               camera: tuple[tuple[float, float, float], float], armature: float, collision: str) -> UrdfRobotSpec:
+    """The RobotSpec of a G1 body tree (:func:`parse_urdf` or :func:`parse_mjcf` order; ``init_root_height`` left
+    to the caller): one spec row per link (revolute joints with their gains and limits), ``key_names`` tracking the
+    clip bodies ``key_index`` (untracked links follow their nearest tracked ancestor, else the root), the hands the
+    links whose names start with ``left_`` / ``right_`` + one of ``hand_parts``, the depth camera on ``camera_body``
+    at ``camera`` (offset xyz in m, pitch in rad). ValueError naming ``source`` when a key or camera link is missing."""
     names = tuple(link.name for link in links)
     parent_of = {j.child: j.parent for j in joints}
     joint_of = {j.child: j for j in joints}
@@ -258,16 +272,17 @@ def g1_spec(urdf: str | Path) -> UrdfRobotSpec:
     rows = []
     for link in links:
         j = joint_of.get(link.name)
-        kp, kd = _gains(j.name) if j is not None and j.kind == "revolute" else (0.0, 0.0)
-        lo_hi = ((math.degrees(j.lower),), (math.degrees(j.upper),)) if j is not None and j.kind == "revolute" else ((), ())
+        rev = j is not None and j.kind == "revolute"
+        kp, kd = _gains(j.name) if rev else (0.0, 0.0)
+        lo_hi = ((math.degrees(j.lower),), (math.degrees(j.upper),)) if rev else ((), ())
         rows.append(BodySpec(link.name, parent_of.get(link.name), j.xyz if j is not None else (0.0, 0.0, 0.0),
                              sphere((0.0, 0.0, 0.0), SPEC_SPHERE_RADIUS), link.mass / v, kp, kd, *lo_hi))
     idx = {n: i for i, n in enumerate(names)}
-    missing = [n for n in KEY_BODY_NAMES + (CAMERA_LINK,) if n not in idx]
+    missing = [n for n in key_names + (camera_body,) if n not in idx]
     if missing:
-        raise ValueError(f"{urdf}: links {missing} are missing (InterMimic's G1 key bodies / the d435 camera)")
-    key = tuple(idx[n] for n in KEY_BODY_NAMES)
-    follow = dict(zip(key, KEY_INDEX))
+        raise ValueError(f"{source}: links {missing} are missing (the {name}'s key bodies / its camera mount)")
+    key = tuple(idx[n] for n in key_names)
+    follow = dict(zip(key, key_index))
     clip = []
     for b in range(len(names)):  # nearest tracked ancestor-or-self, else the clip's root
         a = b
@@ -276,21 +291,20 @@ def g1_spec(urdf: str | Path) -> UrdfRobotSpec:
         clip.append(follow.get(a, 0))
     dofs = [(i, joint_of[n]) for i, n in enumerate(names) if n in joint_of and joint_of[n].kind == "revolute"]
     dof_names = tuple(j.name for _, j in dofs)
-    left = tuple(i for i, n in enumerate(names) if n.startswith(("left_wrist", "left_hand")))
-    right = tuple(i for i, n in enumerate(names) if n.startswith(("right_wrist", "right_hand")))
-    spec = UrdfRobotSpec(
-        name="G1", bodies=tuple(rows), key_body_ids=key, contact_body_ids=key, left_hand_ids=left, right_hand_ids=right,
+    left = tuple(i for i, n in enumerate(names) if n.startswith(tuple("left_" + p for p in hand_parts)))
+    right = tuple(i for i, n in enumerate(names) if n.startswith(tuple("right_" + p for p in hand_parts)))
+    return UrdfRobotSpec(
+        name=name, bodies=tuple(rows), key_body_ids=key, contact_body_ids=key, left_hand_ids=left, right_hand_ids=right,
         no_hand_body_ids=tuple(i for i in range(len(names)) if i not in left and i not in right),
-        foot_body_ids=(idx["left_ankle_roll_link"], idx["right_ankle_roll_link"]), camera_mount_body=idx[CAMERA_LINK],
-        knee_quirk_dofs=(), armature=JOINT_ARMATURE, clip_body_ids=tuple(clip),
+        foot_body_ids=(idx["left_ankle_roll_link"], idx["right_ankle_roll_link"]), camera_mount_body=idx[camera_body],
+        knee_quirk_dofs=(), armature=armature, clip_body_ids=tuple(clip),
         config_overrides=(("TerminationConfig", (("termination_height", TERMINATION_HEIGHT),)),
-                          ("DepthCameraConfig", (("offset", (0.0, 0.0, 0.0)), ("pitch_rad", 0.0))),
+                          ("DepthCameraConfig", (("offset", camera[0]), ("pitch_rad", camera[1]))),
                           ("RewardConfig", (("rotation_body_ids", key), ("factor_clamp", (0.0, 1.0))))),
-        urdf=str(Path(urdf).resolve()), dof_bodies=tuple(i for i, _ in dofs), dof_joint_names=dof_names,
+        urdf=str(Path(source).resolve()), dof_bodies=tuple(i for i, _ in dofs), dof_joint_names=dof_names,
         dof_lo=tuple(j.lower for _, j in dofs), dof_hi=tuple(j.upper for _, j in dofs),
         dof_kp=tuple(_gains(j.name)[0] for _, j in dofs), dof_kd=tuple(_gains(j.name)[1] for _, j in dofs),
-        init_dof=_init_dof(dof_names), reference_xy_scale=SCALING)
-    return dataclasses.replace(spec, init_root_height=standing_height(spec, links, joints))
+        init_dof=_init_dof(dof_names), reference_xy_scale=SCALING, collision=collision)
 
 
 def link_transforms(links: tuple[UrdfLink, ...], joints: tuple[UrdfJoint, ...], q: dict[str, float],
@@ -379,44 +393,10 @@ def g1_nohands_spec(mjcf: str | Path) -> UrdfRobotSpec:
     finger tips and the mid360; the wrists are the hands), the camera on torso_link at the with-hand URDF's d435
     origin (the MJCF has no camera link)."""
     links, joints = parse_mjcf(mjcf)
-    names = tuple(link.name for link in links)
-    parent_of = {j.child: j.parent for j in joints}
-    joint_of = {j.child: j for j in joints}
-    v = 4.0 / 3.0 * math.pi * SPEC_SPHERE_RADIUS**3
-    rows = []
-    for link in links:
-        j = joint_of.get(link.name)
-        rev = j is not None and j.kind == "revolute"
-        kp, kd = _gains(j.name) if rev else (0.0, 0.0)
-        lo_hi = ((math.degrees(j.lower),), (math.degrees(j.upper),)) if rev else ((), ())
-        rows.append(BodySpec(link.name, parent_of.get(link.name), j.xyz if j is not None else (0.0, 0.0, 0.0),
-                             sphere((0.0, 0.0, 0.0), SPEC_SPHERE_RADIUS), link.mass / v, kp, kd, *lo_hi))
-    idx = {n: i for i, n in enumerate(names)}
-    key = tuple(idx[n] for n in NOHAND_KEY_NAMES)
-    follow = dict(zip(key, NOHAND_KEY_INDEX))
-    clip = []
-    for b in range(len(names)):
-        a = b
-        while a not in follow and a != 0:
-            a = idx[parent_of[names[a]]]
-        clip.append(follow.get(a, 0))
-    dofs = [(i, joint_of[n]) for i, n in enumerate(names) if n in joint_of and joint_of[n].kind == "revolute"]
-    dof_names = tuple(j.name for _, j in dofs)
-    left = tuple(i for i, n in enumerate(names) if n.startswith(("left_wrist", "left_rubber")))
-    right = tuple(i for i, n in enumerate(names) if n.startswith(("right_wrist", "right_rubber")))
     d435_xyz, d435_pitch = (0.0576235, 0.01753, 0.42987), 0.8307767239493009  # the with-hand URDF's d435_joint
-    spec = UrdfRobotSpec(
-        name="G1-nohands", bodies=tuple(rows), key_body_ids=key, contact_body_ids=key, left_hand_ids=left,
-        right_hand_ids=right, no_hand_body_ids=tuple(i for i in range(len(names)) if i not in left and i not in right),
-        foot_body_ids=(idx["left_ankle_roll_link"], idx["right_ankle_roll_link"]), camera_mount_body=idx["torso_link"],
-        knee_quirk_dofs=(), armature=0.03, clip_body_ids=tuple(clip),  # armature: the MJCF's
-        config_overrides=(("TerminationConfig", (("termination_height", TERMINATION_HEIGHT),)),
-                          ("DepthCameraConfig", (("offset", d435_xyz), ("pitch_rad", d435_pitch))),
-                          ("RewardConfig", (("rotation_body_ids", key), ("factor_clamp", (0.0, 1.0))))),
-        urdf=str(Path(mjcf).resolve()), dof_bodies=tuple(i for i, _ in dofs), dof_joint_names=dof_names,
-        dof_lo=tuple(j.lower for _, j in dofs), dof_hi=tuple(j.upper for _, j in dofs),
-        dof_kp=tuple(_gains(j.name)[0] for _, j in dofs), dof_kd=tuple(_gains(j.name)[1] for _, j in dofs),
-        init_dof=_init_dof(dof_names), reference_xy_scale=SCALING, collision="primitives")
+    spec = _tree_spec(links, joints, mjcf, name="G1-nohands", key_names=NOHAND_KEY_NAMES, key_index=NOHAND_KEY_INDEX,
+                      hand_parts=("wrist", "rubber"), camera_body="torso_link", camera=(d435_xyz, d435_pitch),
+                      armature=0.03, collision="primitives")  # armature: the MJCF's
     pose = link_transforms(links, joints, dict(zip(spec.dof_names, spec.init_dof)))
     low = 0.0  # the foot boxes: half height 0.02 at z -0.005 in the ankle roll frame
     for foot in ("left_ankle_roll_link", "right_ankle_roll_link"):

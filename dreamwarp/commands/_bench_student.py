@@ -11,8 +11,8 @@ the camera on, the teacher, a new world model trained online, PCG), then:
    teacher's forward passes, the update (of which the world model's gradient steps), each as seconds and as a share
    of the profiled iteration.
 
-Without ``--teacher`` the teacher is an untrained network of the teacher preset of the same name (the throughput is
-the same: only its weights differ).
+Without ``--teacher`` the teacher is an untrained network of the teacher preset of the same name and of ``--robot``
+(default smplx; the throughput is the same: only its weights differ); with it, the student is the teacher's robot.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from typing import Any
 
 import torch
 
+from dreamwarp.assets.robots import ROBOT_NAMES
 from dreamwarp.commands._args import absolute, device, emit, positive_int
 from dreamwarp.commands._bench_train import _sync, _Timer
 
@@ -39,6 +40,10 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--preset", default=None, help="student preset (default: tiny on CPU, gpu-1k on GPU)")
     p.add_argument("--teacher", default=None, help="teacher checkpoint (default: an untrained teacher network)")
     p.add_argument("--num-envs", type=positive_int, default=None, help="override the preset's env count")
+    p.add_argument("--robot", choices=ROBOT_NAMES, default=None,
+                   help="the humanoid (default: the --teacher's, else smplx); with --teacher it must be the teacher's")
+    p.add_argument("--assets", type=absolute, default=None, help="assets folder (objects, the G1's asset; default: "
+                                                                 "the teacher's, else $DREAMWARP_ASSETS or ../shared)")
     p.add_argument("--iterations", type=positive_int, default=None, help="timed iterations (default 2 CPU, 5 GPU)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run_student)
@@ -55,8 +60,9 @@ def _wrap(obj: Any, name: str, timer: _Timer, label: str) -> None:
     setattr(obj, name, timed)
 
 
-def _teacher(preset: str, teacher: str | None, folder: Path) -> str:
-    """A teacher checkpoint: the given one, or an untrained teacher network saved as a one-checkpoint run."""
+def _teacher(preset: str, teacher: str | None, folder: Path, robot: str | None = None, assets: str | None = None) -> str:
+    """A teacher checkpoint: the given one, or an untrained teacher network of ``robot`` (default smplx) saved as a
+    one-checkpoint run."""
     if teacher is not None:
         return teacher
     from dreamwarp.learn.runners.checkpoint import (
@@ -67,7 +73,7 @@ def _teacher(preset: str, teacher: str | None, folder: Path) -> str:
     from dreamwarp.learn.runners.teacher import TeacherRunConfig, make_policy
     from dreamwarp.learn.runners.teacher_presets import PRESETS
 
-    cfg = TeacherRunConfig.from_preset(preset if preset in PRESETS else "tiny", object_name="box")
+    cfg = TeacherRunConfig.from_preset(preset if preset in PRESETS else "tiny", object_name="box", robot=robot, assets=assets)
     save_config(folder, cfg)
     path = checkpoint_path(folder, 0)
     save_checkpoint(path, {"iteration": 0, "algorithm": {"policy": make_policy(cfg).state_dict()}, "config": None})
@@ -96,10 +102,11 @@ def run_student(args: argparse.Namespace) -> int:
     preset = args.preset or ("gpu-1k" if is_cuda else "tiny")
     iters = args.iterations or (5 if is_cuda else 2)
     with tempfile.TemporaryDirectory() as tmp:
-        ckpt = _teacher(preset, absolute(args.teacher), Path(tmp))
+        ckpt = _teacher(preset, absolute(args.teacher), Path(tmp), args.robot, args.assets)
         t0 = time.perf_counter()
         policy_t, tcfg = load_teacher(ckpt, args.device)
-        cfg = StudentRunConfig.from_preset(preset, teachers=[ckpt], device=args.device, num_envs=args.num_envs)
+        cfg = StudentRunConfig.from_preset(preset, teachers=[ckpt], device=args.device, num_envs=args.num_envs,
+                                           robot=args.robot, assets=args.assets)
         cfg = resolve_config(cfg, [tcfg])
     seed_everything(cfg.seed)
     env = make_train_env(cfg, [tcfg])
@@ -131,7 +138,7 @@ def run_student(args: argparse.Namespace) -> int:
     _sync(dev)
     prof_s = time.perf_counter() - t0
     sec = {k: timer.seconds.get(k, 0.0) for k in PARTS}
-    row = {"preset": preset, "num_envs": n, "horizon": horizon, "object": env.object_name, "compile": cfg.compile,
+    row = {"preset": preset, "robot": cfg.robot, "num_envs": n, "horizon": horizon, "object": env.object_name, "compile": cfg.compile,
            "wm_preset": cfg.wm_config.preset, "iterations_timed": iters, "build_s": round(build_s, 2),
            "warmup_s": round(warmup_s, 2), "iteration_s": round(it_s, 3), "train_env_steps_per_s": round(rate, 2),
            "profiled_iteration_s": round(prof_s, 3), "profile_s": {k: round(v, 3) for k, v in sec.items()},
@@ -143,7 +150,7 @@ def run_student(args: argparse.Namespace) -> int:
         return 0
     sh = row["share_of_profiled_iteration"]
     emit(f"bench student on {info['device']} ({info['gpu'] or info['cpu']}): preset {preset}, {n} envs x horizon "
-         f"{horizon}, object {env.object_name}, world model {row['wm_preset']}")
+         f"{horizon}, robot {cfg.robot}, object {env.object_name}, world model {row['wm_preset']}")
     emit(f"  train iteration  {rate:>10.2f} env-steps/s ({it_s:.2f} s per iteration, mean of {iters})")
     emit(f"  profiled iteration {prof_s:.2f} s: env step {100 * sh['env_step']:.1f} % (rendering "
          f"{100 * sh['render']:.1f} %), world-model filter {100 * sh['wm_filter']:.1f} %, student policy "

@@ -5,13 +5,16 @@
                             --device D --out RUN [--data D --assets A --object O] [--time-limit S] [--resume]
                             [--overwrite] [--schedule pcg|anneal|fixed] [--wm online|frozen]
                             [--features wm|resnet18|cnn|vit] [--signal dagger+rl|dagger|rl]
-                            [--reference mocap|retarget [--reference-data RETARGET_DIR]]
+                            [--reference mocap|retarget [--reference-data RETARGET_DIR]] [--robot smplx|g1|g1-nohands]
 
 RUN gets ``model_<iteration>.pt``, ``config.json``, ``metrics.jsonl`` and TensorBoard events as train-teacher's
 (:func:`dreamwarp.learn.runners.student.train_student` on the same runner, folder rules and resume checks). Exit status:
 0 trained to the target (or the time limit), 2 bad input (one ``error:`` line), 1 a training failure (a NaN reward
 term or loss), 128 + the signal number after SIGINT / SIGTERM stopped it (a checkpoint of the last finished iteration
 is saved).
+
+The student's robot is its teachers' (``--teacher`` runs of ``train-teacher --robot``); teachers of different robots
+are refused, and ``--robot`` (optional) must name theirs.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ DEFAULT_PRESET = "tiny"
 def _flags() -> list:
     """train-student's config flags (StudentRunConfig fields; names from student_run.FLAGS, help from the fields'
     comments unless given here)."""
+    from dreamwarp.assets.robots import ROBOT_NAMES
     from dreamwarp.commands._args import (
         absolute,
         device,
@@ -66,6 +70,7 @@ def _flags() -> list:
                                                    "--reference retarget"),
         Flag("data", type=absolute), Flag("assets", type=absolute), Flag("scene", type=absolute), Flag("object_name"),
         Flag("subjects"),
+        Flag("robot", choices=ROBOT_NAMES, help="the humanoid: the teachers' (default); given, it must be theirs"),
         Flag("preset", type=student_preset_name, help=f"size and recipe: {', '.join(STUDENT_PRESETS)} or an ablation / "
                                                       "baseline of train/presets.py on its base (NAME) or another "
                                                       f"(tiny/NAME); dreamwarp presets lists them (default: "

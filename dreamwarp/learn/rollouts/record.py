@@ -6,7 +6,7 @@ record follows :mod:`dreamwarp.models.wm_batch` (Dreamer's arrival order: o_t wi
 reward r_{t-1} that led to it):
 
 =========== =====================================================================================================
-prop        concat(proprio [1041], goal [154]) = [1195] (the world model's default prop_dim, docs/task.md#student-observation)
+prop        concat(proprio [1041], goal [154]) = [1195] (SMPL-X; the world model's default prop_dim, docs/task.md#student-observation)
 image       obs["image"] [2, 32, 32] (depth, object mask) in [0, 1], stored as uint8 (x 255)
 prev_action the action the env executed (clamped to [-1, 1]) before o_t; 0 where is_first
 reward      the env's reward of that step; 0 where is_first
@@ -15,8 +15,8 @@ is_terminal o_t is the kept final observation of a *failed* episode (``terminate
             (``truncated``) final observation is kept as well but is not terminal (Dreamer's is_last, implied by
             the next record's is_first)
 obj_state   privileged[:, :13]: world object position 3, quat xyzw 4, linear velocity 3, angular velocity 3
-ig          privileged[:, 13:169]: the interaction graph in the heading frame
-obj_contact privileged[:, 169]: object contact flag in {0, 1}
+ig          privileged[:, 13:-1]: the interaction graph in the heading frame (13:169 for SMPL-X)
+obj_contact privileged[:, -1]: object contact flag in {0, 1}
 =========== =====================================================================================================
 
 Terminal observations. When an env ends, HoiEnv resets it in place and returns the new episode's first
@@ -29,6 +29,9 @@ device ring of ``chunk_steps + 1 + max_backlog`` slots; the file gets one row pe
 ``max_backlog`` extra (terminal) records per env are pending: beyond that (envs that fail every step or two) a
 terminal record is skipped and counted (header ``meta.dropped_terminal_records``). A terminal observation with
 non-finite values (a ``nonfinite`` failure) is skipped and counted the same way.
+
+The env is the teacher's robot (``TeacherRunConfig.robot``): a G1 teacher's recording holds the G1's sizes (prop,
+action, IG), which ``train-wm`` reads from its header.
 
 The loop syncs with the host only once per chunk (the copy to the writer) and at the end (summary statistics).
 """
@@ -47,10 +50,14 @@ from tqdm import tqdm
 from dreamwarp.data.clip import ClipError
 from dreamwarp.env.hoi_env import HoiEnv
 from dreamwarp.learn.rollouts.file import RolloutFormatError, RolloutWriter
-from dreamwarp.learn.runners.teacher import TeacherRunConfig, load_teacher, select_clips
+from dreamwarp.learn.runners.teacher import (
+    TeacherRunConfig,
+    load_teacher,
+    run_robot,
+    select_clips,
+)
 from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
 from dreamwarp.models.wm_batch import FIELD_ORDER
-from dreamwarp.tasks.student_observation import PRIVILEGED_DIM
 from dreamwarp.tasks.terminations import TerminationConfig
 
 log = logging.getLogger(__name__)
@@ -68,8 +75,10 @@ def wm_records(obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         if g not in obs:
             raise KeyError(f"wm_records: the env's observation lacks group {g!r} (needs camera=True and groups {GROUPS})")
     priv = obs["privileged"]
-    if priv.shape[-1] != PRIVILEGED_DIM:
-        raise ValueError(f"wm_records: privileged group has width {priv.shape[-1]}, expected {PRIVILEGED_DIM}")
+    ig = priv.shape[-1] - OBJ_STATE_DIM - 1  # the robot's IG: 3 per body (156 for SMPL-X, 177 for the G1)
+    if ig < 3 or ig % 3:
+        raise ValueError(f"wm_records: privileged group has width {priv.shape[-1]}, expected object state "
+                         f"{OBJ_STATE_DIM} + IG 3 x bodies + contact 1 (170 for SMPL-X)")
     return {
         "prop": torch.cat([obs["proprio"], obs["goal"]], dim=-1),
         "image": obs["image"],
@@ -121,7 +130,7 @@ class RolloutRecorder:
         self.regular = 0  # regular records per env so far = control steps + 1 (host)
         self._rows = torch.arange(n, device=self.device)
         self._generator = torch.Generator(device=self.device).manual_seed(seed)
-        z = lambda: torch.zeros((), device=self.device)  # noqa: E731
+        z = lambda: torch.zeros((), device=self.device)
         self.stats = {"episodes": z(), "failures": z(), "timeouts": z(), "dropped_terminal_records": z(),
                       "reward_sum": z(), "bad_image": torch.zeros((), dtype=torch.bool, device=self.device)}
         self.obs: dict[str, torch.Tensor] | None = None
@@ -259,11 +268,11 @@ def recording_run_config(checkpoint: str | Path | None, *, num_envs: int, device
 
 
 def make_recording_env(cfg: TeacherRunConfig, terminations: TerminationConfig | None = None) -> HoiEnv:
-    """HoiEnv of the run config with the camera on and the groups teacher, proprio, goal, privileged."""
+    """HoiEnv of the run config (its robot) with the camera on and the groups teacher, proprio, goal, privileged."""
     env_cfg = dataclasses.replace(cfg.env_config(terminations=terminations), camera=True, groups=GROUPS)
     if terminations is not None:  # the start-frame window follows the episode cap (ReferenceInitConfig.rollout_length)
         env_cfg = dataclasses.replace(env_cfg, init=dataclasses.replace(env_cfg.init, rollout_length=terminations.rollout_length))
-    return HoiEnv(env_cfg, select_clips(cfg), assets_dir=cfg.assets)
+    return HoiEnv(env_cfg, select_clips(cfg), assets_dir=cfg.assets, robot=run_robot(cfg))
 
 
 def record_teacher_rollouts(checkpoint: str | Path | None, out_dir: str | Path, *, steps: int, num_envs: int,

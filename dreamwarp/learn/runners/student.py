@@ -12,8 +12,13 @@ Pieces (one env group per teacher):
 * teachers: one ``train-teacher`` / ``train-generalist`` checkpoint, or several (one per object or subject). Each
   teacher gets its own :class:`HoiEnv` of ``num_envs / K`` worlds on the clips it was trained on (its object and
   subjects unless the run names others), concatenated by :class:`MultiObjectEnv`, whose ``specialist`` index picks
-  each env's teacher in the :class:`TeacherEnsemble`. The student env is the teacher's (its solver, action mapping,
-  scene) with the camera on and the groups teacher, proprio, goal, privileged.
+  each env's teacher in the :class:`TeacherEnsemble`. The student env is the teacher's (its robot, solver, action
+  mapping, scene) with the camera on and the groups teacher, proprio, goal, privileged.
+* robot (``robot``): the teachers' (:func:`resolve_config` refuses teachers of different robots, and a ``--robot``
+  other than theirs). Its :class:`~dreamwarp.assets.robot.RobotSpec` sets the env, the camera (on its
+  ``camera_mount_body`` with its DepthCameraConfig overrides: the G1's d435_link) and every size: the policy's
+  proprio, goal and action widths (:func:`policy_sizes`) and the world model's prop, action, image and IG sizes
+  (:func:`world_model_dims`).
 * world model: warm-started from a ``train-wm`` run (``world_model``; its head normalisers frozen from the start,
   STUDENT.md 6.6), or a new one of ``wm_preset`` with the env's sizes; :class:`OnlineWorldModel` trains it online
   (``wm_mode="online"``) or keeps it frozen. A new world model hands the student its head predictions in raw target
@@ -45,6 +50,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from dreamwarp.assets.robot import RobotSpec, for_robot
+from dreamwarp.assets.robots import DEFAULT_ROBOT, ROBOT_NAMES, get_robot
 from dreamwarp.config_io import config_to_dict, load_config_json, replace_fields
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES
@@ -101,10 +108,10 @@ from dreamwarp.models.wm_config import WorldModelConfig, preset
 from dreamwarp.models.world_model import WorldModel
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.student_observation import (
-    GOAL_DIM_PER_HORIZON,
-    PRIVILEGED_DIM,
-    PROPRIO_DIM,
     StudentObsConfig,
+    goal_dim_per_horizon,
+    privileged_dim,
+    proprio_dim,
 )
 from dreamwarp.tasks.terminations import TerminationConfig
 
@@ -121,8 +128,8 @@ PATH_FIELDS = ("data", "assets", "scene", "world_model", "reference_data")  # st
 WM_MODES = ("online", "frozen")
 TRAIN_GROUPS = ("teacher", "proprio", "goal", "privileged")  # STUDENT.md 6.2 (the image group comes with the camera)
 EVAL_GROUPS = ("proprio", "goal")  # what the student reads (+ image); no teacher or privileged group is built
-GOAL_DIM = len(StudentObsConfig().goal_offsets) * GOAL_DIM_PER_HORIZON  # E.2: 2 x 77 = 154
-IG_DIM = PRIVILEGED_DIM - 13 - 1  # G.2: 52 bodies x 3 = 156 (privileged = obj_state 13 | IG | contact 1)
+OBJ_STATE_DIM = 13  # G.2: the privileged group's object state (position 3, quaternion 4, velocities 3 + 3)
+GOAL_OBJECT_DIM = 7  # E.2: each goal horizon ends with the reference object's position 3 and quaternion 4
 
 
 @dataclass
@@ -152,6 +159,9 @@ class StudentRunConfig:
     seed: int = 0  # seeds the initial weights, the envs (teacher k's: seed + k), PCG and the world model's replay
     solver: str | None = None  # physics solver (default: the teachers')
     object_mass_scale: float = 1.0  # object mass x K
+    # the humanoid (smplx, g1, g1-nohands): the teachers' (they must share one); given, it must be theirs. It sets the
+    # env, the camera mount and every observation and action size (resolve_config); None in an older config.json: smplx
+    robot: str | None = None
     compile: bool = False  # torch.compile the env's task terms
     time_limit_s: float | None = None  # stop and save after the iteration that passes this wall time
     save_every_s: float | None = None  # also save when this much wall time passed since the last save
@@ -177,6 +187,8 @@ class StudentRunConfig:
         if self.segments not in SEGMENT_MODES:
             raise ValueError(f"segments must be one of {SEGMENT_MODES}, got {self.segments!r}")
         check_reference(self.reference, self.reference_data)
+        if self.robot is not None and self.robot not in ROBOT_NAMES:
+            raise ValueError(f"robot must be one of {ROBOT_NAMES}, got {self.robot!r}")
         for name in ("num_envs", "iterations", "save_interval", "episode_length"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -207,6 +219,7 @@ class StudentRunConfig:
                 "object_mass_scale": self.object_mass_scale, "compile": self.compile,
                 "action_mode": self.action_mode or base.action_mode,
                 "residual_scale": self.residual_scale or base.residual_scale, "segments": self.segments,
+                "robot": self.robot or base.robot,
                 "still_max_speed": self.still_max_speed, "still_min_frames": self.still_min_frames}
         return dataclasses.replace(base, **mine)
 
@@ -247,16 +260,47 @@ STUDENT_PRESETS = {"tiny": _tiny, "gpu-1k": _gpu_1k}
 
 
 # ------------------------------------------------------------------------------------------ resolution
-def world_model_dims() -> dict[str, Any]:
-    """The sizes the student env gives the world model: prop = proprio + goal, actions, image [C, H, W], IG."""
-    cam = DepthCameraConfig()
-    return {"prop_dim": PROPRIO_DIM + GOAL_DIM, "action_dim": HoiEnv.num_actions,
-            "image_shape": (2, cam.out_height, cam.out_width), "ig_dim": IG_DIM, "obj_state_dim": 13}
+def student_robot(cfg: StudentRunConfig | TeacherRunConfig) -> RobotSpec:
+    """The RobotSpec of a run config (its ``robot``; None, as in a config.json older than the field: SMPL-X), its
+    asset looked up in the run's assets folder."""
+    return get_robot(cfg.robot or DEFAULT_ROBOT, cfg.assets)
 
 
-def new_world_model_config(name: str) -> WorldModelConfig:
+def observation_dims(robot: RobotSpec | None = None) -> dict[str, int]:
+    """The student env's group widths for ``robot`` (default SMPL-X; docs/task.md#student-observation): proprio
+    (1041), goal (2 x 77 = 154), privileged (170 = obj_state 13 | IG 3 B | contact 1), IG (156), actions (153)."""
+    from dreamwarp.assets.robot import default_robot
+
+    r = robot or default_robot()
+    horizons = len(StudentObsConfig().goal_offsets)
+    priv = privileged_dim(r)
+    return {"proprio": proprio_dim(r), "goal_horizons": horizons, "goal_per_horizon": goal_dim_per_horizon(r),
+            "goal": horizons * goal_dim_per_horizon(r), "privileged": priv, "ig": priv - OBJ_STATE_DIM - 1,
+            "action": r.num_dofs}
+
+
+def policy_sizes(robot: RobotSpec | None = None) -> dict[str, int]:
+    """The StudentPolicyConfig fields that follow the env (robot) rather than the recipe."""
+    d = observation_dims(robot)
+    return {"action_dim": d["action"], "proprio_dim": d["proprio"], "goal_horizons": d["goal_horizons"],
+            "goal_per_horizon": d["goal_per_horizon"], "goal_object_start": d["goal_per_horizon"] - GOAL_OBJECT_DIM}
+
+
+def world_model_dims(robot: RobotSpec | None = None) -> dict[str, Any]:
+    """The sizes the student env of ``robot`` (default SMPL-X) gives the world model: prop = proprio + goal, actions,
+    image [C, H, W] (the robot's camera config), IG, object state."""
+    from dreamwarp.assets.robot import default_robot
+
+    r = robot or default_robot()
+    cam = for_robot(DepthCameraConfig(), r, {"mount_body": "camera_mount_body"})
+    d = observation_dims(r)
+    return {"prop_dim": d["proprio"] + d["goal"], "action_dim": d["action"],
+            "image_shape": (2, cam.out_height, cam.out_width), "ig_dim": d["ig"], "obj_state_dim": OBJ_STATE_DIM}
+
+
+def new_world_model_config(name: str, robot: RobotSpec | None = None) -> WorldModelConfig:
     """World-model preset ``name`` with the student env's sizes (as train-wm fits a preset to its rollouts)."""
-    cfg, d = preset(name), world_model_dims()
+    cfg, d = preset(name), world_model_dims(robot)
     c, h, w = d["image_shape"]
     if h != w:
         raise UserError(f"the student camera's images are {h} x {w}; the world model's encoder needs square ones")
@@ -265,15 +309,31 @@ def new_world_model_config(name: str) -> WorldModelConfig:
     return dataclasses.replace(cfg, prop_dim=d["prop_dim"], action_dim=d["action_dim"], encoder=enc, heads=heads)
 
 
-def check_world_model(cfg: WorldModelConfig, where: str) -> None:
-    """UserError naming ``where`` when a world model cannot filter the student env's observations."""
-    d = world_model_dims()
+def check_world_model(cfg: WorldModelConfig, where: str, robot: RobotSpec | None = None) -> None:
+    """UserError naming ``where`` when a world model cannot filter the student env's observations (of ``robot``)."""
+    d = world_model_dims(robot)
     have = {"prop_dim": cfg.prop_dim, "action_dim": cfg.action_dim, "image_shape": cfg.image_shape,
             "ig_dim": cfg.heads.ig_dim, "obj_state_dim": cfg.heads.obj_state_dim}
     bad = {k: (have[k], v) for k, v in d.items() if have[k] != v}
     if bad:
         shown = ", ".join(f"{k} {a} (the env gives {b})" for k, (a, b) in bad.items())
-        raise UserError(f"{where}: the world model does not fit the student env: {shown}")
+        name = (robot.name if robot is not None else DEFAULT_ROBOT)
+        raise UserError(f"{where}: the world model does not fit the student env of robot {name}: {shown}")
+
+
+def _teachers_robot(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) -> str:
+    """The teachers' common robot (UserError naming the runs when they differ), which ``cfg.robot`` must be if given."""
+    names = cfg.teachers if len(cfg.teachers) == len(teachers) else [f"teacher {k}" for k in range(len(teachers))]
+    robots = [getattr(t, "robot", DEFAULT_ROBOT) or DEFAULT_ROBOT for t in teachers]
+    if len(set(robots)) > 1:
+        shown = ", ".join(f"{n} (robot {r})" for n, r in zip(names, robots))
+        raise UserError(f"the teachers were trained on different robots: {shown}; a student learns one robot's "
+                        "actions from teachers of that robot")
+    if cfg.robot is not None and cfg.robot != robots[0]:
+        raise UserError(f"--robot {cfg.robot}: the teacher{'s' if len(names) > 1 else ''} ({', '.join(names)}) "
+                        f"{'were' if len(names) > 1 else 'was'} trained on robot {robots[0]}; the student must be "
+                        "its teachers' robot (drop --robot or give theirs)")
+    return robots[0]
 
 
 def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) -> StudentRunConfig:
@@ -289,7 +349,7 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
                             f"student's own with --{name.replace('_', '-')}")
         return getattr(teachers[0], name)
 
-    ch: dict[str, Any] = {}
+    ch: dict[str, Any] = {"robot": _teachers_robot(cfg, teachers)}  # first: teachers of two robots differ in more
     for name in ("action_mode", "residual_scale"):  # the student acts in the teachers' action space
         mine, theirs = getattr(cfg, name), common(name)
         if mine is not None and mine != theirs:
@@ -309,8 +369,15 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
         raise UserError(f"--object {cfg.object_name!r}: the teacher was trained on object {objects[0]!r}")
     if cfg.object_name is None and len(set(objects)) == 1:
         ch["object_name"] = objects[0]
+    robot = student_robot(dataclasses.replace(cfg, **ch))  # the teachers' robot, its asset in the run's assets folder
+    sizes = policy_sizes(robot)
+    p = cfg.policy
+    if p.paper_prop_truncation and p.paper_prop_dim > sizes["proprio_dim"] + sizes["goal_horizons"] * sizes["goal_per_horizon"]:
+        raise UserError(f"policy.paper_prop_truncation: DreamMimic's prop_dim {p.paper_prop_dim} is SMPL-X's; robot "
+                        f"{robot.name} has {sizes['proprio_dim']} proprio + "
+                        f"{sizes['goal_horizons'] * sizes['goal_per_horizon']} goal values")
     if cfg.features != "wm":
-        return dataclasses.replace(cfg, **ch, **_direct_fields(cfg))
+        return dataclasses.replace(cfg, **ch, **_direct_fields(cfg, robot))
     wm = cfg.wm_config
     if wm is None:
         if cfg.world_model is not None:
@@ -320,15 +387,15 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
         else:  # raw predictions: see the module docstring
             if cfg.wm_mode == "frozen":
                 log.warning("--wm frozen without --world-model: the student reads a world model that never trains")
-            wm = new_world_model_config(cfg.wm_preset)
+            wm = new_world_model_config(cfg.wm_preset, robot)
             wm = dataclasses.replace(wm, feature=dataclasses.replace(wm.feature, predictions="raw"))
             wm = _with_overrides(wm, cfg.wm_overrides)
         ch["wm_config"] = wm
     _check_overrides(wm, cfg.wm_overrides, cfg.world_model or "the run's wm_config")
-    check_world_model(wm, cfg.world_model or f"world-model preset {cfg.wm_preset}")
+    check_world_model(wm, cfg.world_model or f"world-model preset {cfg.wm_preset}", robot)
     dims = StudentPolicyConfig.for_world_model(wm)
-    ch["policy"] = cfg.policy.replace(action_dim=dims.action_dim, latent_source=dims.latent_source,
-                                      latent_dim=dims.latent_dim, pred_dim=dims.pred_dim)
+    ch["policy"] = cfg.policy.replace(**sizes, latent_source=dims.latent_source, latent_dim=dims.latent_dim,
+                                      pred_dim=dims.pred_dim)
     if cfg.world_model is None and cfg.algorithm.wm.freeze_head_normalizers == "start":
         # a new world model has no head statistics to freeze: they keep updating (see the module docstring)
         a = cfg.algorithm
@@ -336,17 +403,17 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
     return dataclasses.replace(cfg, **ch)
 
 
-def _direct_fields(cfg: StudentRunConfig) -> dict[str, Any]:
-    """A direct student's resolved fields: no world model, the policy's dims from its encoder."""
+def _direct_fields(cfg: StudentRunConfig, robot: RobotSpec) -> dict[str, Any]:
+    """A direct student's resolved fields: no world model, the policy's dims from the robot and its encoder."""
     if cfg.world_model is not None or cfg.wm_config is not None or cfg.wm_overrides:
         raise UserError(f"--features {cfg.features}: a direct student has no world model (drop --world-model and the "
                         "world-model settings)")
-    c, h, w = world_model_dims()["image_shape"]
+    c, h, w = world_model_dims(robot)["image_shape"]
     e = cfg.encoder
     if (e.image_channels, e.image_size, e.image_size) != (c, h, w):
         raise UserError(f"encoder: images of {e.image_channels} x {e.image_size} x {e.image_size}, the student camera "
                         f"gives {c} x {h} x {w}")
-    return {"policy": direct_policy_config(cfg.policy.replace(action_dim=HoiEnv.num_actions), cfg.features, e)}
+    return {"policy": direct_policy_config(cfg.policy.replace(**policy_sizes(robot)), cfg.features, e)}
 
 
 def build_policy(cfg: StudentRunConfig) -> StudentPolicy:
@@ -389,7 +456,7 @@ def make_env(cfg: StudentRunConfig, *, num_envs: int | None = None, init: Refere
     """One student HoiEnv of the run's object (evaluation; camera on, ``groups`` plus the image)."""
     clips = select_clips(cfg) if clips is None else clips
     env_cfg = cfg.env_config(num_envs=num_envs, groups=groups, init=init, terminations=terminations)
-    return HoiEnv(env_cfg, clips, assets_dir=cfg.assets)
+    return HoiEnv(env_cfg, clips, assets_dir=cfg.assets, robot=student_robot(cfg))
 
 
 def split_envs(total: int, parts: int) -> list[int]:
@@ -404,11 +471,12 @@ def make_train_env(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig],
     """The training env: one HoiEnv per teacher (its clips, camera on, TRAIN_GROUPS); several in a MultiObjectEnv.
     Under torchrun each rank takes its share of every teacher's clips (``ctx``; None: one process, all clips)."""
     ctx = ctx or DistContext()
+    robot = student_robot(cfg)  # the teachers' (resolve_config)
     envs = []
     for k, (t, n) in enumerate(zip(teachers, split_envs(cfg.num_envs, len(teachers)))):
         env_cfg = cfg.env_config(t, num_envs=n, seed_offset=k)
         clips = shard(select_clips(cfg, t), ctx, f"clips of teacher {k}")
-        envs.append(HoiEnv(env_cfg, clips, assets_dir=cfg.assets))
+        envs.append(HoiEnv(env_cfg, clips, assets_dir=cfg.assets, robot=robot))
     return envs[0] if len(envs) == 1 else MultiObjectEnv(envs)
 
 
@@ -447,6 +515,8 @@ def train_student(cfg: StudentRunConfig, out: str | Path, *, resume: bool = Fals
 def _train_student(cfg: StudentRunConfig, out: Path, ctx: DistContext, resume: bool, overwrite: bool) -> OnPolicyRunner:
     prepare_run_folder(out, resume=resume, overwrite=overwrite, write=False)  # cheap refusals first
     saved = saved_config(out, StudentRunConfig) if resume else None
+    if saved is not None and saved.robot is None:  # a run from before the robot field: SMPL-X
+        saved = dataclasses.replace(saved, robot=DEFAULT_ROBOT)
     if saved is not None and not cfg.teachers:
         cfg = dataclasses.replace(cfg, teachers=saved.teachers)
     if saved is not None and cfg.reference == saved.reference and cfg.reference_data is None:

@@ -3,7 +3,12 @@
 
 A teacher or generalist checkpoint is evaluated on its ``teacher`` observation; a student checkpoint (train-student)
 through its world model and camera (STUDENT.md 6.11): deterministic mu_S, the filter reset at each clip's start, a
-camera jitter of its own per (clip, repeat). The run kind comes from the config.json beside the checkpoint."""
+camera jitter of its own per (clip, repeat). The run kind comes from the config.json beside the checkpoint.
+
+``--solver NAME`` evaluates the checkpoint under its run's Newton solver and under NAME (dreamwarp/sim/solvers.py;
+the same clips, repeats, seed, PD gains and time steps: :mod:`dreamwarp.eval.cross_solver`), prints both tables and
+their differences and writes clips_<solver>.csv for each and summary.json with both and the deltas
+(docs/task.md#cross-solver-evaluation)."""
 
 from __future__ import annotations
 
@@ -21,6 +26,15 @@ from dreamwarp.commands._args import (
     positive_int,
 )
 from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
+
+
+def solver_name(text: str) -> str:
+    """A row of the solver table (dreamwarp.sim.solvers.SOLVERS); an argparse error naming the choices."""
+    from dreamwarp.sim.solvers import SOLVERS
+
+    if text not in SOLVERS:
+        raise argparse.ArgumentTypeError(f"unknown solver {text!r}; choose one of {', '.join(SOLVERS)}")
+    return text
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,6 +58,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "when absent); default: a student run's reference, mocap for a teacher")
     p.add_argument("--reference-data", default=None,
                    help="folder of retargeted clips (dreamwarp retarget --out); implies --reference retarget")
+    p.add_argument("--solver", type=solver_name, default=None, metavar="NAME",
+                   help="also evaluate under this Newton solver (mujoco_warp, mujoco_cpu, steel, xpbd) and print both "
+                        "tables and their differences (default: only the run's own solver)")
+    p.add_argument("--worlds", type=positive_int, default=None, metavar="K",
+                   help="worlds per env (default: every clip x repeat at once, or as many as the solver simulates: "
+                        "mujoco_cpu one, the runs one after another)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -53,7 +73,9 @@ def run(args: argparse.Namespace) -> int:
     from dreamwarp.eval.tables import format_table, write_clip_csv, write_json
 
     ckpt = resolve_policy_checkpoint(args.checkpoint, kinds=("policy", "student", "dreamer"))
-    out = Path(args.out) if args.out else ckpt.parent / f"eval_{ckpt.stem}_mass{args.mass_scale:g}"
+    default = f"eval_{ckpt.stem}_mass{args.mass_scale:g}" if args.solver is None else \
+        f"cross_solver_{ckpt.stem}_{args.solver}_mass{args.mass_scale:g}"  # not eval_*: `dreamwarp table` reads those
+    out = Path(args.out) if args.out else ckpt.parent / default
     check_out_dir(out)  # before the evaluation runs, not after
     if args.data is not None:
         check_in_path(args.data, "--data")
@@ -61,18 +83,54 @@ def run(args: argparse.Namespace) -> int:
         check_in_path(args.scene, "--scene", kind="file")
     if args.reference_data is not None:
         check_in_path(args.reference_data, "--reference-data")
-    rep = evaluate_checkpoint(str(ckpt), data=absolute(args.data), assets=assets_near(args.assets, args.data), device=args.device, mass_scale=args.mass_scale,
-                              repeats=args.repeats, object_name=args.object_name, segments=args.segments,
-                              scene=absolute(args.scene), reference=args.reference,
-                              reference_data=absolute(args.reference_data))
+    settings = dict(data=absolute(args.data), assets=assets_near(args.assets, args.data), device=args.device,
+                    mass_scale=args.mass_scale, repeats=args.repeats, object_name=args.object_name, segments=args.segments,
+                    scene=absolute(args.scene), reference=args.reference, reference_data=absolute(args.reference_data))
+    if args.solver is not None:
+        from dreamwarp.eval.cross_solver import evaluate_cross_solver
+
+        cross = evaluate_cross_solver(str(ckpt), args.solver, worlds=args.worlds, **settings)
+        if cross.other is not None:
+            return _write_cross(args, ckpt, out, cross)
+        emit(f"--solver {args.solver} is the run's own solver: one evaluation")
+        rep = cross.trained
+    else:
+        rep = evaluate_checkpoint(str(ckpt), worlds=args.worlds, **settings)
     out.mkdir(parents=True, exist_ok=True)
     write_clip_csv(rep.results, out / "clips.csv")
     meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": args.repeats, "env_steps": rep.env_steps,
-            **rep.reference}
+            **rep.reference, "solver": rep.physics["solver"], "physics": rep.physics}
     summary = write_json(rep.rows, rep.results, out / "summary.json", meta)
     if args.json:
         emit(summary.read_text().rstrip("\n"))
     else:
         emit(format_table(rep.rows, title=f"{ckpt} (object mass x{args.mass_scale:g})"))
         emit(f"per-clip results: {out / 'clips.csv'}")
+    return 0
+
+
+def _write_cross(args: argparse.Namespace, ckpt: Path, out: Path, cross) -> int:  # noqa: ANN001 (CrossSolverReport)
+    """Both tables and their differences: clips_<solver>.csv each, summary.json (tables.write_cross_json), printed."""
+    from dreamwarp.eval.tables import format_delta_table, format_table, write_clip_csv, write_cross_json
+
+    a, b = cross.solvers
+    out.mkdir(parents=True, exist_ok=True)
+    csvs = {s: write_clip_csv(r.results, out / f"clips_{s}.csv") for s, r in ((a, cross.trained), (b, cross.other))}
+    meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": args.repeats,
+            "trained_solver": a, "solver": b, **cross.trained.reference,
+            "env_steps": {a: cross.trained.env_steps, b: cross.other.env_steps},
+            "physics": {a: cross.trained.physics, b: cross.other.physics}}
+    summary = write_cross_json({a: (cross.trained.rows, cross.trained.results), b: (cross.other.rows, cross.other.results)},
+                               cross.deltas, out / "summary.json", meta)
+    if args.json:
+        emit(summary.read_text().rstrip("\n"))
+        return 0
+    p = cross.trained.physics
+    where = (f"object mass x{args.mass_scale:g}, {args.repeats} repeat(s), control dt {p['control_dt']:.4f} s, "
+             f"{p['substeps']} substeps, the same PD gains")
+    emit(format_table(cross.trained.rows, title=f"{ckpt} under {a} (trained; {where})"))
+    emit(format_table(cross.other.rows, title=f"under {b} ({cross.other.physics['worlds']} world(s) per env)"))
+    emit(format_delta_table(cross.deltas, {k: r.clips for k, r in cross.trained.rows.items()},
+                            title=f"{b} minus {a}"))
+    emit(f"per-clip results: {csvs[a]}, {csvs[b]}; summary: {out / 'summary.json'}")
     return 0

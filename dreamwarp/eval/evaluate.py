@@ -3,8 +3,12 @@
 
 Every clip starts at its first frame (stateInit Start), actions are the policy's deterministic mean,
 each clip runs ``repeats`` times and keeps its best run (most execution steps, ties to the smaller
-human + object error); errors of failed clips are averaged over the frames executed. One env per
-(clip, repeat); envs run until they fail or time out and are not reset (auto_reset off).
+human + object error); errors of failed clips are averaged over the frames executed. One world per
+(clip, repeat); worlds run until they fail or time out and are not reset (auto_reset off). A solver that
+simulates fewer worlds than that (``mujoco_cpu``: one; ``max_worlds`` of :mod:`dreamwarp.sim.solvers`) runs
+the (clip, repeat) pairs a batch of worlds after another in one env, each batch started as the batched
+env's worlds start (set_clips, the solver's warm start reset, a student's filter restarted and the camera
+jitter the pair's world draws in the batched env), so the tables of two solvers compare the same runs.
 
 The policy comes in through an adapter of its run kind (:mod:`dreamwarp.eval.policy_adapter`): a teacher's
 ActorCritic reads the ``teacher`` group; a student (STUDENT.md 6.11) runs its world model's filter (reset at the
@@ -42,6 +46,7 @@ from dreamwarp.learn.runners.teacher import (
     select_clips,
 )
 from dreamwarp.models.actor_critic import ActorCritic
+from dreamwarp.sim.solvers import solver_spec
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 
@@ -54,6 +59,51 @@ class EvalReport:
     rows: dict[str, SummaryRow]
     env_steps: int
     reference: dict[str, Any] = field(default_factory=dict)  # the clips scored against: {"reference", "clips"}
+    physics: dict[str, Any] = field(default_factory=dict)  # the simulation it ran: :func:`physics_settings`
+
+
+def eval_worlds(solver: str, total: int, requested: int | None = None) -> int:
+    """Worlds of one evaluation env for ``total`` (clip, repeat) runs: ``requested`` (at most ``total``), else as
+    many as the solver simulates (``SolverSpec.max_worlds``; None: all). A request above the solver's maximum is
+    a UserError naming both; an unknown solver a ValueError naming the choices."""
+    spec = solver_spec(solver)
+    cap = spec.max_worlds
+    if requested is not None:
+        if requested < 1:
+            raise UserError(f"--worlds must be >= 1, got {requested}")
+        if cap is not None and requested > cap:
+            raise UserError(f"--worlds {requested}: solver {solver!r} ({spec.description}) simulates at most {cap} "
+                            f"world(s); give --worlds {cap} or leave --worlds out (the runs then go {cap} at a time)")
+        return min(requested, total)
+    return total if cap is None else min(cap, total)
+
+
+def physics_settings(env: Any) -> dict[str, Any]:
+    """What a cross-solver comparison must hold fixed besides the solver, read from a built HoiEnv: its solver,
+    control and physics steps, worlds, robot and its humanoid's PD gains (the Newton model's ``joint_target_ke/kd``
+    of world 0, summed: equal sums of the same constants)."""
+    import warp as wp
+
+    sim = env.sim
+    c, n = sim.cfg, sim.num_worlds
+    ke = wp.to_torch(sim.model.joint_target_ke).double().reshape(n, -1)[0]
+    kd = wp.to_torch(sim.model.joint_target_kd).double().reshape(n, -1)[0]
+    return {"solver": c.solver, "control_dt": c.control_dt, "substeps": c.substeps, "physics_dt": c.physics_dt,
+            "gravity": c.gravity, "worlds": n, "robot": env.robot.name, "pd_dofs": int((ke > 0).sum()),
+            "pd_kp_sum": float(ke.sum()), "pd_kd_sum": float(kd.sum())}
+
+
+def _batched_jitter(camera: Any, total: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The camera jitter (offset [total, 3], pitch [total]) the worlds of a ``total``-world env draw at its
+    construction: the camera's own draw (:meth:`DepthCamera.resample_jitter`) run on a stand-in of that size."""
+    from types import SimpleNamespace
+
+    dev = camera.jitter_pitch.device
+    stand_in = SimpleNamespace(num_worlds=total, cfg=camera.cfg, jitter_offset=torch.zeros(total, 3, device=dev),
+                               jitter_pitch=torch.zeros(total, device=dev),
+                               _generator=torch.Generator(device=dev).manual_seed(seed))
+    type(camera).resample_jitter(stand_in)
+    return stand_in.jitter_offset, stand_in.jitter_pitch
 
 
 @torch.no_grad()
@@ -64,9 +114,11 @@ def evaluate_policy(
     repeats: int = 1,
     max_steps: int = 1000,
     metrics: MetricsConfig = MetricsConfig(),
+    worlds: int | None = None,
 ) -> EvalReport:
     """Run every clip of ``cfg``'s data ``repeats`` times with ``policy``: a teacher's ActorCritic (None: zero
-    actions) or a :class:`PolicyAdapter`; ``cfg`` (a teacher's or a student's run config) builds the env."""
+    actions) or a :class:`PolicyAdapter`; ``cfg`` (a teacher's or a student's run config) builds the env, of
+    ``worlds`` worlds (:func:`eval_worlds`: default all runs at once, or as many as ``cfg.solver`` simulates)."""
     adapter = TeacherAdapter(policy) if policy is None or isinstance(policy, ActorCritic) else policy
     init = ReferenceInitConfig(mode="start", psi=1)  # F: stateInit Start, no PSI
     term = TerminationConfig(rollout_length=EVAL_ROLLOUT_LENGTH)
@@ -74,36 +126,46 @@ def evaluate_policy(
     clips = run.select_clips(cfg) if run is not None else select_clips(cfg)
     m = len(clips)
     n = m * repeats
+    k = eval_worlds(cfg.env_config(num_envs=1).sim.solver, n, worlds)  # the solver the env is built with
     build = run.make_env if run is not None else make_env
-    env = build(cfg, num_envs=n, init=init, terminations=term, clips=clips)
+    env = build(cfg, num_envs=k, init=init, terminations=term, clips=clips)
     dev = env.device
-    adapter.reset(n, env.num_actions, dev)  # every env starts its episode (a student's filter restarts)
-    clip_ids = torch.arange(m, device=dev).repeat(repeats)
+    runs = torch.arange(m, device=dev).repeat(repeats)  # the clip of each (clip, repeat) run, in world order
+    jitter = _batched_jitter(env.camera, n, env.cfg.seed) if env.camera is not None and k < n else None
     # the success rule needs the rollout length only in its DreamMimic variant; timeouts follow the env
-    tracker = EvalTracker(n, env.motion.lengths, dev, metrics)
-    obs = env.set_clips(clip_ids)
-    tracker.begin(torch.ones(n, dtype=torch.bool, device=dev), clip_ids)
-    alive = torch.ones(n, dtype=torch.bool, device=dev)
+    tracker = EvalTracker(k, env.motion.lengths, dev, metrics)
     steps = 0
     limit = min(max_steps, int(env.motion.lengths.max()))
-    for _ in range(limit):
-        obs, _, term, trunc, info = env.step(adapter.act(obs), auto_reset=False)
-        steps += n
-        tracker.record(torch.where(alive, info["progress"], torch.zeros_like(info["progress"])), info["key_body_error"], info["object_error"])
-        done = (term | trunc) & alive
-        tracker.end(done)
-        alive = alive & ~done
-        if steps % (64 * n) == 0 and not bool(alive.any()):  # an occasional host check to stop early
-            break
-    tracker.end(alive)  # clips still running at the step limit
+    for first in range(0, n, k):  # one batch when the solver simulates every run at once
+        real = min(k, n - first)
+        live = torch.arange(k, device=dev) < real  # the last batch may leave worlds idle (clip 0, not tracked)
+        clip_ids = torch.cat([runs[first:first + real], torch.zeros(k - real, dtype=torch.long, device=dev)])
+        if jitter is not None:  # the camera jitter these runs' worlds have in the batched env
+            env.camera.jitter_offset[:real] = jitter[0][first:first + real]
+            env.camera.jitter_pitch[:real] = jitter[1][first:first + real]
+        adapter.reset(k, env.num_actions, dev)  # every env starts its episode (a student's filter restarts)
+        obs = env.set_clips(clip_ids)
+        tracker.begin(live, clip_ids)
+        alive = live.clone()
+        for t in range(limit):
+            obs, _, term, trunc, info = env.step(adapter.act(obs), auto_reset=False)
+            steps += real
+            tracker.record(torch.where(alive, info["progress"], torch.zeros_like(info["progress"])), info["key_body_error"], info["object_error"])
+            done = (term | trunc) & alive
+            tracker.end(done)
+            alive = alive & ~done
+            if (t + 1) % 64 == 0 and not bool(alive.any()):  # an occasional host check to stop early
+                break
+        tracker.end(alive)  # clips still running at the step limit
     results = tracker.results(env.motion.names, [env.object_name] * m)
-    return EvalReport(results, summarize(results), steps)
+    return EvalReport(results, summarize(results), steps, physics=physics_settings(env))
 
 
 def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | None = None, device: str = "cpu",
                         mass_scale: float = 1.0, repeats: int = 1, object_name: str | None = None,
                         compile: bool = False, segments: str | None = None, scene: str | None = None,
-                        reference: str | None = None, reference_data: str | None = None) -> EvalReport:
+                        reference: str | None = None, reference_data: str | None = None, solver: str | None = None,
+                        worlds: int | None = None) -> EvalReport:
     """Load a teacher, student or Dreamer checkpoint (the kind from its run's config.json) and evaluate it on ``data``
     (default: the data it was trained on).
     ``segments``: "whole" or "still" clips (default: as the run was trained).
@@ -112,7 +174,9 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
     ``reference``: the clips E_r / E_o are measured against (:mod:`dreamwarp.learn.runners.reference`): a student's run
     reference by default; ``"mocap"`` the MoCap clips (``data``); ``"retarget"`` the retargeted clips of
     ``reference_data`` (given alone it implies ``"retarget"``), else a student run's own (made from its teachers into
-    ``RUN/reference/`` when absent). A teacher has no reference of its own: ``"retarget"`` needs ``reference_data``."""
+    ``RUN/reference/`` when absent). A teacher has no reference of its own: ``"retarget"`` needs ``reference_data``.
+    ``solver``: the Newton solver to evaluate under (default: the run's; :mod:`dreamwarp.eval.cross_solver` compares
+    two); ``worlds``: worlds per env (:func:`eval_worlds`)."""
     from dreamwarp.commands._checkpoints import read_run_config, run_kind
 
     from dreamwarp.learn.runners.teacher_export import is_exported_teacher
@@ -154,7 +218,10 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
                               object_name=object_name if object_name is not None else cfg.object_name, compile=compile,
                               segments=segments if segments is not None else cfg.segments,
                               scene=scene if scene is not None else cfg.scene)
-    report = evaluate_policy(policy, cfg, repeats=repeats)
+    if solver is not None:
+        solver_spec(solver)  # ValueError naming the choices, before any env is built
+        cfg = dataclasses.replace(cfg, solver=solver)
+    report = evaluate_policy(policy, cfg, repeats=repeats, worlds=worlds)
     student = isinstance(cfg, StudentRunConfig)
     report.reference = {"reference": cfg.reference if student else reference or "mocap",
                         "clips": clip_source(cfg) if student else cfg.data}

@@ -78,3 +78,32 @@ def write_json(rows: Mapping[str, SummaryRow], results: Sequence[ClipResult], pa
         "clips": [dataclasses.asdict(r) for r in results],
     }
     return _atomic_text(Path(path), json.dumps(_json_safe(payload), indent=2) + "\n")
+
+
+def _signed(x: float | None, digits: int) -> str:
+    return "-" if x is None or math.isnan(x) else f"{x:+.{digits}f}"
+
+
+def format_delta_table(deltas: Mapping[str, Mapping[str, float]], clips: Mapping[str, int], title: str | None = None) -> str:
+    """Markdown table of cross-solver differences (other - trained): one line per object and ``all``, columns clips,
+    Succ (percentage points), Time (steps), E_r (cm), E_o (cm); ``clips`` gives each row's clip count."""
+    lines = [f"### {title}", ""] if title else []
+    lines += ["| object | clips | dSucc (pp) | dTime (steps) | dE_r (cm) | dE_o (cm) |", "|---|---:|---:|---:|---:|---:|"]
+    for name, d in deltas.items():
+        label = f"**{name}**" if name == "all" else name
+        lines.append(f"| {label} | {clips[name]} | {_signed(d['success_rate'], 1)} | {_signed(d['time'], 2)} "
+                     f"| {_signed(d['e_r_cm'], 1)} | {_signed(d['e_o_cm'], 1)} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_cross_json(tables: Mapping[str, tuple[Mapping[str, SummaryRow], Sequence[ClipResult]]],
+                     deltas: Mapping[str, Mapping[str, float]], path: str | Path, meta: Mapping | None = None) -> Path:
+    """A cross-solver summary: ``meta``, ``solvers`` (solver -> its ``summary`` rows and per-clip ``clips``, the
+    trained solver first) and ``delta`` (row -> field -> other - trained); NaN written as null."""
+    payload = {
+        "meta": dict(meta or {}),
+        "solvers": {s: {"summary": {k: dataclasses.asdict(v) for k, v in rows.items()},
+                        "clips": [dataclasses.asdict(r) for r in results]} for s, (rows, results) in tables.items()},
+        "delta": {k: dict(v) for k, v in deltas.items()},
+    }
+    return _atomic_text(Path(path), json.dumps(_json_safe(payload), indent=2) + "\n")

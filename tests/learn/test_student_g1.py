@@ -170,7 +170,9 @@ def test_the_g1_student_env_and_its_camera(g1, assets_dir):
     assert obs["teacher"].shape == (N, teacher_obs_dim(TeacherObsConfig().for_robot(g1)))
     _camera_check(env, g1)
     gen = torch.Generator().manual_seed(0)
-    obs, *_ = env.step(torch.rand(N, 43, generator=gen) * 0.2 - 0.1)  # the camera follows the moved link
+    actions = torch.rand(N, 43, generator=gen) * 0.2 - 0.1
+    for _ in range(3):  # the camera follows the moving link
+        obs, *_ = env.step(actions, psi_eligible=torch.ones(N, dtype=torch.bool))
     _camera_check(env, g1)
     assert torch.isfinite(obs["image"]).all()
 

@@ -19,7 +19,9 @@ import numpy as np
 import pytest
 import torch
 
+from dreamwarp.assets.robot import default_robot
 from dreamwarp.cli import main
+from dreamwarp.config_io import config_from_dict, config_to_dict
 from dreamwarp.errors import UserError
 from dreamwarp.learn.runners import student as sr
 from dreamwarp.learn.runners.checkpoint import (
@@ -99,6 +101,20 @@ def test_teachers_of_two_robots_and_another_robot_are_refused(assets_dir):
     assert resolve_config(StudentRunConfig(teachers=["t.pt"], robot="smplx"), [smplx]).robot == "smplx"
     with pytest.raises(ValueError, match="robot must be one of"):
         StudentRunConfig(robot="h1")
+    # a config.json from before the field (no "robot") reads as None and builds SMPL-X
+    old = config_to_dict(StudentRunConfig())
+    del old["robot"]
+    assert config_from_dict(StudentRunConfig, old).robot is None
+    assert sr.student_robot(config_from_dict(StudentRunConfig, old)).name == default_robot().name
+
+
+def test_bench_students_untrained_teacher_is_of_the_robot(g1, assets_dir, tmp_path):
+    from dreamwarp.commands._bench_student import _teacher
+    from dreamwarp.learn.runners.teacher import load_teacher
+
+    policy, cfg = load_teacher(_teacher("tiny", None, tmp_path, "g1", str(assets_dir)))
+    assert cfg.robot == "g1" and policy.action_dim == g1.num_dofs == 43
+    assert resolve_config(StudentRunConfig(teachers=["t.pt"]), [cfg]).policy.action_dim == 43
 
 
 def test_train_student_refuses_a_robot_flag_other_than_the_teachers(tmp_path, capsys):

@@ -16,7 +16,9 @@ render context"). On a loaded CPU a software-rendered frame takes seconds; the s
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -118,6 +120,22 @@ def screenshot(client: Any, max_side: int, attempts: int = 6) -> bytes:
     raise SystemExit(f"rerun_screenshot: no screenshot after {attempts} attempts")
 
 
+def stop(proc: subprocess.Popen, wait_s: float = 10.0) -> None:
+    """End the viewer with its children (the ``rerun`` script runs the viewer binary as a child): SIGTERM to its
+    process group, SIGKILL if the group outlives ``wait_s``."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            proc.poll()  # reap the script, so that only live members keep the group
+            os.killpg(proc.pid, 0)  # ProcessLookupError once the group is gone
+            time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait()
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if not args.rrd.is_file():
@@ -131,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         with log.open("w") as f:
             cmd = [rerun_executable(), "--headless", "--port", str(port), "--window-size", args.size, "--hide-welcome-screen"]
             proc = subprocess.Popen(cmd + (["--renderer", args.renderer] if args.renderer else []), stdout=f,
-                                    stderr=subprocess.STDOUT)
+                                    stderr=subprocess.STDOUT, start_new_session=True)
         try:
             client = connect(proc, port, log, args.timeout)
             rec = load(client, args.rrd, args.timeout)
@@ -143,11 +161,7 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(3.0)  # a few frames for the layout and the images to settle
             png = screenshot(client, args.max_side)
         finally:
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            stop(proc)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_bytes(png)
     print(f"wrote {args.out} ({len(png) / 1e3:.0f} kB, {args.rrd} at {TIMELINE} {frame})")

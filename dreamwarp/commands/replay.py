@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import logging
 import os
 import time
@@ -16,21 +15,15 @@ from dreamwarp.assets.objects import (
     get_object,
     resolve_assets_dir,
 )
-from dreamwarp.commands._args import atomic_output, check_out_file, emit, positive_int
+from dreamwarp.commands._args import emit, positive_int
+from dreamwarp.commands._rerun_output import add_output_args, output_file, rerun_output
 from dreamwarp.data.dataset import load_clips
-from dreamwarp.errors import UserError
 from dreamwarp.viz.replay import (
     LAYOUTS,
     ReplayConfig,
     replay_blueprint,
     replay_clips,
     select_clips,
-)
-from dreamwarp.viz.rerun_log import (
-    DEFAULT_GRPC_URL,
-    ViewerUnavailable,
-    close_recording,
-    open_recording,
 )
 
 log = logging.getLogger(__name__)
@@ -43,12 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "the object mesh (or proxy), contact labels as colours (1 green, 0 grey, -1 red), "
                        "on a 30 fps frame/time timeline. Open the file with `rerun FILE.rrd`.")
     p.add_argument("path", nargs="?", default=None, help="a .pt clip or a folder of them (default: the embedded clips)")
-    p.add_argument("--out", default=None, help=f"write a .rrd file (default {DEFAULT_OUT} when no viewer option is given)")
-    live = p.add_mutually_exclusive_group()
-    live.add_argument("--spawn", action="store_true", help="start a native Rerun viewer and stream to it")
-    live.add_argument("--connect", nargs="?", const=DEFAULT_GRPC_URL, default=None, metavar="URL",
-                      help=f"stream to a running viewer (default {DEFAULT_GRPC_URL})")
-    live.add_argument("--serve", action="store_true", help="serve a web viewer (gRPC :9876, web :9090) until Ctrl-C")
+    add_output_args(p, DEFAULT_OUT)
     p.add_argument("--clip", action="append", default=None, metavar="NAME", help="replay only this clip (repeatable)")
     p.add_argument("--max-clips", type=positive_int, default=None, metavar="K", help="at most K clips")
     p.add_argument("--assets", default=None, metavar="DIR", help="object assets folder (holding objects/<name>/)")
@@ -73,36 +61,15 @@ def load_objects(names: list[str], assets: str | None, near: str | None) -> dict
 
 
 def run(args: argparse.Namespace) -> int:
-    out = args.out
-    if out is None and not (args.spawn or args.connect or args.serve):
-        out = DEFAULT_OUT
-    if out is not None:
-        check_out_file(out, (".rrd",))
+    out = output_file(args, DEFAULT_OUT)
     clipset = load_clips(args.path, skip_invalid=args.skip_invalid)
     clips = select_clips(clipset.clips, args.clip, args.max_clips)
     objects = load_objects(sorted({c.object_name for c in clips}), args.assets, args.path)
-    with contextlib.ExitStack() as stack:
-        target = stack.enter_context(atomic_output(out)) if out is not None else None  # renamed to --out when complete
-        try:
-            rec = open_recording("dreamwarp_replay", out=None if target is None else str(target), spawn=args.spawn,
-                                 connect=args.connect, serve=args.serve, blueprint=replay_blueprint(clips[0].fps))
-        except ViewerUnavailable as e:
-            raise UserError(f"dreamwarp replay: {e}") from e
+    with rerun_output(args, out, "dreamwarp_replay", blueprint=replay_blueprint(clips[0].fps)) as rec:
         t0 = time.perf_counter()
         summary = replay_clips(rec, clips, objects, ReplayConfig(layout=args.layout, fk=args.fk))
         rec.flush()
         dt = time.perf_counter() - t0
-        if args.serve:
-            from rerun import serve_web_viewer
-
-            serve_web_viewer(open_browser=False, connect_to=DEFAULT_GRPC_URL)
-            emit(f"serving: open http://localhost:9090/?url={DEFAULT_GRPC_URL} (or `rerun --connect {DEFAULT_GRPC_URL}`); Ctrl-C stops")
-            try:
-                while True:
-                    time.sleep(1.0)
-            except KeyboardInterrupt:
-                pass
-        close_recording(rec)
     msg = f"replayed {len(summary.clips)} clip(s), {summary.clip_frames} frames ({summary.total_frames} on the timeline) in {dt:.2f} s"
     if out is not None:
         size = os.path.getsize(out)

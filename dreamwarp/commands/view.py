@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """``dreamwarp view CHECKPOINT``: a teacher's or a student's rollout in Rerun (a .rrd file or a live viewer).
 
-    dreamwarp view RUN/model_XXXXXX.pt [--clip NAME ...] [--steps K] [--auto-reset] [--num-envs N] [--out F.rrd | --spawn | --connect [URL] | --serve]
+    dreamwarp view RUN/model_XXXXXX.pt [--clip NAME ...] [--steps K] [--auto-reset] [--num-envs N] [--solver NAME] [--out F.rrd | --spawn | --connect [URL] | --serve]
 
 The simulated humanoid and object, the reference as a translucent ghost, contacts as colours, the interaction
 graph's lines, the camera's depth and segmentation images, the reward terms and tracking errors per step,
@@ -9,12 +9,13 @@ episode ends with their reasons. A student checkpoint (train-student) acts throu
 also shows the world model's predicted object pose beside the simulated one, its image reconstructions and its
 prediction error. Without --auto-reset each env runs one clip from its first frame as
 ``dreamwarp eval`` does; with it, K steps (default 300) of training-style episodes with automatic resets.
+``--solver NAME`` rolls the checkpoint out under another Newton solver (the same PD gains and time steps, as
+``dreamwarp eval --solver``); the recording's ``/simulation`` text names the solver it ran.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import time
 from pathlib import Path
@@ -22,14 +23,14 @@ from pathlib import Path
 from dreamwarp.commands._args import (
     absolute,
     assets_near,
-    atomic_output,
     check_in_path,
-    check_out_file,
     device,
     emit,
     positive_int,
 )
 from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
+from dreamwarp.commands._rerun_output import add_output_args, output_file, rerun_output
+from dreamwarp.commands.eval import solver_name
 from dreamwarp.errors import UserError
 
 DEFAULT_OUT = "view.rrd"
@@ -40,12 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                      "rewards; a student's world-model predictions",
                        description=__doc__.splitlines()[0])
     p.add_argument("checkpoint", help="model_<iteration>.pt of a teacher or student run (config.json beside it), or the run folder (its newest)")
-    p.add_argument("--out", default=None, help=f"write a .rrd file (default {DEFAULT_OUT} when no viewer option is given)")
-    live = p.add_mutually_exclusive_group()
-    live.add_argument("--spawn", action="store_true", help="start a native Rerun viewer and stream to it")
-    live.add_argument("--connect", nargs="?", const="", default=None, metavar="URL",
-                      help="stream to a running viewer (default rerun+http://127.0.0.1:9876/proxy)")
-    live.add_argument("--serve", action="store_true", help="serve a web viewer (gRPC :9876, web :9090) until Ctrl-C")
+    add_output_args(p, DEFAULT_OUT)
     p.add_argument("--clip", action="append", default=None, metavar="NAME",
                    help="roll out this clip (repeatable; one env each; default: the run's first clip)")
     p.add_argument("--steps", type=positive_int, default=None, metavar="K",
@@ -62,17 +58,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--assets", default=None, help="object assets folder (default: the run's, or one next to the data)")
     p.add_argument("--object", dest="object_name", default=None, help="object (default: the run's)")
     p.add_argument("--device", default="cpu", type=device)
+    p.add_argument("--solver", type=solver_name, default=None, metavar="NAME",
+                   help="roll out under this Newton solver (default: the run's; mujoco_cpu simulates one env)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from dreamwarp.commands._checkpoints import read_run_config, run_kind
-    from dreamwarp.viz.rerun_log import (
-        DEFAULT_GRPC_URL,
-        ViewerUnavailable,
-        close_recording,
-        open_recording,
-    )
     from dreamwarp.viz.rollout_view import (
         RolloutViewConfig,
         log_rollout,
@@ -81,11 +73,7 @@ def run(args: argparse.Namespace) -> int:
     from dreamwarp.viz.student_rollout import view_student
     from dreamwarp.viz.teacher_rollout import view_teacher
 
-    out = args.out
-    if out is None and not (args.spawn or args.connect is not None or args.serve):
-        out = DEFAULT_OUT
-    if out is not None:
-        check_out_file(out, (".rrd",))
+    out = output_file(args, DEFAULT_OUT)
     ckpt = resolve_policy_checkpoint(args.checkpoint, kinds=("policy", "student"))
     student = run_kind(read_run_config(ckpt.parent / "config.json")) == "student"
     if student and not args.camera:
@@ -93,18 +81,11 @@ def run(args: argparse.Namespace) -> int:
     if args.data is not None:
         check_in_path(args.data, "--data")
     view_cfg = RolloutViewConfig(ig=args.ig)
-    with contextlib.ExitStack() as stack:
-        target = stack.enter_context(atomic_output(out)) if out is not None else None  # renamed to --out when complete
-        try:  # viewers are checked before the rollout, so a missing display costs no simulation
-            rec = open_recording("dreamwarp_view", out=None if target is None else str(target), spawn=args.spawn,
-                                 connect=args.connect,
-                                 serve=args.serve)
-        except ViewerUnavailable as e:
-            raise UserError(f"dreamwarp view: {e}") from e
+    with rerun_output(args, out, "dreamwarp_view") as rec:  # viewers checked first: a missing display costs no simulation
         t0 = time.perf_counter()
         common = {"clip_names": args.clip, "steps": args.steps, "auto_reset": args.auto_reset, "num_envs": args.num_envs,
                   "device": args.device, "data": absolute(args.data), "assets": assets_near(args.assets, args.data),
-                  "object_name": args.object_name}
+                  "object_name": args.object_name, "solver": args.solver}
         if student:
             view = view_student(ckpt, reconstruction=args.reconstruction, **common)
             extras = view.extras
@@ -116,19 +97,9 @@ def run(args: argparse.Namespace) -> int:
         summary = log_rollout(rec, view.record, object_mesh=view.env.asset.mesh, extras=extras, cfg=view_cfg)
         rec.flush()
         t2 = time.perf_counter()
-        if args.serve:
-            from rerun import serve_web_viewer
-
-            serve_web_viewer(open_browser=False, connect_to=DEFAULT_GRPC_URL)
-            emit(f"serving: open http://localhost:9090/?url={DEFAULT_GRPC_URL} (or `rerun --connect {DEFAULT_GRPC_URL}`); Ctrl-C stops")
-            try:
-                while True:
-                    time.sleep(1.0)
-            except KeyboardInterrupt:
-                pass
-        close_recording(rec)
     r = view.record
-    msg = (f"{ckpt} ({'student' if student else 'teacher'}): {r.num_envs} env(s), {r.frames - 1} steps ({'auto-reset' if args.auto_reset else 'from each clip start'}), "
+    msg = (f"{ckpt} ({'student' if student else 'teacher'}, solver {r.simulation.get('solver')}): {r.num_envs} env(s), "
+           f"{r.frames - 1} steps ({'auto-reset' if args.auto_reset else 'from each clip start'}), "
            f"{summary.episode_ends} episode end(s); rollout {t1 - t0:.2f} s, logging {t2 - t1:.2f} s")
     if out is not None:
         msg += f"; wrote {Path(out)} ({os.path.getsize(out) / 1e6:.2f} MB)"

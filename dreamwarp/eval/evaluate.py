@@ -6,9 +6,9 @@ each clip runs ``repeats`` times and keeps its best run (most execution steps, t
 human + object error); errors of failed clips are averaged over the frames executed. One world per
 (clip, repeat); worlds run until they fail or time out and are not reset (auto_reset off). A solver that
 simulates fewer worlds than that (``mujoco_cpu``: one; ``max_worlds`` of :mod:`dreamwarp.sim.solvers`) runs
-the (clip, repeat) pairs a batch of worlds after another in one env, each batch started as the batched
-env's worlds start (set_clips, the solver's warm start reset, a student's filter restarted and the camera
-jitter the pair's world draws in the batched env), so the tables of two solvers compare the same runs.
+the (clip, repeat) pairs a batch of worlds after another, each batch in a fresh env (a reused one would start
+the next run with the last run's contacts in its first observation) with a student's filter restarted and the
+camera jitter its runs' worlds draw in the batched env, so the tables of two solvers score the same runs.
 
 The policy comes in through an adapter of its run kind (:mod:`dreamwarp.eval.policy_adapter`): a teacher's
 ActorCritic reads the ``teacher`` group; a student (STUDENT.md 6.11) runs its world model's filter (reset at the
@@ -137,6 +137,9 @@ def evaluate_policy(
     steps = 0
     limit = min(max_steps, int(env.motion.lengths.max()))
     for first in range(0, n, k):  # one batch when the solver simulates every run at once
+        if first > 0:  # a fresh env: every batch starts as the batched env's worlds do
+            del env
+            env = build(cfg, num_envs=k, init=init, terminations=term, clips=clips)
         real = min(k, n - first)
         live = torch.arange(k, device=dev) < real  # the last batch may leave worlds idle (clip 0, not tracked)
         clip_ids = torch.cat([runs[first:first + real], torch.zeros(k - real, dtype=torch.long, device=dev)])
@@ -148,10 +151,10 @@ def evaluate_policy(
         tracker.begin(live, clip_ids)
         alive = live.clone()
         for t in range(limit):
-            obs, _, term, trunc, info = env.step(adapter.act(obs), auto_reset=False)
+            obs, _, terminated, trunc, info = env.step(adapter.act(obs), auto_reset=False)
             steps += real
             tracker.record(torch.where(alive, info["progress"], torch.zeros_like(info["progress"])), info["key_body_error"], info["object_error"])
-            done = (term | trunc) & alive
+            done = (terminated | trunc) & alive
             tracker.end(done)
             alive = alive & ~done
             if (t + 1) % 64 == 0 and not bool(alive.any()):  # an occasional host check to stop early

@@ -81,7 +81,10 @@ def write_json(rows: Mapping[str, SummaryRow], results: Sequence[ClipResult], pa
 
 
 def _signed(x: float | None, digits: int) -> str:
-    return "-" if x is None or math.isnan(x) else f"{x:+.{digits}f}"
+    """``+1.25``-style; a difference that rounds to zero shows as ``+0.0`` (not ``-0.0``)."""
+    if x is None or math.isnan(x):
+        return "-"
+    return f"{round(x, digits) + 0.0:+.{digits}f}"
 
 
 def format_delta_table(deltas: Mapping[str, Mapping[str, float]], clips: Mapping[str, int], title: str | None = None) -> str:

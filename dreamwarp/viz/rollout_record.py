@@ -87,6 +87,7 @@ class RolloutRecord:
     segmentation: np.ndarray | None = None  # [F, N, H, W] segmentation ids
     depth_meter: float = 1.0  # depth units per metre of image[:, :, 0]
     extras: dict[str, np.ndarray] = field(default_factory=dict)  # name -> [F, N, ...]
+    simulation: dict[str, Any] = field(default_factory=dict)  # the env's physics: solver, control_dt, substeps
 
     @property
     def frames(self) -> int:
@@ -215,7 +216,8 @@ class RolloutBuffers:
             image=None if self.image is None else host(self.image),
             segmentation=None if self.segmentation is None else host(self.segmentation),
             depth_meter=1.0 if cam_cfg is None else 1.0 / cam_cfg.far_m,  # depth = min(z, far) / far (G.5)
-            extras={k: host(v) for k, v in self.extras.items()})
+            extras={k: host(v) for k, v in self.extras.items()},
+            simulation={"solver": env.cfg.sim.solver, "control_dt": env.cfg.sim.control_dt, "substeps": env.cfg.sim.substeps})
 
 
 @torch.no_grad()

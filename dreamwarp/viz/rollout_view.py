@@ -22,6 +22,8 @@ Entities (``<i>`` the env index)::
     /plots/env_<i>/episode_end        a marker at each step an episode ended
     /plots/env_<i>/<extra>            extra scalar series
     /events/env_<i>                   text log: episode starts, ends and their reasons (failures at WARN)
+    /simulation                       static text: the solver, control step and substeps the rollout ran with
+                                      (also the recording property ``simulation``)
 
 Timelines ``frame`` (control steps) and ``time`` (seconds at the control rate). Frame 0 is the state after
 the reset; the per-step series start at frame 1. Every entity is sent with ``send_columns``, a few calls
@@ -209,12 +211,25 @@ def log_rollout(rec: rr.RecordingStream, record: RolloutRecord, *, object_mesh: 
             _log_extra(rec, name, spec, record.extras[name][:t, i], f, fps, world=w, camera=cam, plots=plots,
                        mesh=object_mesh, cfg=cfg, env=i, num_envs=record.num_envs)
         summary.rows.append(t)
+    if record.simulation:
+        log_simulation(rec, record.simulation)
     events = episode_events(record)
     for i in range(record.num_envs):
         mine = [e for e in events if e[1] == i]
         rec.send_columns(env_path(events_root, i), time_columns(np.array([e[0] for e in mine]), fps),
                          rr.TextLog.columns(text=[e[3] for e in mine], level=[e[2] for e in mine]))
     return summary
+
+
+def simulation_text(simulation: Mapping[str, object]) -> str:
+    """The markdown of ``/simulation``: one ``- key: value`` line per setting (solver, control_dt, substeps)."""
+    return "\n".join(f"- {k}: {v}" for k, v in simulation.items()) + "\n"
+
+
+def log_simulation(rec: rr.RecordingStream, simulation: Mapping[str, object], path: str = "/simulation") -> None:
+    """The rollout's physics settings (``RolloutRecord.simulation``) as a static text document and a recording property."""
+    rec.log(path, rr.TextDocument(simulation_text(simulation), media_type="text/markdown"), static=True)
+    rec.send_property("simulation", rr.AnyValues(**dict(simulation)))
 
 
 def _series(name: str, env: int, num_envs: int) -> str:

@@ -146,10 +146,12 @@ def view_student_policy(policy: StudentPolicy, world_model: WorldModel, cfg: Stu
 
 
 def view_student(checkpoint: str | Path, *, device: str = "cpu", data: str | None = None, assets: str | None = None,
-                 object_name: str | None = None, **kw: Any) -> StudentView:
-    """:func:`view_student_policy` of a train-student checkpoint (other clips with ``data`` / ``object_name``)."""
+                 object_name: str | None = None, solver: str | None = None, **kw: Any) -> StudentView:
+    """:func:`view_student_policy` of a train-student checkpoint (other clips with ``data`` / ``object_name``, another
+    Newton solver with ``solver``)."""
     policy, model, cfg = load_student(checkpoint, device)
     cfg = dataclasses.replace(cfg, device=device, compile=False, data=data if data is not None else cfg.data,
                               assets=assets if assets is not None else cfg.assets,
-                              object_name=object_name if object_name is not None else cfg.object_name)
+                              object_name=object_name if object_name is not None else cfg.object_name,
+                              solver=solver if solver is not None else cfg.solver)
     return view_student_policy(policy, model, cfg, checkpoint=Path(checkpoint), **kw)

@@ -97,15 +97,18 @@ def rollout_steps(env: HoiEnv, steps: int | None, auto_reset: bool) -> int:
 @torch.no_grad()
 def view_teacher(checkpoint: str | Path, *, clip_names: list[str] | None = None, steps: int | None = None,
                  auto_reset: bool = False, num_envs: int | None = None, camera: bool = True, device: str = "cpu",
-                 data: str | None = None, assets: str | None = None, object_name: str | None = None) -> TeacherView:
+                 data: str | None = None, assets: str | None = None, object_name: str | None = None,
+                 solver: str | None = None) -> TeacherView:
     """Roll a teacher checkpoint out (see the module docstring) and record it. Evaluation mode: one env per clip
     (``clip_names``, else the first ``num_envs`` clips, default 1); auto-reset: ``num_envs`` envs (default 1) on
-    the chosen clips (default all of the run's)."""
+    the chosen clips (default all of the run's). ``solver``: the Newton solver to roll out under (default the run's;
+    the same PD gains and time steps)."""
     check_teacher_run(checkpoint)
     policy, cfg = load_teacher(checkpoint, device)
     cfg = dataclasses.replace(cfg, device=device, compile=False, data=data if data is not None else cfg.data,
                               assets=assets if assets is not None else cfg.assets,
-                              object_name=object_name if object_name is not None else cfg.object_name)
+                              object_name=object_name if object_name is not None else cfg.object_name,
+                              solver=solver if solver is not None else cfg.solver)
     clips = select_clips(cfg)
     if auto_reset:
         chosen, n = choose_clips(clips, clip_names, None), num_envs or 1

@@ -20,6 +20,12 @@ source comment) unless the :class:`Flag` says otherwise::
 * argparse types reject bad values with one usage line (``dreamwarp.commands._args`` types, :func:`integer`,
   :func:`number`); bool fields are ``--x / --no-x``; ``list[str]`` fields repeat (``--subject a --subject b``).
 
+The resumable training verbs (train-teacher, train-student, train-dreamer) share the flags of what they track
+(:func:`task_flags`), of their size (:func:`size_flags`) and of their loop (:func:`run_flags`: ``--segments``,
+``--time-limit``, ``--save-interval``, ``--save-every``), ``--resume`` /
+``--overwrite`` (:func:`add_run_flags`) and how a config comes of them (:func:`run_config_from_args`: the preset with
+the given settings, or with ``--resume`` the saved run's, of which only the resumable settings may change).
+
 A config class whose module is expensive to import (``TeacherRunConfig`` pulls in the simulator) is read
 only when its verb runs: :func:`defer_flags` adds the flags the first time that parser parses or prints
 help, so ``dreamwarp <other verb>`` never imports it.
@@ -206,3 +212,86 @@ def _scalar_type(tp: Any, field: str) -> Callable[[str], Any]:
 
 def _shown(value: Any) -> str:
     return value.value if isinstance(value, enum.Enum) else str(value)
+
+
+# ------------------------------------------------------------------------------ the resumable training verbs
+OVERWRITE_HELP = "--out already holds a run: move it aside to OUT.old-<UTC time>"
+
+
+def add_overwrite_flag(parser: argparse.ArgumentParser, help: str = OVERWRITE_HELP) -> None:
+    """``--overwrite`` (``args.overwrite``): an existing run in ``--out`` is moved aside instead of refused."""
+    parser.add_argument("--overwrite", action="store_true", help=help)
+
+
+def task_flags() -> list[Flag]:
+    """The flags of what a training verb's run tracks, in their order in every verb: ``--data``, ``--assets``,
+    ``--scene`` (absolute paths), ``--object``, ``--subject`` (the fields ``data``, ``assets``, ``scene``,
+    ``object_name``, ``subjects``)."""
+    from dreamwarp.commands._args import absolute
+
+    return [Flag("data", type=absolute), Flag("assets", type=absolute), Flag("scene", type=absolute), Flag("object_name"),
+            Flag("subjects")]
+
+
+def size_flags() -> list[Flag]:
+    """``--device`` (default cpu), ``--num-envs``, ``--iterations`` and ``--seed`` of a training verb's run."""
+    from dreamwarp.commands._args import device, positive_int
+
+    return [Flag("device", type=device, default="cpu"), Flag("num_envs", type=positive_int),
+            Flag("iterations", type=positive_int), Flag("seed")]
+
+
+def run_flags(*, segments: str = "whole clips (default) or only their still phases",
+              save_every: str = "600 for gpu-1k") -> list[Flag]:
+    """The loop flags of the resumable training verbs (train-teacher, train-student, train-dreamer), last in their
+    lists: ``--segments``, ``--time-limit``, ``--save-interval``, ``--save-every`` (the fields ``segments``,
+    ``time_limit_s``, ``save_interval``, ``save_every_s`` every run config has). ``segments`` is that flag's help,
+    ``save_every`` the presets that save every 10 minutes (the help's default)."""
+    from dreamwarp.commands._args import nonneg_float, positive_int
+    from dreamwarp.data.segments import SEGMENT_MODES
+
+    return [
+        Flag("segments", choices=SEGMENT_MODES, help=segments),
+        Flag("time_limit_s", type=nonneg_float,
+             help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it"),
+        Flag("save_interval", type=positive_int, help="save a checkpoint every K iterations (default: the preset's)"),
+        Flag("save_every_s", type=nonneg_float,
+             help=f"also save when S seconds passed since the last save (default: {save_every})"),
+    ]
+
+
+def add_run_flags(parser: argparse.ArgumentParser, cls: type, flags: Sequence[Flag | str], *,
+                  names: Mapping[str, str], resumable: Sequence[str]) -> None:
+    """A resumable training verb's flags: ``flags`` of the run config ``cls`` (:func:`add_config_flags`, flag names
+    from ``names``), then ``--resume`` (its help lists the flags of the ``resumable`` fields, the only settings a
+    resume may change) and ``--overwrite``. :func:`run_config_from_args` reads them back."""
+    add_config_flags(parser, cls, flags, names=names)
+    may_change = ", ".join(flag_name(k, names) for k in resumable)
+    parser.add_argument("--resume", action="store_true",
+                        help=f"continue the run in --out from its newest good checkpoint, with its saved settings (only "
+                             f"{may_change} may change)")
+    add_overwrite_flag(parser, OVERWRITE_HELP + " and start a new one")
+
+
+def run_config_from_args(args: argparse.Namespace, cls: type, default_preset: str, *, names: Mapping[str, str],
+                         path_fields: Sequence[str], resumable: Sequence[str] | None = None,
+                         given: Mapping[str, Any] | None = None, from_preset: Callable[..., Any] | None = None) -> Any:
+    """The run config of a training verb's parsed flags (:func:`add_run_flags`).
+
+    ``given`` (default :func:`overrides_from_args` of ``cls``) are the settings on the command line. With
+    ``args.resume``: the saved config of the run in ``args.out`` with them
+    (:func:`~dreamwarp.learn.runners.teacher.resume_config`: only ``resumable`` ones, default
+    :data:`~dreamwarp.learn.runners.run_settings.RESUMABLE`, may differ; a ``ResumeConflictError`` naming the flags of
+    the others). Else ``from_preset`` (default ``cls.from_preset``) of ``--preset`` (else ``default_preset``) with
+    the given top-level settings, then the dotted ones set."""
+    from dreamwarp.config_io import replace_fields
+    from dreamwarp.learn.runners.run_settings import RESUMABLE
+    from dreamwarp.learn.runners.teacher import resume_config
+
+    given = dict(overrides_from_args(args, cls) if given is None else given)
+    if args.resume:
+        return resume_config(args.out, given, cls=cls, resumable=tuple(RESUMABLE if resumable is None else resumable),
+                             flags=dict(names), path_fields=tuple(path_fields))
+    top = {k: v for k, v in given.items() if "." not in k and k != "preset"}
+    cfg = (from_preset or cls.from_preset)(given.get("preset", default_preset), **top)  # type: ignore[attr-defined]
+    return replace_fields(cfg, {k: v for k, v in given.items() if "." in k})

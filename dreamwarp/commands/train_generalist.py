@@ -17,7 +17,7 @@ def _add_flags(p: argparse.ArgumentParser) -> None:
         positive_float,
         positive_int,
     )
-    from dreamwarp.commands._config_flags import Flag, add_config_flags
+    from dreamwarp.commands._config_flags import Flag, add_config_flags, add_overwrite_flag
     from dreamwarp.learn.algorithms.distillation import DistillationConfig
     from dreamwarp.learn.runners.teacher import FLAGS, TeacherRunConfig
 
@@ -36,7 +36,7 @@ def _add_flags(p: argparse.ArgumentParser) -> None:
         Flag("save_interval", type=positive_int, default=500),
         Flag("ppo.learning_rate", type=positive_float, help="learning rate (default: the specialists' preset)"),
     ], names=FLAGS)
-    p.add_argument("--overwrite", action="store_true", help="--out already holds a run: move it aside to OUT.old-<UTC time>")
+    add_overwrite_flag(p)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

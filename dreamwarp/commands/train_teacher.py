@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from collections.abc import Callable
+from typing import Any
 
-from dreamwarp.commands._config_flags import defer_flags, flag_name
+from dreamwarp.commands._config_flags import defer_flags
 from dreamwarp.learn.runners.teacher_presets import PRESETS
 
 DEFAULT_PRESET = "tiny"
@@ -22,22 +24,13 @@ DEFAULT_PRESET = "tiny"
 def _flags() -> list:
     """train-teacher's config flags (TeacherRunConfig fields; names from teacher.FLAGS, help from the fields'
     comments unless given here)."""
-    from dreamwarp.commands._args import (
-        absolute,
-        device,
-        nonneg_float,
-        positive_float,
-        positive_int,
-    )
-    from dreamwarp.commands._config_flags import Flag
-    from dreamwarp.data.segments import SEGMENT_MODES
+    from dreamwarp.commands._args import nonneg_float, positive_float
+    from dreamwarp.commands._config_flags import Flag, run_flags, size_flags, task_flags
 
     return [
-        Flag("data", type=absolute), Flag("assets", type=absolute), Flag("scene", type=absolute), Flag("object_name"),
-        Flag("subjects"), Flag("robot", choices=("smplx", "g1", "g1-nohands")),
+        *task_flags(), Flag("robot", choices=("smplx", "g1", "g1-nohands")),
         Flag("preset", choices=sorted(PRESETS), help=f"size and recipe (default: {DEFAULT_PRESET})"),
-        Flag("device", type=device, default="cpu"),
-        Flag("num_envs", type=positive_int), Flag("iterations", type=positive_int), Flag("seed"), Flag("solver"),
+        *size_flags(), Flag("solver"),
         Flag("object_mass_scale", type=positive_float),
         Flag("compile", help="torch.compile the env's task terms (default: on for the gpu presets, off for tiny)"),
         Flag("ppo.learning_rate", type=positive_float, help="override the preset's PPO learning rate"),
@@ -46,27 +39,16 @@ def _flags() -> list:
         Flag("action_mode", choices=("absolute", "residual"),
              help="absolute: B.5 joint-angle targets (default, as InterMimic); residual: targets around the clip's pose"),
         Flag("residual_scale", type=positive_float, help="residual mode: action scale as a fraction of B.5's"),
-        Flag("segments", choices=SEGMENT_MODES,
-             help="whole clips (default) or only their still phases (root slower than 0.15 m/s for 20+ frames)"),
-        Flag("time_limit_s", type=nonneg_float,
-             help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it"),
-        Flag("save_interval", type=positive_int, help="save a checkpoint every K iterations (default: the preset's)"),
-        Flag("save_every_s", type=nonneg_float,
-             help="also save when S seconds passed since the last save (default: 600 for the gpu presets)"),
+        *run_flags(segments="whole clips (default) or only their still phases (root slower than 0.15 m/s for 20+ "
+                            "frames)", save_every="600 for the gpu presets"),
     ]
 
 
 def _add_flags(p: argparse.ArgumentParser) -> None:
-    from dreamwarp.commands._config_flags import add_config_flags
+    from dreamwarp.commands._config_flags import add_run_flags
     from dreamwarp.learn.runners.teacher import FLAGS, RESUMABLE, TeacherRunConfig
 
-    add_config_flags(p, TeacherRunConfig, _flags(), names=FLAGS)
-    may_change = ", ".join(flag_name(k, FLAGS) for k in RESUMABLE)
-    p.add_argument("--resume", action="store_true",
-                   help=f"continue the run in --out from its newest good checkpoint, with its saved settings (only {may_change} "
-                        "may change)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="--out already holds a run: move it aside to OUT.old-<UTC time> and start a new one")
+    add_run_flags(p, TeacherRunConfig, _flags(), names=FLAGS, resumable=RESUMABLE)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -79,26 +61,28 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_config(args: argparse.Namespace):  # -> TeacherRunConfig
     """The run's config from the parsed flags: the preset with the given settings, or with ``--resume`` the saved
     run's (:func:`~dreamwarp.learn.runners.teacher.resume_config` refuses flags it cannot honour)."""
-    from dreamwarp.commands._config_flags import overrides_from_args
-    from dreamwarp.config_io import replace_fields
-    from dreamwarp.learn.runners.teacher import TeacherRunConfig, resume_config
+    from dreamwarp.commands._config_flags import run_config_from_args
+    from dreamwarp.learn.runners.teacher import FLAGS, PATH_FIELDS, RESUMABLE, TeacherRunConfig
 
-    given = overrides_from_args(args, TeacherRunConfig)  # dotted TeacherRunConfig fields given on the command line
-    if args.resume:
-        return resume_config(args.out, given)
-    top = {k: v for k, v in given.items() if "." not in k and k != "preset"}
-    cfg = TeacherRunConfig.from_preset(given.get("preset", DEFAULT_PRESET), **top)
-    return replace_fields(cfg, {k: v for k, v in given.items() if "." in k})
+    return run_config_from_args(args, TeacherRunConfig, DEFAULT_PRESET, names=FLAGS, path_fields=PATH_FIELDS,
+                                resumable=RESUMABLE)
 
 
 def run(args: argparse.Namespace) -> int:
-    from dreamwarp.data.clip import ClipError
-    from dreamwarp.learn.runners.on_policy import NonFiniteError
     from dreamwarp.learn.runners.teacher import train_teacher
 
+    return train_and_report(args, run_config, train_teacher)
+
+
+def train_and_report(args: argparse.Namespace, config: Callable[[argparse.Namespace], Any], train: Callable[..., Any]) -> int:
+    """A resumable training verb's run (train-teacher, train-student, train-dreamer): ``train(config(args), args.out,
+    resume=, overwrite=)``, then :func:`finished`. Exit status 1 for a training failure (a non-finite reward term or
+    loss), 2 for bad input (clips, folders, settings), each with one ``error:`` line."""
+    from dreamwarp.data.clip import ClipError
+    from dreamwarp.learn.runners.on_policy import NonFiniteError
+
     try:
-        cfg = run_config(args)
-        runner = train_teacher(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
+        runner = train(config(args), args.out, resume=args.resume, overwrite=args.overwrite)
     except NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 
 from dreamwarp.commands._args import positive_int
-from dreamwarp.commands._config_flags import defer_flags
+from dreamwarp.commands._config_flags import add_overwrite_flag, defer_flags
 from dreamwarp.models.wm_config import PRESETS
 
 
@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True, help="run directory (config.json, checkpoint.pt, metrics.jsonl)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
-    p.add_argument("--overwrite", action="store_true", help="--out already holds a run: move it aside to OUT.old-<UTC time>")
+    add_overwrite_flag(p)
     p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads (default: torch's choice)")
     defer_flags(p, _add_flags)
     p.set_defaults(func=run)

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,22 +35,21 @@ from dreamwarp.learn.algorithms.dreamer import Dreamer, DreamerConfig
 from dreamwarp.learn.runners.checkpoint import (
     CheckpointError,
     load_checkpoint,
-    load_latest_good,
     prepare_run_folder,
     require_keys,
 )
-from dreamwarp.learn.runners.on_policy import (
-    CHECKPOINT_KEYS,
-    OnPolicyRunner,
-    RunnerConfig,
-    seed_everything,
+from dreamwarp.learn.runners.on_policy import OnPolicyRunner, seed_everything
+from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - PATH_FIELDS re-exported (train-dreamer)
+    PATH_FIELDS,
+    RESUMABLE,
+    RUN_FLAGS,
+    check_checkpoint_config,
+    resume_checkpoint,
+    resumed_config,
+    runner_config,
+    weights_of,
 )
-from dreamwarp.learn.runners.teacher import (
-    ResumeConflictError,
-    TeacherRunConfig,
-    config_differences,
-    saved_config,
-)
+from dreamwarp.learn.runners.teacher import TeacherRunConfig, saved_config
 from dreamwarp.learn.runners.teacher import select_clips as teacher_clips
 from dreamwarp.models.dreamer_actor_critic import DreamerNetConfig, GaussianActor
 from dreamwarp.models.wm_config import ReplayConfig, WorldModelConfig
@@ -61,10 +59,9 @@ from dreamwarp.tasks.terminations import TerminationConfig
 
 log = logging.getLogger(__name__)
 
-RESUMABLE = ("iterations", "device", "time_limit_s", "save_interval", "save_every_s", "compile")  # as the teacher's
-FLAGS = {"object_name": "--object", "subjects": "--subject", "object_mass_scale": "--mass-scale",
-         "time_limit_s": "--time-limit", "save_every_s": "--save-every", "replay.train_ratio": "--train-ratio"}
-PATH_FIELDS = ("data", "assets", "scene")
+# command-line flag of a config field, where it is not "--" + the field name with dashes (the shared fields' from
+# run_settings.RUN_FLAGS; RESUMABLE and PATH_FIELDS are run_settings', the same for every run type)
+FLAGS = {**RUN_FLAGS, "replay.train_ratio": "--train-ratio"}
 GROUPS = ("proprio", "goal")  # STUDENT.md 6.8: the student's non-privileged inputs (+ the image with the camera)
 
 
@@ -208,25 +205,15 @@ def train_dreamer(cfg: DreamerRunConfig, out: str | Path, *, resume: bool = Fals
     cfg = resolve_config(cfg)
     found = None
     if resume:
-        saved = saved_config(out, DreamerRunConfig)
-        diffs = config_differences(saved, cfg, ignore=RESUMABLE)
-        if diffs:
-            shown = "; ".join(f"{k}: {new!r} (the run has {old!r})" for k, old, new in diffs[:5])
-            raise ResumeConflictError(f"resume of {out}: the given config differs from the run's own in {shown}")
-        cfg = dataclasses.replace(saved, **{k: getattr(cfg, k) for k in RESUMABLE})
-        found = load_latest_good(out, cfg.device, CHECKPOINT_KEYS)
-        if found is None:
-            raise UserError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
+        cfg = resumed_config(saved_config(out, DreamerRunConfig), cfg, out)
+        found = resume_checkpoint(out, cfg.device)
     seed_everything(cfg.seed)
     assert cfg.wm_config is not None  # resolved
     world_model = WorldModel(cfg.wm_config)
     env = make_env(cfg)
     alg = Dreamer(world_model, cfg.algorithm, env.num_envs, env.device)
     prepare_run_folder(out, resume=resume, overwrite=overwrite)
-    runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval,
-                                                   seed=cfg.seed, progress_bar=os.environ.get("CI") is None,
-                                                   time_limit_s=cfg.time_limit_s, save_every_s=cfg.save_every_s),
-                            log_dir=out, run_config=cfg)
+    runner = OnPolicyRunner(env, alg, runner_config(cfg), log_dir=out, run_config=cfg)
     if found is not None:
         runner.load(found[0], found[1])
         log.info("resumed %s from %s at iteration %d", out, found[0].name, runner.iteration)
@@ -249,20 +236,13 @@ def load_dreamer(path: str | Path, device: str = "cpu") -> tuple[GaussianActor, 
     cfg = dataclasses.replace(read_run_config(path), device=device)
     state = load_checkpoint(path, map_location=device)
     require_keys(state, path, "algorithm")
-    if state.get("config") is not None:
-        diffs = config_differences(state["config"], cfg, ignore=RESUMABLE)
-        if diffs:
-            shown = "; ".join(f"{k}: {a!r} in the checkpoint, {b!r} in config.json" for k, a, b in diffs[:5])
-            raise CheckpointError(f"{path} was trained with other settings than its folder's config.json ({shown})")
+    check_checkpoint_config(state, cfg, path, path.parent / "config.json")
     if cfg.wm_config is None:
         raise CheckpointError(f"{path.parent / 'config.json'}: no wm_config (not a resolved Dreamer run config)")
     model = WorldModel(cfg.wm_config)
     actor = GaussianActor(cfg.wm_config.feat_dim, cfg.wm_config.action_dim, cfg.algorithm.nets)
-    try:
+    with weights_of(path, f"its actor or world model does not fit {path.parent / 'config.json'}"):
         alg = state["algorithm"]
         model.load_state_dict(alg["wm"])
         actor.load_state_dict(alg["ac"]["actor"])
-    except (KeyError, RuntimeError, TypeError) as e:
-        raise CheckpointError(f"{path}: its actor or world model does not fit {path.parent / 'config.json'} "
-                              f"({type(e).__name__}: {str(e).strip().splitlines()[0][:300]})") from e
     return actor.to(device).eval(), model.to(device).eval(), cfg

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,18 +34,24 @@ from dreamwarp.distributed import broadcast_module, setup
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig
 from dreamwarp.learn.runners.checkpoint import (
-    CheckpointError,
     NoCheckpointError,
     load_checkpoint,
     load_latest_good,
     prepare_run_folder,
     require_keys,
 )
-from dreamwarp.learn.runners.on_policy import (
-    CHECKPOINT_KEYS,
-    OnPolicyRunner,
-    RunnerConfig,
-    seed_everything,
+from dreamwarp.learn.runners.on_policy import OnPolicyRunner, seed_everything
+from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - ResumeConflictError, config_differences re-exported
+    PATH_FIELDS,
+    RESUMABLE,
+    RUN_FLAGS,
+    ResumeConflictError,
+    check_checkpoint_config,
+    config_differences,
+    resume_checkpoint,
+    resumed_config,
+    runner_config,
+    weights_of,
 )
 from dreamwarp.learn.runners.teacher_presets import get_preset
 from dreamwarp.models.actor_critic import ActorCritic, ActorCriticConfig
@@ -57,19 +62,9 @@ from dreamwarp.tasks.terminations import TerminationConfig
 
 log = logging.getLogger(__name__)
 
-# settings a resumed run may take from the caller (loop and execution only); every other one is the run's own.
-# They are also the ones a checkpoint's config may differ in from config.json (a resume rewrites config.json)
-RESUMABLE = ("iterations", "device", "time_limit_s", "save_interval", "save_every_s", "compile")
-# command-line flag of a config field, where it is not "--" + the field name with dashes
-FLAGS = {"object_name": "--object", "subjects": "--subject", "object_mass_scale": "--mass-scale", "time_limit_s": "--time-limit",
-         "save_every_s": "--save-every", "ppo.learning_rate": "--lr", "network.actor_output_gain": "--actor-output-gain"}
-
-
-PATH_FIELDS = ("data", "assets", "scene")  # stored as absolute paths by the command line
-
-
-class ResumeConflictError(ValueError):
-    """``--resume`` with settings that differ from the saved run's; the message names them."""
+# command-line flag of a config field, where it is not "--" + the field name with dashes (the shared fields' from
+# run_settings.RUN_FLAGS; RESUMABLE and PATH_FIELDS are run_settings', the same for every run type)
+FLAGS = {**RUN_FLAGS, "ppo.learning_rate": "--lr", "network.actor_output_gain": "--actor-output-gain"}
 
 
 @dataclass
@@ -160,25 +155,6 @@ def make_policy(cfg: TeacherRunConfig) -> ActorCritic:
     return ActorCritic(teacher_obs_dim(TeacherObsConfig().for_robot(robot)), robot.num_dofs, cfg.network)
 
 
-def config_differences(a: Any, b: Any, ignore: tuple[str, ...] = ()) -> list[tuple[str, Any, Any]]:
-    """(dotted field, value in a, value in b) for every field of two configs (dataclasses or their JSON
-    dicts) that differs, except the top-level ``ignore`` ones."""
-    a, b = json.loads(json.dumps(config_to_dict(a))), json.loads(json.dumps(config_to_dict(b)))  # tuples -> lists
-    out: list[tuple[str, Any, Any]] = []
-
-    def walk(x: Any, y: Any, prefix: str) -> None:
-        if isinstance(x, dict) and isinstance(y, dict):
-            for k in sorted(set(x) | set(y)):
-                if not prefix and k in ignore:
-                    continue
-                walk(x.get(k), y.get(k), f"{prefix}{k}" if not prefix else f"{prefix}.{k}")
-        elif x != y:
-            out.append((prefix, x, y))
-
-    walk(a, b, "")
-    return out
-
-
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in d.items():
@@ -257,15 +233,8 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
         torch.distributed.barrier()  # every rank checked the folder before any rank writes a run file into it
     found = None
     if resume:
-        saved = saved_config(out)
-        diffs = config_differences(saved, cfg, ignore=RESUMABLE)
-        if diffs:
-            shown = "; ".join(f"{k}: {new!r} (the run has {old!r})" for k, old, new in diffs)
-            raise ResumeConflictError(f"resume of {out}: the given config differs from the run's own in {shown}")
-        cfg = dataclasses.replace(saved, **{k: getattr(cfg, k) for k in RESUMABLE})
-        found = load_latest_good(out, cfg.device if ctx.world_size == 1 else ctx.device, CHECKPOINT_KEYS, move_corrupt=ctx.is_main)
-        if found is None:  # another process emptied the folder since the check
-            raise NoCheckpointError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
+        cfg = resumed_config(saved_config(out), cfg, out)
+        found = resume_checkpoint(out, cfg.device if ctx.world_size == 1 else ctx.device, move_corrupt=ctx.is_main)
         log.info("resuming with the saved config of %s", out)
     run_cfg = cfg
     if ctx.world_size > 1:
@@ -275,11 +244,8 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
     broadcast_module(policy)
     env = make_env(cfg)
     alg = PPO(policy, dataclasses.replace(cfg.ppo, actor_group="teacher"), env.num_envs, env.device)
-    runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval, seed=cfg.seed,
-                                                   progress_bar=ctx.is_main and os.environ.get("CI") is None,
-                                                   tensorboard=ctx.is_main, time_limit_s=cfg.time_limit_s,
-                                                   save_every_s=cfg.save_every_s),
-                            log_dir=out if ctx.is_main else None, run_config=run_cfg)
+    runner = OnPolicyRunner(env, alg, runner_config(cfg, main=ctx.is_main), log_dir=out if ctx.is_main else None,
+                            run_config=run_cfg)
     if found is not None:
         # ranks > 0: their own env state was never saved (rank 0 writes the checkpoints), so they keep their
         # own episodes and random streams rather than all replaying rank 0's
@@ -309,19 +275,10 @@ def load_teacher(path: str | Path, device: str = "cpu") -> tuple[ActorCritic, Te
     cfg = dataclasses.replace(_config_from(saved, cfg_file), device=device)
     state = load_checkpoint(path, map_location=device)
     require_keys(state, path, "algorithm")
-    if state.get("config") is not None:
-        diffs = config_differences(state["config"], saved, ignore=RESUMABLE)
-        if diffs:
-            shown = "; ".join(f"{k}: {old!r} in the checkpoint, {new!r} in config.json" for k, old, new in diffs[:5])
-            raise CheckpointError(f"{path} was trained with other settings than {cfg_file} holds ({shown}"
-                                  f"{f'; {len(diffs) - 5} more' if len(diffs) > 5 else ''}): the folder's config.json "
-                                  "belongs to another run")
+    check_checkpoint_config(state, saved, path, cfg_file)
     policy = make_policy(cfg).to(device)
-    try:
+    with weights_of(path, f"its policy does not fit the network of {cfg_file}"):
         policy.load_state_dict(state["algorithm"]["policy"])
-    except (KeyError, RuntimeError, TypeError) as e:
-        raise CheckpointError(f"{path}: its policy does not fit the network of {cfg_file} ({type(e).__name__}: "
-                              f"{str(e).strip().splitlines()[0][:300]})") from e
     policy.eval()
     return policy, cfg
 

@@ -50,7 +50,6 @@ from dreamwarp.learn.rollouts.file import RolloutReader
 from dreamwarp.learn.runners.checkpoint import (
     CONFIG_NAME,
     WM_CHECKPOINT,
-    CheckpointError,
     load_checkpoint,
     prepare_run_folder,
     require_keys,
@@ -59,6 +58,7 @@ from dreamwarp.learn.runners.checkpoint import (
     set_rng_state,
 )
 from dreamwarp.learn.runners.metrics_sink import MetricsSink
+from dreamwarp.learn.runners.run_settings import weights_of
 from dreamwarp.learn.world_model.replay import SequenceReplay
 from dreamwarp.learn.world_model.trainer import WMTrainer
 from dreamwarp.models.wm_batch import fields_for
@@ -208,11 +208,8 @@ def _train(cfg: WorldModelRunConfig, out: Path, ctx: DistContext, resume: bool, 
     trainer = WMTrainer(model, compile=wm_cfg.compile or cfg.compile)
     step = 0
     if ckpt is not None:
-        try:
+        with weights_of(ckpt_path, f"does not fit the model of {out / CONFIG_NAME}", (KeyError, RuntimeError, ValueError)):
             trainer.load_state_dict(ckpt["trainer"])
-        except (KeyError, RuntimeError, ValueError) as e:
-            raise CheckpointError(f"{ckpt_path}: does not fit the model of {out / CONFIG_NAME} ({type(e).__name__}: "
-                                  f"{str(e).strip().splitlines()[0][:300]})") from e
         gens, rngs = ckpt.get("replay_generators"), ckpt.get("rngs")
         replay.generator.set_state(gens[ctx.rank] if gens is not None else ckpt["replay_generator"])
         set_rng_state(rngs[ctx.rank] if rngs is not None else ckpt["rng"], device)
@@ -284,9 +281,6 @@ def load_world_model(path: str | Path, device: str | torch.device = "cpu") -> tu
     ckpt = load_checkpoint(ckpt_path, "cpu", allow_unversioned=True)
     require_keys(ckpt, ckpt_path, "trainer", "step")
     model = WorldModel(cfg)
-    try:
+    with weights_of(ckpt_path, f"its model does not fit {run / CONFIG_NAME}"):
         model.load_state_dict(ckpt["trainer"]["model"])
-    except (KeyError, RuntimeError, TypeError) as e:
-        raise CheckpointError(f"{ckpt_path}: its model does not fit {run / CONFIG_NAME} ({type(e).__name__}: "
-                              f"{str(e).strip().splitlines()[0][:300]})") from e
     return model.to(device), ckpt

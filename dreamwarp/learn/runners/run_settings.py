@@ -1,0 +1,131 @@
+# SPDX-License-Identifier: MIT
+"""The settings every on-policy run type (teacher, student, Dreamer) shares, and how a resume treats them.
+
+* :data:`RESUMABLE`: the loop and execution settings a resumed run may take from the caller; every other
+  setting is the run's own (config.json), and a checkpoint's config may differ from config.json only in them.
+* :data:`RUN_FLAGS`: the command-line flags of the shared fields whose flag is not ``--`` + the field with dashes
+  (each run type adds its own: ``{**RUN_FLAGS, "ppo.learning_rate": "--lr"}``); :data:`PATH_FIELDS`: the shared
+  fields stored as absolute paths by the command line.
+* :func:`resumed_config` (a resume: the saved config with the caller's resumable settings, or a
+  :class:`ResumeConflictError` naming what else differs) and :func:`check_checkpoint_config` (loading: the
+  checkpoint's own config must be config.json's, else a :class:`CheckpointError`), both on
+  :func:`config_differences`; :func:`resume_checkpoint`, the checkpoint a resume continues from;
+  :func:`weights_of`, loading a checkpoint's weights into the modules config.json describes (an error naming the
+  file when they do not fit);
+* :func:`runner_config`: the :class:`RunnerConfig` of a run config's shared loop fields.
+
+The run configs themselves stay separate dataclasses (their shared fields differ in defaults and in the comments
+that are their ``--help`` texts); a config.json of any of them is read by :mod:`dreamwarp.config_io`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, TypeVar
+
+import torch
+
+from dreamwarp.config_io import config_to_dict
+from dreamwarp.learn.runners.checkpoint import CheckpointError, NoCheckpointError, load_latest_good
+from dreamwarp.learn.runners.on_policy import CHECKPOINT_KEYS, RunnerConfig
+
+C = TypeVar("C")
+
+# settings a resumed run may take from the caller (loop and execution only); every other one is the run's own.
+# They are also the ones a checkpoint's config may differ in from config.json (a resume rewrites config.json)
+RESUMABLE = ("iterations", "device", "time_limit_s", "save_interval", "save_every_s", "compile")
+# command-line flag of a shared config field, where it is not "--" + the field name with dashes
+RUN_FLAGS = {"object_name": "--object", "subjects": "--subject", "object_mass_scale": "--mass-scale",
+             "time_limit_s": "--time-limit", "save_every_s": "--save-every"}
+PATH_FIELDS = ("data", "assets", "scene")  # stored as absolute paths by the command line
+SHOWN_DIFFERENCES = 5  # differing settings an error message lists (then "; N more")
+
+
+class ResumeConflictError(ValueError):
+    """``--resume`` with settings that differ from the saved run's; the message names them."""
+
+
+def config_differences(a: Any, b: Any, ignore: tuple[str, ...] = ()) -> list[tuple[str, Any, Any]]:
+    """(dotted field, value in a, value in b) for every field of two configs (dataclasses or their JSON
+    dicts) that differs, except the top-level ``ignore`` ones."""
+    a, b = json.loads(json.dumps(config_to_dict(a))), json.loads(json.dumps(config_to_dict(b)))  # tuples -> lists
+    out: list[tuple[str, Any, Any]] = []
+
+    def walk(x: Any, y: Any, prefix: str) -> None:
+        if isinstance(x, dict) and isinstance(y, dict):
+            for k in sorted(set(x) | set(y)):
+                if not prefix and k in ignore:
+                    continue
+                walk(x.get(k), y.get(k), f"{prefix}{k}" if not prefix else f"{prefix}.{k}")
+        elif x != y:
+            out.append((prefix, x, y))
+
+    walk(a, b, "")
+    return out
+
+
+def _shown(diffs: list[tuple[str, Any, Any]], line: str) -> str:
+    """The first :data:`SHOWN_DIFFERENCES` of ``diffs``, each as ``line.format(k=..., a=..., b=...)``, "; N more"."""
+    shown = "; ".join(line.format(k=k, a=a, b=b) for k, a, b in diffs[:SHOWN_DIFFERENCES])
+    rest = len(diffs) - SHOWN_DIFFERENCES
+    return shown + (f"; {rest} more" if rest > 0 else "")
+
+
+def resumed_config(saved: C, cfg: Any, out: str | Path, resumable: tuple[str, ...] = RESUMABLE) -> C:
+    """The config a resume of the run in ``out`` continues with: ``saved`` (its config.json) with ``cfg``'s
+    ``resumable`` settings. ``cfg`` must agree with ``saved`` in every other field: a :class:`ResumeConflictError`
+    naming those that differ otherwise."""
+    diffs = config_differences(saved, cfg, ignore=resumable)
+    if diffs:
+        raise ResumeConflictError(f"resume of {out}: the given config differs from the run's own in "
+                                  f"{_shown(diffs, '{k}: {b!r} (the run has {a!r})')}")
+    return dataclasses.replace(saved, **{k: getattr(cfg, k) for k in resumable})  # type: ignore[type-var]
+
+
+def check_checkpoint_config(state: dict[str, Any], config_json: Any, path: str | Path, cfg_file: str | Path,
+                            resumable: tuple[str, ...] = RESUMABLE) -> None:
+    """A checkpoint ``path`` (its loaded ``state``) whose own config differs from ``config_json`` (the run folder's
+    config.json ``cfg_file``, a dataclass or its dict) in other than the ``resumable`` fields is a
+    :class:`CheckpointError`: the folder's config.json belongs to another run. A checkpoint without a config passes."""
+    if state.get("config") is None:
+        return
+    diffs = config_differences(state["config"], config_json, ignore=resumable)
+    if diffs:
+        raise CheckpointError(f"{path} was trained with other settings than {cfg_file} holds "
+                              f"({_shown(diffs, '{k}: {a!r} in the checkpoint, {b!r} in config.json')}): the folder's "
+                              "config.json belongs to another run")
+
+
+def resume_checkpoint(out: str | Path, device: str | torch.device, *, move_corrupt: bool = True) -> tuple[Path, dict[str, Any]]:
+    """(path, state) of the newest good ``model_<it>.pt`` of the run in ``out`` (a corrupt newer one is moved aside
+    when ``move_corrupt``); a :class:`NoCheckpointError` naming the folder when it has none."""
+    found = load_latest_good(out, device, CHECKPOINT_KEYS, move_corrupt=move_corrupt)
+    if found is None:  # another process emptied the folder since prepare_run_folder checked it
+        raise NoCheckpointError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
+    return found
+
+
+def runner_config(cfg: Any, *, main: bool = True) -> RunnerConfig:
+    """The loop settings of a run config (its ``iterations``, ``save_interval``, ``seed``, ``time_limit_s`` and
+    ``save_every_s``); ``main``: this process shows the progress bar (unless $CI is set) and writes TensorBoard events."""
+    return RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval, seed=cfg.seed,
+                        progress_bar=main and os.environ.get("CI") is None, tensorboard=main,
+                        time_limit_s=cfg.time_limit_s, save_every_s=cfg.save_every_s)
+
+
+@contextlib.contextmanager
+def weights_of(path: str | Path, what: str, errors: tuple[type[Exception], ...] = (KeyError, RuntimeError, TypeError)
+               ) -> Iterator[None]:
+    """Around ``load_state_dict`` calls with the state of checkpoint ``path``: a missing key or a tensor that does not
+    fit (``errors``) is a :class:`CheckpointError` ``"{path}: {what} (the error's type: its first line)"``, e.g. ``what``
+    = "its policy does not fit the network of RUN/config.json"."""
+    try:
+        yield
+    except errors as e:
+        first = (str(e).strip().splitlines() or [""])[0][:300]
+        raise CheckpointError(f"{path}: {what} ({type(e).__name__}: {first})") from e

@@ -3,8 +3,9 @@
 
 The robot comes from its URDF (not from a USD stage as SMPL-X's does: Newton cannot write one and the robot
 is not a three-hinge tree): the URDF is read without its visual and mesh collision elements (the asset ships
-no visual meshes), each collision mesh is added back as one convex hull (``collision="hull"``) or its CoACD
-pieces (``"coacd"``, cached), every robot shape in the negative collision group (no self-collision), mass and
+no visual meshes), each collision mesh is added back as one convex hull of at most 64 vertices (``collision="hull"``,
+:mod:`dreamwarp.assets.hull_simplify`, cached), its exact hull (``"exact-hull"``) or its CoACD pieces (``"coacd"``,
+cached), every robot shape in the negative collision group (no self-collision), mass and
 inertia from the URDF's inertials (shape density 0). Drives: PD position targets with the spec's gains, no
 passive stiffness or damping, the spec's armature. The object is authored into a USD stage as in the default
 scene (:func:`dreamwarp.sim.scene_usd.author_object`, the ground plane beside it) and loaded into the same
@@ -46,9 +47,22 @@ def _collision_free_urdf(path: Path) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+COLLISION_MODES = ("hull", "exact-hull", "coacd")
+
+
 @functools.lru_cache(maxsize=256)
 def _hulls(mesh_file: Path, mode: str) -> tuple[trimesh.Trimesh, ...]:
-    """The convex piece(s) of one collision mesh (kept for the process: a second build of the robot reads no STL)."""
+    """The convex piece(s) of one collision mesh (kept for the process: a second build of the robot reads no STL).
+
+    "hull": its convex hull simplified to at most 64 vertices, cached on disk
+    (:func:`dreamwarp.assets.hull_simplify.simplified_hull`); "exact-hull": the full convex hull (Newton's finalize
+    spends seconds per hull of thousands of vertices); "coacd": CoACD pieces (cached)."""
+    if mode == "hull":
+        from dreamwarp.assets.hull_simplify import simplified_hull
+
+        return (simplified_hull(mesh_file).mesh(),)
+    if mode not in COLLISION_MODES:
+        raise ValueError(f"{mesh_file}: collision mode {mode!r} is not one of {COLLISION_MODES}")
     mesh = trimesh.load(mesh_file, force="mesh")
     if mode == "coacd":
         from dreamwarp.assets.convex_decomposition import convex_decomposition

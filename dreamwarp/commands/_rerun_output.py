@@ -17,7 +17,12 @@ from typing import Any
 
 from dreamwarp.commands._args import atomic_output, check_out_file, emit
 from dreamwarp.errors import UserError
-from dreamwarp.viz.rerun_log import DEFAULT_GRPC_URL, ViewerUnavailable, close_recording, open_recording
+from dreamwarp.viz.rerun_log import (
+    DEFAULT_GRPC_URL,
+    ViewerUnavailable,
+    close_recording,
+    open_recording,
+)
 
 
 def add_output_args(p: argparse.ArgumentParser, default_out: str) -> None:

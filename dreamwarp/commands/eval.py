@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dreamwarp.commands._args import (
     absolute,
@@ -26,6 +27,9 @@ from dreamwarp.commands._args import (
     positive_int,
 )
 from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
+
+if TYPE_CHECKING:
+    from dreamwarp.eval.cross_solver import CrossSolverReport
 
 
 def solver_name(text: str) -> str:
@@ -83,9 +87,10 @@ def run(args: argparse.Namespace) -> int:
         check_in_path(args.scene, "--scene", kind="file")
     if args.reference_data is not None:
         check_in_path(args.reference_data, "--reference-data")
-    settings = dict(data=absolute(args.data), assets=assets_near(args.assets, args.data), device=args.device,
-                    mass_scale=args.mass_scale, repeats=args.repeats, object_name=args.object_name, segments=args.segments,
-                    scene=absolute(args.scene), reference=args.reference, reference_data=absolute(args.reference_data))
+    settings = {"data": absolute(args.data), "assets": assets_near(args.assets, args.data), "device": args.device,
+                "mass_scale": args.mass_scale, "repeats": args.repeats, "object_name": args.object_name,
+                "segments": args.segments, "scene": absolute(args.scene), "reference": args.reference,
+                "reference_data": absolute(args.reference_data)}
     if args.solver is not None:
         from dreamwarp.eval.cross_solver import evaluate_cross_solver
 
@@ -109,9 +114,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_cross(args: argparse.Namespace, ckpt: Path, out: Path, cross) -> int:  # noqa: ANN001 (CrossSolverReport)
+def _write_cross(args: argparse.Namespace, ckpt: Path, out: Path, cross: CrossSolverReport) -> int:
     """Both tables and their differences: clips_<solver>.csv each, summary.json (tables.write_cross_json), printed."""
-    from dreamwarp.eval.tables import format_delta_table, format_table, write_clip_csv, write_cross_json
+    from dreamwarp.eval.tables import (
+        format_delta_table,
+        format_table,
+        write_clip_csv,
+        write_cross_json,
+    )
 
     a, b = cross.solvers
     out.mkdir(parents=True, exist_ok=True)

@@ -155,7 +155,7 @@ def test_cross_solver_eval_writes_both_tables_and_their_differences(cross_eval, 
         assert warp[k] == cpu[k], k
     assert warp["pd_dofs"] == 153 and warp["control_dt"] == pytest.approx(1 / 30) and warp["substeps"] == 4
     a, b = _summary_from_csv(out / "clips_mujoco_warp.csv"), _summary_from_csv(out / "clips_mujoco_cpu.csv")
-    names = lambda p: [r["name"] for r in csv.DictReader(p.open())]  # noqa: E731
+    names = lambda p: [r["name"] for r in csv.DictReader(p.open())]
     assert names(out / "clips_mujoco_warp.csv") == names(out / "clips_mujoco_cpu.csv") and len(names(out / "clips_mujoco_cpu.csv")) == 2
     assert list(doc["delta"]) == list(a) == ["box", "all"]
     for row in a:

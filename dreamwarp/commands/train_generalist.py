@@ -4,8 +4,6 @@
 from __future__ import annotations
 
 import argparse
-import signal
-import sys
 
 from dreamwarp.commands._config_flags import defer_flags
 
@@ -49,30 +47,29 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dreamwarp.commands._args import emit
     from dreamwarp.commands._config_flags import overrides_from_args
-    from dreamwarp.data.clip import ClipError
+    from dreamwarp.commands.train_teacher import exit_status
     from dreamwarp.learn.algorithms.distillation import DistillationConfig
     from dreamwarp.learn.runners.generalist import train_generalist
-    from dreamwarp.learn.runners.on_policy import NonFiniteError
     from dreamwarp.learn.runners.teacher import TeacherRunConfig
 
     given = overrides_from_args(args, TeacherRunConfig)
     dist = overrides_from_args(args, DistillationConfig)  # schedule, beta_start, beta_decay (their defaults: E.1's)
-    try:
-        runner = train_generalist(args.teachers, args.out, iterations=given["iterations"], device=given["device"],
-                                  num_envs=given.get("num_envs"), save_interval=given["save_interval"],
-                                  learning_rate=given.get("ppo.learning_rate"), overwrite=args.overwrite, **dist)
-    except NonFiniteError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    except (ClipError, FileNotFoundError, FileExistsError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if runner.interrupted is not None:
-        print(f"{runner.interrupted}: stopped after iteration {runner.iteration}"
-              f"{f'; saved {runner.last_saved}' if runner.last_saved is not None else ''}", file=sys.stderr)
-        return 128 + int(signal.Signals[runner.interrupted]) if runner.interrupted in signal.Signals.__members__ else 1
+    return exit_status(lambda: train_generalist(args.teachers, args.out, iterations=given["iterations"],
+                                                device=given["device"], num_envs=given.get("num_envs"),
+                                                save_interval=given["save_interval"],
+                                                learning_rate=given.get("ppo.learning_rate"), overwrite=args.overwrite,
+                                                **dist), _finished)
+
+
+def _finished(runner) -> int:
+    """0 and the expert loss of the last iteration, or 128 + the signal number when SIGINT / SIGTERM stopped it."""
+    from dreamwarp.commands._args import emit
+    from dreamwarp.commands.train_teacher import stopped
+
+    code = stopped(runner)
+    if code is not None:
+        return code
     last = runner.history[-1] if runner.history else {}
     emit(f"generalist trained to iteration {runner.iteration}; expert loss {last.get('loss/expert_loss', float('nan')):.4g}")
     return 0

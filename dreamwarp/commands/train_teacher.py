@@ -76,31 +76,45 @@ def run(args: argparse.Namespace) -> int:
 
 def train_and_report(args: argparse.Namespace, config: Callable[[argparse.Namespace], Any], train: Callable[..., Any]) -> int:
     """A resumable training verb's run (train-teacher, train-student, train-dreamer): ``train(config(args), args.out,
-    resume=, overwrite=)``, then :func:`finished`. Exit status 1 for a training failure (a non-finite reward term or
-    loss), 2 for bad input (clips, folders, settings), each with one ``error:`` line."""
+    resume=, overwrite=)`` with the exit status of :func:`exit_status` and :func:`finished`."""
+    return exit_status(lambda: train(config(args), args.out, resume=args.resume, overwrite=args.overwrite), finished)
+
+
+def exit_status(start: Callable[[], Any], report: Callable[[Any], int]) -> int:
+    """``report(start())`` for a training verb (every train-*): exit status 1 when training failed (a non-finite
+    reward term or loss), 2 for bad input (clips, folders, settings), each with one ``error:`` line."""
     from dreamwarp.data.clip import ClipError
     from dreamwarp.learn.runners.on_policy import NonFiniteError
 
     try:
-        runner = train(config(args), args.out, resume=args.resume, overwrite=args.overwrite)
+        runner = start()
     except NonFiniteError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     except (ClipError, FileNotFoundError, FileExistsError, ValueError) as e:  # bad input: one line, exit 2
         print(f"error: {e}", file=sys.stderr)
         return 2
-    return finished(runner)
+    return report(runner)
+
+
+def stopped(runner, hint: str = "") -> int | None:  # runner: an OnPolicyRunner after learn()
+    """None when the run finished; when SIGINT / SIGTERM stopped it, one line (the iteration, where it saved, ``hint``)
+    and the exit status 128 + the signal number."""
+    if runner.interrupted is None:
+        return None
+    where = f"; saved {runner.last_saved}" if runner.last_saved is not None else ""
+    print(f"{runner.interrupted}: stopped after iteration {runner.iteration}{where}{hint}", file=sys.stderr)
+    return 128 + int(signal.Signals[runner.interrupted]) if runner.interrupted in signal.Signals.__members__ else 1
 
 
 def finished(runner) -> int:  # runner: an OnPolicyRunner after learn()
-    """The exit status and last line of a training run (train-teacher, train-student): 0 and the last iteration's
-    statistics, or 128 + the signal number and where it saved when SIGINT / SIGTERM stopped it."""
+    """The exit status and last line of a training run (train-teacher, train-student, train-dreamer): 0 and the last
+    iteration's statistics, or 128 + the signal number and where it saved when SIGINT / SIGTERM stopped it."""
     from dreamwarp.commands._args import emit
 
+    code = stopped(runner, "; continue with --resume")
+    if code is not None:
+        return code
     last = runner.history[-1] if runner.history else {}
-    if runner.interrupted is not None:
-        where = f"; saved {runner.last_saved}" if runner.last_saved is not None else ""
-        print(f"{runner.interrupted}: stopped after iteration {runner.iteration}{where}; continue with --resume", file=sys.stderr)
-        return 128 + int(signal.Signals[runner.interrupted]) if runner.interrupted in signal.Signals.__members__ else 1
     emit(f"trained to iteration {runner.iteration}; last: " + ", ".join(f"{k}={v:.4g}" for k, v in sorted(last.items()) if isinstance(v, float)))
     return 0

@@ -129,3 +129,28 @@ def test_flag_groups_keep_their_order_and_fields():
     add_run_flags(p, ToyRun, [task_flags()[0], size_flags()[0]], names={}, resumable=())
     args = p.parse_args(["--data", "clips"])
     assert args.device == "cpu" and args.data.endswith("/clips") and args.data.startswith("/")  # absolute
+
+
+def test_exit_status_of_a_training_verb(capsys):
+    import signal
+    from types import SimpleNamespace
+
+    from dreamwarp.commands.train_teacher import exit_status, finished, stopped
+    from dreamwarp.learn.runners.on_policy import NonFiniteError
+
+    def fail(e: Exception):
+        def start():
+            raise e
+        return start
+
+    assert exit_status(fail(NonFiniteError("reward term x is nan")), finished) == 1
+    assert exit_status(fail(FileExistsError("run exists")), finished) == 2
+    assert capsys.readouterr().err.splitlines() == ["error: reward term x is nan", "error: run exists"]
+    done = SimpleNamespace(interrupted=None, iteration=4, last_saved=None, history=[{"reward": 0.5, "n": 3}])
+    assert exit_status(lambda: done, finished) == 0 and stopped(done) is None
+    assert "trained to iteration 4; last: reward=0.5" in capsys.readouterr().out
+    cut = SimpleNamespace(interrupted="SIGTERM", iteration=3, last_saved="R/model_000003.pt", history=[])
+    assert finished(cut) == 128 + int(signal.SIGTERM)
+    assert capsys.readouterr().err.strip() == "SIGTERM: stopped after iteration 3; saved R/model_000003.pt; continue with --resume"
+    assert stopped(SimpleNamespace(**{**vars(cut), "last_saved": None})) == 128 + int(signal.SIGTERM)
+    assert capsys.readouterr().err.strip() == "SIGTERM: stopped after iteration 3"

@@ -102,3 +102,19 @@ def test_weights_that_do_not_fit_name_the_checkpoint():
         with weights_of("m.pt", "x", (KeyError,)):
             raise ValueError("other")
     assert e.type is ValueError  # (a CheckpointError is a ValueError too)
+
+
+def test_the_config_beside_a_checkpoint_is_named_when_missing_or_malformed(tmp_path):
+    from dreamwarp.config_io import ConfigError
+    from dreamwarp.learn.runners.run_settings import config_beside
+
+    ckpt = tmp_path / "model_000001.pt"
+    with pytest.raises(FileNotFoundError, match=r"config.json: a Dreamer checkpoint needs the run's config.json beside it"):
+        config_beside(ckpt, dreamer.DreamerRunConfig, "Dreamer")
+    (tmp_path / "config.json").write_text("{")
+    with pytest.raises(ConfigError, match=r"config.json: malformed JSON"):
+        config_beside(ckpt, dreamer.DreamerRunConfig, "Dreamer")
+    (tmp_path / "config.json").write_text((OLD / "teacher_b71f897.json").read_text())
+    assert config_beside(ckpt, teacher.TeacherRunConfig, "teacher").object_name == "box"
+    with pytest.raises(ConfigError, match=r"config.json: unknown keys? .*network"):  # a teacher's config is no Dreamer's
+        config_beside(ckpt, dreamer.DreamerRunConfig, "Dreamer")

@@ -26,24 +26,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dreamwarp.config_io import load_config_json
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.errors import UserError
 from dreamwarp.learn.algorithms.dreamer import Dreamer, DreamerConfig
-from dreamwarp.learn.runners.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    prepare_run_folder,
-    require_keys,
-)
+from dreamwarp.learn.runners.checkpoint import CheckpointError, prepare_run_folder
 from dreamwarp.learn.runners.on_policy import OnPolicyRunner, seed_everything
-from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - PATH_FIELDS re-exported (train-dreamer)
+from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - PATH_FIELDS, RESUMABLE re-exported (train-dreamer)
     PATH_FIELDS,
     RESUMABLE,
     RUN_FLAGS,
-    check_checkpoint_config,
+    config_beside,
+    load_run_checkpoint,
     resume_checkpoint,
     resumed_config,
     runner_config,
@@ -223,20 +218,14 @@ def train_dreamer(cfg: DreamerRunConfig, out: str | Path, *, resume: bool = Fals
 
 def read_run_config(path: str | Path) -> DreamerRunConfig:
     """The DreamerRunConfig of a checkpoint's run folder (its config.json, read strictly)."""
-    cfg_file = Path(path).parent / "config.json"
-    if not cfg_file.is_file():
-        raise FileNotFoundError(f"{cfg_file}: a Dreamer checkpoint needs the run's config.json beside it")
-    return load_config_json(DreamerRunConfig, cfg_file)
+    return config_beside(path, DreamerRunConfig, "Dreamer")
 
 
 def load_dreamer(path: str | Path, device: str = "cpu") -> tuple[GaussianActor, WorldModel, DreamerRunConfig]:
     """Actor, world model (eval mode) and run config of a Dreamer checkpoint ``model_<it>.pt``; its own config must
     agree with config.json beside it (except :data:`RESUMABLE`), else a :class:`CheckpointError`."""
     path = Path(path)
-    cfg = dataclasses.replace(read_run_config(path), device=device)
-    state = load_checkpoint(path, map_location=device)
-    require_keys(state, path, "algorithm")
-    check_checkpoint_config(state, cfg, path, path.parent / "config.json")
+    cfg, state = load_run_checkpoint(path, DreamerRunConfig, "Dreamer", device)
     if cfg.wm_config is None:
         raise CheckpointError(f"{path.parent / 'config.json'}: no wm_config (not a resolved Dreamer run config)")
     model = WorldModel(cfg.wm_config)

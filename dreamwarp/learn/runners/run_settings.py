@@ -10,8 +10,9 @@
   :class:`ResumeConflictError` naming what else differs) and :func:`check_checkpoint_config` (loading: the
   checkpoint's own config must be config.json's, else a :class:`CheckpointError`), both on
   :func:`config_differences`; :func:`resume_checkpoint`, the checkpoint a resume continues from;
-  :func:`weights_of`, loading a checkpoint's weights into the modules config.json describes (an error naming the
-  file when they do not fit);
+  :func:`load_run_checkpoint` (:func:`config_beside`), a checkpoint with its folder's config.json, and
+  :func:`weights_of`, loading its weights into the modules that config describes (an error naming the file when
+  they do not fit);
 * :func:`runner_config`: the :class:`RunnerConfig` of a run config's shared loop fields.
 
 The run configs themselves stay separate dataclasses (their shared fields differ in defaults and in the comments
@@ -30,8 +31,14 @@ from typing import Any, TypeVar
 
 import torch
 
-from dreamwarp.config_io import config_to_dict
-from dreamwarp.learn.runners.checkpoint import CheckpointError, NoCheckpointError, load_latest_good
+from dreamwarp.config_io import ConfigError, config_from_dict, config_to_dict
+from dreamwarp.learn.runners.checkpoint import (
+    CheckpointError,
+    NoCheckpointError,
+    load_checkpoint,
+    load_latest_good,
+    require_keys,
+)
 from dreamwarp.learn.runners.on_policy import CHECKPOINT_KEYS, RunnerConfig
 
 C = TypeVar("C")
@@ -129,3 +136,33 @@ def weights_of(path: str | Path, what: str, errors: tuple[type[Exception], ...] 
     except errors as e:
         first = (str(e).strip().splitlines() or [""])[0][:300]
         raise CheckpointError(f"{path}: {what} ({type(e).__name__}: {first})") from e
+
+
+def _config_json(path: str | Path, kind: str) -> tuple[Path, dict[str, Any]]:
+    """(file, JSON dict) of the config.json beside checkpoint ``path`` (a ``kind`` run's)."""
+    cfg_file = Path(path).parent / "config.json"
+    if not cfg_file.is_file():
+        raise FileNotFoundError(f"{cfg_file}: a {kind} checkpoint needs the run's config.json beside it")
+    try:
+        return cfg_file, json.loads(cfg_file.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ConfigError(f"{cfg_file}: malformed JSON ({e})") from e
+
+
+def config_beside(path: str | Path, cls: type[C], kind: str) -> C:
+    """The ``cls`` run config of checkpoint ``path``'s folder: its config.json, read strictly (a
+    :class:`~dreamwarp.config_io.ConfigError` naming the file and key); FileNotFoundError naming it when missing."""
+    cfg_file, saved = _config_json(path, kind)
+    return config_from_dict(cls, saved, where=cfg_file)
+
+
+def load_run_checkpoint(path: str | Path, cls: type[C], kind: str, device: str | torch.device) -> tuple[C, dict[str, Any]]:
+    """(run config on ``device``, state on ``device``) of a ``kind`` run's checkpoint ``path`` (``model_<it>.pt``): the
+    config is :func:`config_beside`, and the one the checkpoint carries must agree with it as both were written
+    (:func:`check_checkpoint_config`; a field added since neither has does not count)."""
+    cfg_file, saved = _config_json(path, kind)
+    cfg = dataclasses.replace(config_from_dict(cls, saved, where=cfg_file), device=str(device))  # type: ignore[type-var]
+    state = load_checkpoint(path, map_location=device)
+    require_keys(state, path, "algorithm")
+    check_checkpoint_config(state, saved, path, cfg_file)
+    return cfg, state

@@ -35,10 +35,8 @@ from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.learn.algorithms.ppo import PPO, PPOConfig
 from dreamwarp.learn.runners.checkpoint import (
     NoCheckpointError,
-    load_checkpoint,
     load_latest_good,
     prepare_run_folder,
-    require_keys,
 )
 from dreamwarp.learn.runners.on_policy import OnPolicyRunner, seed_everything
 from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - ResumeConflictError, config_differences re-exported
@@ -46,8 +44,8 @@ from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - ResumeConflic
     RESUMABLE,
     RUN_FLAGS,
     ResumeConflictError,
-    check_checkpoint_config,
     config_differences,
+    load_run_checkpoint,
     resume_checkpoint,
     resumed_config,
     runner_config,
@@ -265,19 +263,9 @@ def load_teacher(path: str | Path, device: str = "cpu") -> tuple[ActorCritic, Te
     path = Path(path)
     if is_exported_teacher(path):
         return load_exported_teacher(path, device)
-    cfg_file = path.parent / "config.json"
-    if not cfg_file.is_file():
-        raise FileNotFoundError(f"{cfg_file}: a teacher checkpoint needs the run's config.json beside it")
-    try:
-        saved = json.loads(cfg_file.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{cfg_file}: malformed JSON ({e})") from e
-    cfg = dataclasses.replace(_config_from(saved, cfg_file), device=device)
-    state = load_checkpoint(path, map_location=device)
-    require_keys(state, path, "algorithm")
-    check_checkpoint_config(state, saved, path, cfg_file)
+    cfg, state = load_run_checkpoint(path, TeacherRunConfig, "teacher", device)
     policy = make_policy(cfg).to(device)
-    with weights_of(path, f"its policy does not fit the network of {cfg_file}"):
+    with weights_of(path, f"its policy does not fit the network of {path.parent / 'config.json'}"):
         policy.load_state_dict(state["algorithm"]["policy"])
     policy.eval()
     return policy, cfg

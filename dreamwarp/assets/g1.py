@@ -21,7 +21,9 @@ bodies, object) scaled by 0.75 about the world origin, so the robot's reference 
 relative layout; the reference root z is the G1's standing height (:data:`INIT_ROOT_HEIGHT`, computed from
 the URDF for ``init_dof``; InterMimic's 0.94 drops the robot 0.15 m) and its rotation the clip's; untracked
 links follow the clip body of their nearest tracked ancestor (only the tracked bodies enter the reward).
-Collision meshes become one convex hull each (``collision="hull"``, default) or CoACD pieces
+Collision meshes become one convex hull each of at most 64 of its vertices (``collision="hull"``, default,
+:mod:`dreamwarp.assets.hull_simplify`, cached; inside the exact hull, at most 4.1 mm from it: the torso), the
+exact hull (``"exact-hull"``: Newton's finalize then spends ~27 s checking 46,231 hull vertices) or CoACD pieces
 (``collision="coacd"``, cached by :mod:`dreamwarp.assets.convex_decomposition`; one finger link took 142 s
 on the 2-core VM, so it is not the default). No self-collision (as SMPL-X's). Body rows of the spec carry a
 sphere of the URDF link's mass at its origin (for mass sums and drawing); Newton simulates the URDF's
@@ -178,7 +180,7 @@ class UrdfRobotSpec(RobotSpec):
 
     urdf: the file (absolute); dof_bodies: the body each DoF moves, in DoF order; dof_lo/dof_hi (rad), dof_kp/dof_kd
     per DoF; init_dof: the reset pose [D]; init_root_height (m); reference_xy_scale: reference root, body and object
-    xy factor; collision: "hull" or "coacd". ``clip_body_ids`` names the clip body each body follows;
+    xy factor; collision: "hull", "exact-hull" or "coacd" (urdf_world.COLLISION_MODES). ``clip_body_ids`` names the clip body each body follows;
     ``keypoint_reference`` tells the motion library that only positions and rotations are followed (no joint
     angles: the reference DoF pose is ``init_dof``).
     """

@@ -24,6 +24,7 @@ import json
 import logging
 import os
 import tempfile
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,7 +106,7 @@ def closest_point_on_triangles(tri: np.ndarray, p: np.ndarray) -> np.ndarray:
     G1 finger hull's thin facets)."""
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
     ab, ac, ap = b - a, c - a, p - a
-    dot = lambda u, v: np.einsum("ni,ni->n", u, v)  # noqa: E731
+    dot = lambda u, v: np.einsum("ni,ni->n", u, v)
     d1, d2 = dot(ab, ap), dot(ac, ap)
     bp, cp = p - b, p - c
     d3, d4, d5, d6 = dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
@@ -212,7 +213,7 @@ def simplified_hull(mesh_file: str | Path, params: HullParams = HullParams(), ca
     if use_cache and path.is_file():
         try:
             return _load(path)
-        except Exception as e:  # corrupt or foreign file: recompute
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:  # corrupt or foreign file: recompute
             log.warning("ignoring unreadable hull cache %s (%s: %s)", path, type(e).__name__, e)
     mesh = trimesh.load(mesh_file, force="mesh")
     hull = simplify_hull(np.asarray(mesh.vertices), params, source=str(mesh_file))

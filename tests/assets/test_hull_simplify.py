@@ -15,7 +15,13 @@ from scipy.optimize import nnls
 from scipy.spatial import ConvexHull
 
 from dreamwarp.assets import hull_simplify
-from dreamwarp.assets.hull_simplify import HullParams, cache_key, closest_point_on_triangles, simplified_hull, simplify_hull
+from dreamwarp.assets.hull_simplify import (
+    HullParams,
+    cache_key,
+    closest_point_on_triangles,
+    simplified_hull,
+    simplify_hull,
+)
 
 G1_MESHES = "g1/with_hand/meshes"
 SMALL = HullParams(max_vertices=20, max_error=1.0)  # for a 5 cm ball of 162 vertices (about 1 cm error)

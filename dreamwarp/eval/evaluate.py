@@ -51,6 +51,9 @@ from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 
 EVAL_ROLLOUT_LENGTH = 1000  # InterMimic test configs use rolloutLength / episodeLength 1000 (docs/task.md#evaluation)
+# control steps between the host checks "has every run ended?": one sync per 16 steps is free beside the steps,
+# and a failing policy's evaluation stops within 16 steps of its last failure instead of 64
+STOP_CHECK_EVERY = 16
 
 
 @dataclass
@@ -157,7 +160,7 @@ def evaluate_policy(
             done = (terminated | trunc) & alive
             tracker.end(done)
             alive = alive & ~done
-            if (t + 1) % 64 == 0 and not bool(alive.any()):  # an occasional host check to stop early
+            if (t + 1) % STOP_CHECK_EVERY == 0 and not bool(alive.any()):  # an occasional host check to stop early
                 break
         tracker.end(alive)  # clips still running at the step limit
     results = tracker.results(env.motion.names, [env.object_name] * m)

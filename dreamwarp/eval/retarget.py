@@ -45,7 +45,7 @@ import torch
 
 from dreamwarp.assets.kinematics import rotvec_from_hinges
 from dreamwarp.data.clip import FPS, NUM_BODIES, ClipError, HoiClip, clip_from_raw
-from dreamwarp.eval.evaluate import EVAL_ROLLOUT_LENGTH
+from dreamwarp.eval.evaluate import EVAL_ROLLOUT_LENGTH, STOP_CHECK_EVERY
 from dreamwarp.eval.metrics import ClipResult, EvalTracker, clip_completed
 from dreamwarp.learn.runners.teacher import (
     TeacherRunConfig,
@@ -62,7 +62,6 @@ log = logging.getLogger(__name__)
 REPORT_NAME = "retarget.json"
 NAN_REPAIRED = "nan_repaired"  # a world the simulator's NaN guard put back: a failure for the retarget
 FAILURES = FAILURE_REASONS + (NAN_REPAIRED,)
-STOP_CHECK_EVERY = 16  # control steps between the host checks "has every env ended?" (evaluate_policy: 64)
 # per-frame quantities recorded from the simulator: name -> trailing shape
 RECORDED = {"root_pos": (3,), "root_quat": (4,), "joint_q": None, "body_pos": (NUM_BODIES, 3), "body_quat": (NUM_BODIES, 4),
             "obj_pos": (3,), "obj_quat": (4,), "body_object_contact": (NUM_BODIES,), "obj_contact": ()}

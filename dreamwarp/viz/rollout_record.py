@@ -45,7 +45,7 @@ EXTRA_KINDS = ("depth", "image", "segmentation", "object_pose", "scalars")
 EXTRA_SHAPES = {"depth": "[H, W] in units where `meter` units = 1 m", "image": "[H, W] grey in [0, 1] or [H, W, 3] RGB",
                 "segmentation": "[H, W] class ids", "object_pose": "[7]: position xyz, quaternion xyzw",
                 "scalars": "[K] series (K = len(names))"}
-STOP_CHECK_EVERY = 16  # control steps between the eval mode's host checks (retarget: 16, evaluate_policy: 64)
+STOP_CHECK_EVERY = 16  # control steps between the eval mode's host checks (as retarget and evaluate_policy)
 NAN_REPAIRED = "nan_repaired"
 
 Actor = Callable[[dict[str, torch.Tensor]], torch.Tensor]  # obs -> actions [N, A]

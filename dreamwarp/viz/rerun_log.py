@@ -2,10 +2,13 @@
 """Rerun (rerun-sdk 0.41) logging pieces: humanoid bodies as their shapes, objects, contacts as
 colours, a reference ghost, scalar plots, depth and segmentation images, and a reader for tests.
 
-Layout: a humanoid lives under ``<root>/<body>`` (52 entities named as in
-:data:`dreamwarp.assets.smplx.BODY_NAMES`). Each body entity holds its geom in the body frame
-(``Capsules3D``, ``Ellipsoids3D`` or ``Boxes3D``, logged once) and a per-frame ``Transform3D``
-(body -> world, xyzw quaternion). Contact labels colour the shapes: 1 (touching the object) green,
+Layout: a humanoid lives under ``<root>/<body>``, one entity per body of its robot (a
+:class:`~dreamwarp.assets.robot.RobotSpec`, every humanoid call takes it as ``robot``; default SMPL-X: 52 entities
+named as in :data:`dreamwarp.assets.smplx.BODY_NAMES`). Each body entity holds its geom in the body frame (logged
+once) and a per-frame ``Transform3D`` (body -> world, xyzw quaternion). The geoms (:func:`humanoid_shapes`): a
+robot of three-hinge bodies (SMPL-X) draws its spec's geoms (``Capsules3D``, ``Ellipsoids3D`` or ``Boxes3D``); a
+robot built from its asset (the G1: ``robot.urdf``) draws the shapes Newton builds from that asset, one ``Mesh3D``
+per body (:mod:`dreamwarp.viz.newton_shapes`). Contact labels colour the shapes: 1 (touching the object) green,
 0 (unconstrained) light grey, -1 (must not touch) muted red (docs/task.md#clip-format label semantics).
 An object is one entity with a ``Mesh3D`` (object frame) and a per-frame ``Transform3D``; its
 albedo shows the object contact flag.
@@ -36,7 +39,7 @@ import rerun as rr
 import torch
 import trimesh
 
-from dreamwarp.assets.robot import RobotSpec, default_robot
+from dreamwarp.assets.robot import BodySpec, RobotSpec, default_robot
 
 Rgba = tuple[int, int, int, int]
 ArrayLike = np.ndarray | torch.Tensor | Sequence[float]
@@ -121,8 +124,8 @@ class BodyShape:
     """A body's geom as a Rerun archetype in the body frame.
 
     kind: "capsule" (``translation`` = end point a, ``quaternion`` turns +z onto b - a, ``length``
-    = |b - a|, ``radius``), "sphere" (``translation`` = centre, ``radius``) or "box"
-    (``translation`` = centre, ``half_size``).
+    = |b - a|, ``radius``), "sphere" (``translation`` = centre, ``radius``), "box"
+    (``translation`` = centre, ``half_size``) or "mesh" (``vertices`` [V, 3] in the body frame, ``faces`` [F, 3]).
     """
 
     name: str
@@ -132,14 +135,24 @@ class BodyShape:
     length: float = 0.0
     radius: float = 0.0
     half_size: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vertices: np.ndarray | None = field(default=None, compare=False, repr=False)  # [V, 3] float32 (mesh)
+    faces: np.ndarray | None = field(default=None, compare=False, repr=False)  # [F, 3] uint32 (mesh)
 
     @property
     def archetype(self) -> type:
-        return {"capsule": rr.Capsules3D, "sphere": rr.Ellipsoids3D, "box": rr.Boxes3D}[self.kind]
+        return {"capsule": rr.Capsules3D, "sphere": rr.Ellipsoids3D, "box": rr.Boxes3D, "mesh": rr.Mesh3D}[self.kind]
+
+    def color_columns(self, colors: np.ndarray) -> rr.ComponentColumnList:
+        """Per-row colours [R, 4] (RGBA uint8) of this shape for ``send_columns``."""
+        if self.kind == "mesh":
+            return rr.Mesh3D.columns(albedo_factor=colors)
+        return self.archetype.columns(colors=colors)
 
     def to_rerun(self, color: Rgba | None = None) -> rr.AsComponents:
         """The shape as an archetype (colour included only if given)."""
         colors = None if color is None else [color]
+        if self.kind == "mesh":
+            return rr.Mesh3D(vertex_positions=self.vertices, triangle_indices=self.faces, albedo_factor=color)
         if self.kind == "capsule":
             return rr.Capsules3D(lengths=[self.length], radii=[self.radius], translations=[self.translation],
                                  quaternions=[self.quaternion], colors=colors, fill_mode="solid")
@@ -162,25 +175,40 @@ def quat_z_to(direction: np.ndarray) -> tuple[float, float, float, float]:
 
 
 def humanoid_shapes(robot: RobotSpec | None = None) -> tuple[BodyShape, ...]:
-    """The robot's body geoms (default robot: the 52 SMPL-X bodies, docs/task.md#humanoid) as Rerun shapes, in body order."""
+    """The robot's body geoms as Rerun shapes, one per body in body order (default robot: the 52 SMPL-X bodies,
+    docs/task.md#humanoid): the spec's geoms, or for a robot built from its asset (``robot.urdf``: the G1) the shapes
+    Newton builds from it (:func:`dreamwarp.viz.newton_shapes.asset_body_shapes`, ~1 s once per process)."""
     return _humanoid_shapes(robot or default_robot())
 
 
 @functools.lru_cache(maxsize=4)
 def _humanoid_shapes(robot: RobotSpec) -> tuple[BodyShape, ...]:
-    shapes = []
-    for b in robot.bodies:
-        g = b.geom
-        if g.kind == "capsule":
-            a, e = np.asarray(g.a, float), np.asarray(g.b, float)
-            shapes.append(BodyShape(b.name, "capsule", g.a, quat_z_to(e - a), float(np.linalg.norm(e - a)), g.size[0]))
-        elif g.kind == "sphere":
-            shapes.append(BodyShape(b.name, "sphere", g.a, radius=g.size[0]))
-        elif g.kind == "box":
-            shapes.append(BodyShape(b.name, "box", g.a, half_size=tuple(g.size)))
-        else:
-            raise ValueError(f"body {b.name}: unknown geom kind {g.kind!r}")
-    return tuple(shapes)
+    if getattr(robot, "urdf", ""):
+        from dreamwarp.viz.newton_shapes import asset_body_shapes
+
+        return asset_body_shapes(robot)
+    return tuple(spec_body_shape(b) for b in robot.bodies)
+
+
+def spec_body_shape(b: BodySpec) -> BodyShape:
+    """A spec row's geom (capsule, sphere or box in the body frame) as a Rerun shape."""
+    g = b.geom
+    if g.kind == "capsule":
+        a, e = np.asarray(g.a, float), np.asarray(g.b, float)
+        return BodyShape(b.name, "capsule", g.a, quat_z_to(e - a), float(np.linalg.norm(e - a)), g.size[0])
+    if g.kind == "sphere":
+        return BodyShape(b.name, "sphere", g.a, radius=g.size[0])
+    if g.kind == "box":
+        return BodyShape(b.name, "box", g.a, half_size=tuple(g.size))
+    raise ValueError(f"body {b.name}: unknown geom kind {g.kind!r}")
+
+
+def _body_ids(bodies: Sequence[int] | None, count: int) -> list[int]:
+    """The bodies to log (default all ``count``), checked."""
+    ids = list(range(count)) if bodies is None else [int(b) for b in bodies]
+    if any(not 0 <= b < count for b in ids):
+        raise ValueError(f"body ids {ids} outside [0, {count})")
+    return ids
 
 
 def body_path(root: str, body: str) -> str:
@@ -188,14 +216,16 @@ def body_path(root: str, body: str) -> str:
 
 
 def log_humanoid_shapes(rec: rr.RecordingStream, root: str, *, color: Rgba | None = None,
-                        frame: int | None = None, fps: float = 30.0, robot: RobotSpec | None = None) -> None:
-    """Log the robot's body shapes (52 for SMPL-X) under ``root/<body>``: static, or at ``frame`` (so a later
-    ``Clear`` can remove them). ``color`` fixes their colour (e.g. a ghost); leave it None when
+                        frame: int | None = None, fps: float = 30.0, robot: RobotSpec | None = None,
+                        bodies: Sequence[int] | None = None) -> None:
+    """Log the robot's body shapes (52 for SMPL-X; only ``bodies`` if given) under ``root/<body>``: static, or at
+    ``frame`` (so a later ``Clear`` can remove them). ``color`` fixes their colour (e.g. a ghost); leave it None when
     :func:`log_humanoid_poses` sends contact colours (static colours would override those)."""
     if frame is not None:
         set_time(rec, frame, fps)
-    for s in humanoid_shapes(robot):
-        rec.log(body_path(root, s.name), s.to_rerun(color), static=frame is None)
+    shapes = humanoid_shapes(robot)
+    for b in _body_ids(bodies, len(shapes)):
+        rec.log(body_path(root, shapes[b].name), shapes[b].to_rerun(color), static=frame is None)
 
 
 def log_humanoid_poses(
@@ -211,12 +241,14 @@ def log_humanoid_poses(
     local_frames: ArrayLike | None = None,
     style: RerunStyle = DEFAULT_STYLE,
     robot: RobotSpec | None = None,
+    bodies: Sequence[int] | None = None,
 ) -> None:
     """Per-frame body poses (and contact colours) of one humanoid (``robot``, default the default robot), columnar.
 
-    body_pos [T, 52, 3] m, body_quat [T, 52, 4] xyzw (world frame), frames [T] ints. contact
-    [T, 52] labels in {-1, 0, 1} or bool; without labels, ``color`` (if given) is sent at the
-    first frame. Two ``send_columns`` per body at most, whatever T.
+    body_pos [T, B, 3] m, body_quat [T, B, 4] xyzw (world frame; B = the robot's bodies, 52 for SMPL-X), frames
+    [T] ints. contact [T, B] labels in {-1, 0, 1} or bool; without labels, ``color`` (if given) is sent at the
+    first frame. ``bodies``: log only these body ids (rows of the B given). Two ``send_columns`` per body at most,
+    whatever T.
     """
     pos, quat = _np(body_pos), _np(body_quat)
     t = pos.shape[0]
@@ -234,25 +266,28 @@ def log_humanoid_poses(
         colors = contact_colors(contact, style)  # [T, 52, 4]
         if colors.shape[:2] != (t, len(shapes)):
             raise ValueError(f"expected contact [T={t}, {len(shapes)}], got {tuple(colors.shape[:2])}")
-    for b, s in enumerate(shapes):
+    for b in _body_ids(bodies, len(shapes)):
+        s = shapes[b]
         path = body_path(root, s.name)
         rec.send_columns(path, index, rr.Transform3D.columns(translation=pos[:, b], quaternion=quat[:, b]))
         if colors is not None:
             rows = change_rows(colors[:, b])
             rec.send_columns(path, time_columns(f[rows], fps, None if lf is None else lf[rows]),
-                             s.archetype.columns(colors=colors[rows, b]))
+                             s.color_columns(colors[rows, b]))
         elif color is not None:
             rec.send_columns(path, time_columns(f[:1], fps, None if lf is None else lf[:1]),
-                             s.archetype.columns(colors=np.array([color], np.uint8)))
+                             s.color_columns(np.array([color], np.uint8)))
 
 
 def log_ghost(rec: rr.RecordingStream, root: str, body_pos: ArrayLike, body_quat: ArrayLike, frames: ArrayLike,
               fps: float, *, shapes_at: int | None = None, local_frames: ArrayLike | None = None,
-              style: RerunStyle = DEFAULT_STYLE) -> None:
-    """A reference humanoid in the translucent ghost colour under ``root/<body>``: shapes (static,
-    or at frame ``shapes_at``) and poses body_pos [T, 52, 3], body_quat [T, 52, 4] at ``frames``."""
-    log_humanoid_shapes(rec, root, color=style.ghost, frame=shapes_at, fps=fps)
-    log_humanoid_poses(rec, root, body_pos, body_quat, frames, fps, local_frames=local_frames)
+              style: RerunStyle = DEFAULT_STYLE, robot: RobotSpec | None = None,
+              bodies: Sequence[int] | None = None) -> None:
+    """A reference humanoid (``robot``'s bodies, or only ``bodies``) in the translucent ghost colour under
+    ``root/<body>``: shapes (static, or at frame ``shapes_at``) and poses body_pos [T, B, 3], body_quat [T, B, 4]
+    at ``frames``."""
+    log_humanoid_shapes(rec, root, color=style.ghost, frame=shapes_at, fps=fps, robot=robot, bodies=bodies)
+    log_humanoid_poses(rec, root, body_pos, body_quat, frames, fps, local_frames=local_frames, robot=robot, bodies=bodies)
 
 
 # ----------------------------------------------------------------------------- objects
@@ -368,20 +403,21 @@ class WorldsLogger:
     ``<root>/plots/<name>`` with one series per world. Call :meth:`append` per step with tensors
     [N, ...] (one device-to-host copy each) and :meth:`flush` e.g. at the end of an episode: each
     flush costs about 2 kB of chunk overhead per entity (~0.2 MB per world) on top of ~1 kB per
-    frame and humanoid, so flush rarely.
+    frame and humanoid, so flush rarely. ``robot``: the humanoids' robot (default SMPL-X; B bodies below).
     """
 
     def __init__(self, rec: rr.RecordingStream, num_worlds: int, fps: float, *, root: str = "/worlds",
                  spacing: float = 2.0, object_meshes: Sequence[trimesh.Trimesh | None] | None = None,
-                 style: RerunStyle = DEFAULT_STYLE) -> None:
+                 style: RerunStyle = DEFAULT_STYLE, robot: RobotSpec | None = None) -> None:
         self.rec, self.num_worlds, self.fps, self.root, self.style = rec, num_worlds, fps, root.rstrip("/"), style
+        self.robot = robot
         self._buf = _Frames()
         self._ghost_logged = False
         cols = math.ceil(math.sqrt(num_worlds))
         for i in range(num_worlds):
             offset = (spacing * (i % cols), spacing * (i // cols), 0.0)
             rec.log(self.world_path(i), rr.Transform3D(translation=offset), static=True)
-            log_humanoid_shapes(rec, f"{self.world_path(i)}/humanoid")
+            log_humanoid_shapes(rec, f"{self.world_path(i)}/humanoid", robot=robot)
             if object_meshes is not None:
                 log_object_shape(rec, f"{self.world_path(i)}/object", object_meshes[i % len(object_meshes)], style=style)
 
@@ -392,8 +428,8 @@ class WorldsLogger:
                obj_pos: ArrayLike | None = None, obj_quat: ArrayLike | None = None, obj_contact: ArrayLike | None = None,
                ref_body_pos: ArrayLike | None = None, ref_body_quat: ArrayLike | None = None,
                scalars: dict[str, ArrayLike | float] | None = None) -> None:
-        """One step: body_pos [N, 52, 3], body_quat [N, 52, 4], contact [N, 52], obj_pos [N, 3],
-        obj_quat [N, 4], obj_contact [N], reference body poses [N, 52, 3|4], scalars name -> [N] or a float."""
+        """One step: body_pos [N, B, 3], body_quat [N, B, 4], contact [N, B], obj_pos [N, 3],
+        obj_quat [N, 4], obj_contact [N], reference body poses [N, B, 3|4], scalars name -> [N] or a float."""
         b = self._buf
         b.frames.append(int(frame))
         for key, v in (("body_pos", body_pos), ("body_quat", body_quat), ("contact", contact), ("obj_pos", obj_pos),
@@ -415,15 +451,16 @@ class WorldsLogger:
         for i in range(self.num_worlds):
             w = self.world_path(i)
             log_humanoid_poses(self.rec, f"{w}/humanoid", pos[:, i], quat[:, i], f, self.fps,
-                               contact=None if contact is None else contact[:, i], style=self.style)
+                               contact=None if contact is None else contact[:, i], style=self.style, robot=self.robot)
             if opos is not None and oquat is not None:
                 log_object_poses(self.rec, f"{w}/object", opos[:, i], oquat[:, i], f, self.fps,
                                  obj_contact=None if ocon is None else ocon[:, i], style=self.style)
             if rpos is not None and rquat is not None:
                 if self._ghost_logged:
-                    log_humanoid_poses(self.rec, f"{w}/reference", rpos[:, i], rquat[:, i], f, self.fps)
+                    log_humanoid_poses(self.rec, f"{w}/reference", rpos[:, i], rquat[:, i], f, self.fps, robot=self.robot)
                 else:
-                    log_ghost(self.rec, f"{w}/reference", rpos[:, i], rquat[:, i], f, self.fps, style=self.style)
+                    log_ghost(self.rec, f"{w}/reference", rpos[:, i], rquat[:, i], f, self.fps, style=self.style,
+                              robot=self.robot)
         self._ghost_logged |= rpos is not None
         names = [f"world_{i}" for i in range(self.num_worlds)]
         for key in b.data:
@@ -509,74 +546,5 @@ def check_viewer_reachable(url: str, timeout: float = 2.0) -> None:
                                 "or write a file with --out FILE.rrd") from e
 
 
-# ----------------------------------------------------------------------------- reading back
-
-
-@dataclass
-class RrdEntity:
-    """One entity's data read from an .rrd: ``static[component]`` = instances,
-    ``temporal[component]`` = (frames [R] sorted, per-row instances)."""
-
-    static: dict[str, object] = field(default_factory=dict)
-    temporal: dict[str, tuple[np.ndarray, list]] = field(default_factory=dict)
-
-    def latest_at(self, component: str, frame: int) -> object:
-        """The component's value in effect at ``frame`` (static wins, as in the viewer)."""
-        if component in self.static:
-            return self.static[component]
-        frames, rows = self.temporal[component]
-        i = int(np.searchsorted(frames, frame, side="right")) - 1
-        if i < 0:
-            raise KeyError(f"{component} has no value at or before frame {frame}")
-        return rows[i]
-
-
-def _instances(arr) -> object:
-    """A pyarrow array of one row's instances -> numpy ([k, n] for fixed-size lists)."""
-    import pyarrow as pa
-
-    if pa.types.is_fixed_size_list(arr.type):
-        inner = _instances(arr.flatten())
-        return np.asarray(inner).reshape(len(arr), arr.type.list_size, *np.asarray(inner).shape[1:])
-    if pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type):
-        return [_instances(x.values) for x in arr]
-    if pa.types.is_struct(arr.type) or pa.types.is_string(arr.type):
-        return arr.to_pylist()
-    return arr.to_numpy(zero_copy_only=False)
-
-
-def read_rrd(path: str | Path, index: str = "frame") -> dict[str, RrdEntity]:
-    """Every entity of the first recording in an .rrd (Rerun's own reader, ``rerun.chunk``),
-    temporal rows indexed by the ``index`` timeline. For tests and inspection."""
-    from rerun.chunk import RrdReader
-
-    out: dict[str, RrdEntity] = {}
-    pending: dict[tuple[str, str], list[tuple[np.ndarray, list]]] = {}
-    for chunk in RrdReader(str(path)).stream().to_chunks():
-        rb = chunk.to_record_batch()
-        ent = out.setdefault(chunk.entity_path, RrdEntity())
-        comps = [n for n in rb.schema.names if ":" in n]
-        if chunk.is_static:
-            for c in comps:
-                ent.static[c] = _instances(rb.column(c)[rb.num_rows - 1].values)
-            continue
-        if index not in rb.schema.names:
-            continue
-        frames = rb.column(index).to_numpy()
-        for c in comps:
-            col = rb.column(c)
-            keep = [i for i in range(rb.num_rows) if col[i].is_valid]
-            pending.setdefault((chunk.entity_path, c), []).append(
-                (frames[keep], [_instances(col[i].values) for i in keep]))
-    for (ent, c), parts in pending.items():
-        frames = np.concatenate([p[0] for p in parts])
-        rows = [r for p in parts for r in p[1]]
-        order = np.argsort(frames, kind="stable")
-        out[ent].temporal[c] = (frames[order], [rows[i] for i in order])
-    return out
-
-
-def unpack_rgba(packed: ArrayLike) -> np.ndarray:
-    """Rerun's packed 0xRRGGBBAA colours [k] -> RGBA uint8 [k, 4]."""
-    p = np.asarray(packed, dtype=np.uint32).reshape(-1)
-    return np.stack([(p >> s) & 0xFF for s in (24, 16, 8, 0)], axis=-1).astype(np.uint8)
+# reading back: moved to dreamwarp.viz.rrd_read (names kept here for callers of rerun_log)
+from dreamwarp.viz.rrd_read import RrdEntity, read_rrd, unpack_rgba  # noqa: F401

@@ -40,6 +40,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from dreamwarp.assets.robot import RobotSpec
+
 MODES = ("eval", "auto_reset")
 EXTRA_KINDS = ("depth", "image", "segmentation", "object_pose", "scalars")
 EXTRA_SHAPES = {"depth": "[H, W] in units where `meter` units = 1 m", "image": "[H, W] grey in [0, 1] or [H, W, 3] RGB",
@@ -88,6 +90,7 @@ class RolloutRecord:
     depth_meter: float = 1.0  # depth units per metre of image[:, :, 0]
     extras: dict[str, np.ndarray] = field(default_factory=dict)  # name -> [F, N, ...]
     simulation: dict[str, Any] = field(default_factory=dict)  # the env's physics: solver, control_dt, substeps
+    robot: RobotSpec | None = None  # the humanoid's robot (env.robot; None: the default robot, SMPL-X)
 
     @property
     def frames(self) -> int:
@@ -217,7 +220,8 @@ class RolloutBuffers:
             segmentation=None if self.segmentation is None else host(self.segmentation),
             depth_meter=1.0 if cam_cfg is None else 1.0 / cam_cfg.far_m,  # depth = min(z, far) / far (G.5)
             extras={k: host(v) for k, v in self.extras.items()},
-            simulation={"solver": env.cfg.sim.solver, "control_dt": env.cfg.sim.control_dt, "substeps": env.cfg.sim.substeps})
+            simulation={"solver": env.cfg.sim.solver, "control_dt": env.cfg.sim.control_dt, "substeps": env.cfg.sim.substeps},
+            robot=env.robot)
 
 
 @torch.no_grad()

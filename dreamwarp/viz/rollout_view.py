@@ -4,11 +4,20 @@
 Entities (``<i>`` the env index)::
 
     /world/env_<i>                    static Transform3D: the env's place on a grid, ``spacing`` m apart
-    /world/env_<i>/humanoid/<body>    the simulated humanoid (shapes as in replay); green where the body
+    /world/env_<i>/humanoid/<body>    the simulated humanoid, one entity per body of the record's robot (SMPL-X:
+                                      its 52 spec geoms as in replay; the G1: its 59 links drawn as Newton builds
+                                      them from the asset, rerun_log.humanoid_shapes); green where the body
                                       touches the object, red where it touches it against a -1 label, else grey
     /world/env_<i>/object             the simulated object mesh; green while the humanoid touches it
     /world/env_<i>/reference/<body>   the reference frame the env tracks, a translucent ghost coloured by the
-                                      clip's contact labels (1 green, -1 red, 0 the ghost's blue)
+                                      reference's contact labels (1 green, -1 red, 0 the ghost's blue), drawn as
+                                      the robot's own body shapes at the reference body poses. Its bodies are
+                                      those the tracking compares (:func:`reference_body_ids`): SMPL-X, every body
+                                      (the clip's own); a robot that follows clip keypoints (the G1,
+                                      ``keypoint_reference``), only its key bodies (the G1: the 20 links mapped to
+                                      the clip's SMPL-X bodies by REFERENCE.md H keyIndex, each at the pose of its
+                                      clip body, xy x 0.75), the bodies the position and rotation rewards and the
+                                      key-body error use; its other links only copy an ancestor's clip body
     /world/env_<i>/reference_object   the reference object pose, translucent
     /world/env_<i>/ig                 interaction graph: one line per body to its nearest object point
     /world/env_<i>/<extra>            an extra object pose (e.g. a student's predicted object), translucent orange
@@ -42,6 +51,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 import trimesh
 
+from dreamwarp.assets.robot import RobotSpec, default_robot
 from dreamwarp.tasks.terminations import FAILURE_REASONS
 from dreamwarp.viz.rerun_log import (
     DEFAULT_STYLE,
@@ -110,11 +120,23 @@ def sim_contact_labels(touches: np.ndarray, ref_labels: np.ndarray) -> np.ndarra
     return np.where(t, np.where(np.asarray(ref_labels) < -0.5, -1.0, 1.0), 0.0).astype(np.float32)
 
 
-def _send_colors(rec: rr.RecordingStream, root: str, colors: np.ndarray, frames: np.ndarray, fps: float) -> None:
-    """Per-body colours [T, B, 4] of a humanoid under ``root`` (sent where they change)."""
-    for b, s in enumerate(humanoid_shapes()):
+def reference_body_ids(robot: RobotSpec) -> tuple[int, ...]:
+    """The bodies of ``robot`` the reference ghost shows (see the module docstring): its key bodies for a robot that
+    follows clip keypoints (``keypoint_reference``: the G1), else all of them."""
+    if getattr(robot, "keypoint_reference", False):
+        return tuple(robot.key_body_ids)
+    return tuple(range(robot.num_bodies))
+
+
+def _send_colors(rec: rr.RecordingStream, root: str, colors: np.ndarray, frames: np.ndarray, fps: float, *,
+                 robot: RobotSpec, bodies: tuple[int, ...]) -> None:
+    """Per-body colours [T, B, 4] (B = the robot's bodies) of the ``bodies`` of a humanoid under ``root`` (sent
+    where they change)."""
+    shapes = humanoid_shapes(robot)
+    for b in bodies:
+        s = shapes[b]
         rows = change_rows(colors[:, b])
-        rec.send_columns(body_path(root, s.name), time_columns(frames[rows], fps), s.archetype.columns(colors=colors[rows, b]))
+        rec.send_columns(body_path(root, s.name), time_columns(frames[rows], fps), s.color_columns(colors[rows, b]))
 
 
 def _ig_strips(body_pos: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -156,12 +178,18 @@ def episode_events(record: RolloutRecord) -> list[tuple[int, int, str, str]]:
 def log_rollout(rec: rr.RecordingStream, record: RolloutRecord, *, object_mesh: trimesh.Trimesh | None,
                 extras: Mapping[str, ExtraStream] | None = None, cfg: RolloutViewConfig = RolloutViewConfig(),
                 world_root: str = "/world", camera_root: str = "/camera", plots_root: str = "/plots",
-                events_root: str = "/events") -> RolloutLogSummary:
+                events_root: str = "/events", robot: RobotSpec | None = None) -> RolloutLogSummary:
     """Log ``record`` into ``rec`` (entities in the module docstring); ``extras`` describes the record's extra
-    streams (``record.extras``), ``object_mesh`` the object (None: axes)."""
+    streams (``record.extras``), ``object_mesh`` the object (None: axes). ``robot``: the humanoid's (default the
+    record's, ``record.robot``, else SMPL-X); ValueError when its body count is not the record's."""
     extras = dict(extras or {})
     if set(extras) != set(record.extras):
         raise ValueError(f"extras specs {sorted(extras)} do not match the record's extra streams {sorted(record.extras)}")
+    robot = robot or record.robot or default_robot()
+    if record.state["body_pos"].shape[2] != robot.num_bodies:
+        raise ValueError(f"the record has {record.state['body_pos'].shape[2]} bodies per humanoid, robot {robot.name!r} "
+                         f"{robot.num_bodies}: pass the robot the rollout ran (env.robot)")
+    ghost_bodies = reference_body_ids(robot)
     st, sp, fps, style = record.state, record.step, record.fps, cfg.style
     cols = math.ceil(math.sqrt(record.num_envs))
     summary = RolloutLogSummary(frames=record.frames, rows=[], episode_ends=int(record.done.sum()))
@@ -171,12 +199,16 @@ def log_rollout(rec: rr.RecordingStream, record: RolloutRecord, *, object_mesh: 
         w = env_path(world_root, i)
         rec.log(w, rr.Transform3D(translation=(cfg.spacing * (i % cols), cfg.spacing * (i // cols), 0.0)), static=True)
         hum, ghost = f"{w}/humanoid", f"{w}/reference"
-        log_humanoid_shapes(rec, hum)
+        log_humanoid_shapes(rec, hum, robot=robot)
         labels = sim_contact_labels(st["body_contact"][:t, i], st["ref_contact"][:t, i])
-        log_humanoid_poses(rec, hum, st["body_pos"][:t, i], st["body_quat"][:t, i], f, fps, contact=labels, style=style)
-        log_humanoid_shapes(rec, ghost)  # colourless shapes: the temporal label colours below would lose to static ones
-        log_humanoid_poses(rec, ghost, st["ref_body_pos"][:t, i], st["ref_body_quat"][:t, i], f, fps)
-        _send_colors(rec, ghost, ghost_contact_colors(st["ref_contact"][:t, i], style), f, fps)
+        log_humanoid_poses(rec, hum, st["body_pos"][:t, i], st["body_quat"][:t, i], f, fps, contact=labels, style=style,
+                           robot=robot)
+        # colourless shapes: the temporal label colours below would lose to static ones
+        log_humanoid_shapes(rec, ghost, robot=robot, bodies=ghost_bodies)
+        log_humanoid_poses(rec, ghost, st["ref_body_pos"][:t, i], st["ref_body_quat"][:t, i], f, fps, robot=robot,
+                           bodies=ghost_bodies)
+        _send_colors(rec, ghost, ghost_contact_colors(st["ref_contact"][:t, i], style), f, fps, robot=robot,
+                     bodies=ghost_bodies)
         log_object_shape(rec, f"{w}/object", object_mesh, style=style)
         log_object_poses(rec, f"{w}/object", st["obj_pos"][:t, i], st["obj_quat"][:t, i], f, fps,
                          obj_contact=None if object_mesh is None else st["obj_contact"][:t, i], style=style)

@@ -7,8 +7,9 @@ the clip's SMPL-X bodies REFERENCE.md H ``keyIndex`` maps them to (xy x 0.75).
 The checkpoints are untrained (a freshly initialised teacher saved as train-teacher writes ``model_000000``; an
 untrained student and world model of a G1 teacher's sizes): viewing needs no training, only the G1 env (~50-90 s
 per build on the 2-core CPU). The expected values come from Newton's arrays (``state_0.body_q``, the model's
-shape arrays, transformed here with numpy) and from the clip file, not from the package's logging code. Skips
-without ../shared (the G1's asset is not in git)."""
+shape arrays, transformed here with numpy) and from the clip file, not from the package's logging code. The
+hand-less G1's drawn links are checked against its MJCF geoms (no env). Skips without ../shared (the G1's asset
+is not in git)."""
 
 from __future__ import annotations
 
@@ -30,7 +31,7 @@ from dreamwarp.viz import rerun_log as rl
 from dreamwarp.viz import teacher_rollout as tr
 from dreamwarp.viz.rerun_log import DEFAULT_STYLE as S
 
-pytestmark = [pytest.mark.usefixtures("one_torch_thread"), pytest.mark.slow]
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 STEPS = 5
 KEY_INDEX = (1, 2, 3, 5, 6, 7, 9, 13, 15, 16, 17, 20, 23, 32, 34, 35, 36, 39, 42, 51)  # REFERENCE.md H keyIndex
 KEY_LINKS = ("left_hip_yaw_link", "left_knee_link", "left_ankle_roll_link", "right_hip_yaw_link", "right_knee_link",
@@ -164,6 +165,7 @@ def _check_ghost(data: dict, view, g1) -> None:
             np.testing.assert_allclose(ent.latest_at("Transform3D:quaternion", k)[0], clip.body_quat[f, c].numpy(), atol=1e-6)
 
 
+@pytest.mark.slow  # a G1 env (~35 s on the 2-core CPU)
 def test_a_g1_teacher_view_draws_the_g1_and_its_key_body_ghost(teacher_view, g1):
     data, view, seen = teacher_view["data"], teacher_view["view"], teacher_view["seen"]
     _check_humanoid(data, view, seen, g1)
@@ -173,6 +175,7 @@ def test_a_g1_teacher_view_draws_the_g1_and_its_key_body_ghost(teacher_view, g1)
     assert np.stack(strips[STEPS]).shape == (59, 2, 3)  # one interaction-graph line per link
 
 
+@pytest.mark.slow  # a G1 student env with the camera (~20 s)
 def test_a_g1_student_view_draws_the_g1(g1, assets_dir, tmp_path):
     """The student path (view_student_policy, as ``dreamwarp view`` of a train-student checkpoint) on the G1."""
     from dreamwarp.learn.runners.student import StudentRunConfig, resolve_config
@@ -207,3 +210,29 @@ def test_a_g1_student_view_draws_the_g1(g1, assets_dir, tmp_path):
     _check_humanoid(data, view, seen, g1)
     _check_ghost(data, view, g1)
     assert "/world/env_0/predicted_object" in data
+
+
+def test_the_handless_g1_is_drawn_with_its_mjcf_primitives(assets_dir):
+    """g1-nohands (MJCF primitives): a link's mesh spans its geoms as the MJCF writes them (read here with
+    ElementTree): the foot box pos +- size, the shin capsule's segment + radius; a link without geoms is the spec's
+    2 cm sphere; one shape per link."""
+    import xml.etree.ElementTree as ET
+
+    from dreamwarp.assets.robots import get_robot
+
+    robot = get_robot("g1-nohands", assets_dir)
+    shapes = rl.humanoid_shapes(robot)
+    assert [s.name for s in shapes] == list(robot.body_names)
+    bodies = {b.get("name"): b for b in ET.parse(assets_dir / "g1" / "g1_29dof_no_mesh.xml").getroot().iter("body")}
+    by_name = {s.name: s for s in shapes}
+    foot = bodies["left_ankle_roll_link"].find("geom")
+    pos, size = (np.array([float(v) for v in foot.get(k).split()]) for k in ("pos", "size"))
+    v = by_name["left_ankle_roll_link"].vertices
+    np.testing.assert_allclose([v.min(0), v.max(0)], [pos - size, pos + size], atol=1e-6)
+    shin = bodies["left_knee_link"].find("geom")
+    ends, r = np.array([float(x) for x in shin.get("fromto").split()]).reshape(2, 3), float(shin.get("size"))
+    v = by_name["left_knee_link"].vertices
+    np.testing.assert_allclose([v.min(0), v.max(0)], [ends.min(0) - r, ends.max(0) + r], atol=1e-3)
+    for name, b in bodies.items():
+        if name in by_name and b.find("geom") is None:
+            assert by_name[name].kind == "sphere" and by_name[name].radius == pytest.approx(0.02)

@@ -20,9 +20,8 @@ are refused, and ``--robot`` (optional) must name theirs.
 from __future__ import annotations
 
 import argparse
-import sys
 
-from dreamwarp.commands._config_flags import defer_flags, flag_name
+from dreamwarp.commands._config_flags import defer_flags
 
 DEFAULT_PRESET = "tiny"
 
@@ -31,16 +30,9 @@ def _flags() -> list:
     """train-student's config flags (StudentRunConfig fields; names from student_run.FLAGS, help from the fields'
     comments unless given here)."""
     from dreamwarp.assets.robots import ROBOT_NAMES
-    from dreamwarp.commands._args import (
-        absolute,
-        device,
-        nonneg_float,
-        positive_float,
-        positive_int,
-    )
-    from dreamwarp.commands._config_flags import Flag
+    from dreamwarp.commands._args import absolute, positive_float, positive_int
+    from dreamwarp.commands._config_flags import Flag, run_flags, size_flags, task_flags
     from dreamwarp.commands.presets import student_preset_name
-    from dreamwarp.data.segments import SEGMENT_MODES
     from dreamwarp.learn.algorithms.pcg import PCG_MODES
     from dreamwarp.learn.algorithms.student_distillation import SIGNALS
     from dreamwarp.learn.runners.reference import REFERENCES
@@ -68,40 +60,27 @@ def _flags() -> list:
                                                     "--reference-data names them)"),
         Flag("reference_data", type=absolute, help="folder of retargeted clips (dreamwarp retarget --out) for "
                                                    "--reference retarget"),
-        Flag("data", type=absolute), Flag("assets", type=absolute), Flag("scene", type=absolute), Flag("object_name"),
-        Flag("subjects"),
+        *task_flags(),
         Flag("robot", choices=ROBOT_NAMES, help="the humanoid: the teachers' (default); given, it must be theirs"),
         Flag("preset", type=student_preset_name, help=f"size and recipe: {', '.join(STUDENT_PRESETS)} or an ablation / "
                                                       "baseline of train/presets.py on its base (NAME) or another "
                                                       f"(tiny/NAME); dreamwarp presets lists them (default: "
                                                       f"{DEFAULT_PRESET})"),
-        Flag("device", type=device, default="cpu"),
-        Flag("num_envs", type=positive_int), Flag("iterations", type=positive_int), Flag("seed"),
+        *size_flags(),
         Flag("object_mass_scale", type=positive_float), Flag("episode_length", type=positive_int),
         Flag("compile", help="torch.compile the env's task terms (default: on for gpu-1k, off for tiny)"),
         Flag("algorithm.ppo.learning_rate", type=positive_float, help="override the preset's learning rate"),
         Flag("init.student_only", help="only student-driven episodes update the reference buffer (PSI, STUDENT.md "
                                        "6.7; default on); --no-psi-student-only lets every episode update it"),
-        Flag("segments", choices=SEGMENT_MODES, help="whole clips (default) or only their still phases"),
-        Flag("time_limit_s", type=nonneg_float,
-             help="wall-clock seconds: stop and save a checkpoint after the iteration that passes it"),
-        Flag("save_interval", type=positive_int, help="save a checkpoint every K iterations (default: the preset's)"),
-        Flag("save_every_s", type=nonneg_float,
-             help="also save when S seconds passed since the last save (default: 600 for gpu-1k)"),
+        *run_flags(),
     ]
 
 
 def _add_flags(p: argparse.ArgumentParser) -> None:
-    from dreamwarp.commands._config_flags import add_config_flags
+    from dreamwarp.commands._config_flags import add_run_flags
     from dreamwarp.learn.runners.student import FLAGS, RESUMABLE, StudentRunConfig
 
-    add_config_flags(p, StudentRunConfig, _flags(), names=FLAGS)
-    may_change = ", ".join(flag_name(k, FLAGS) for k in RESUMABLE)
-    p.add_argument("--resume", action="store_true",
-                   help=f"continue the run in --out from its newest good checkpoint, with its saved settings (only "
-                        f"{may_change} may change)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="--out already holds a run: move it aside to OUT.old-<UTC time> and start a new one")
+    add_run_flags(p, StudentRunConfig, _flags(), names=FLAGS, resumable=RESUMABLE)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -116,41 +95,25 @@ def run_config(args: argparse.Namespace):  # -> StudentRunConfig
     run's (:func:`~dreamwarp.learn.runners.teacher.resume_config` refuses flags it cannot honour). Each ``--teacher`` is
     checked (a teacher run's checkpoint, or its folder: its newest) before anything is built."""
     from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
-    from dreamwarp.commands._config_flags import overrides_from_args
+    from dreamwarp.commands._config_flags import overrides_from_args, run_config_from_args
     from dreamwarp.commands.presets import student_config
-    from dreamwarp.config_io import replace_fields
     from dreamwarp.learn.runners.student import (
         FLAGS,
         PATH_FIELDS,
         RESUMABLE,
         StudentRunConfig,
     )
-    from dreamwarp.learn.runners.teacher import resume_config
 
     given = overrides_from_args(args, StudentRunConfig)  # dotted StudentRunConfig fields given on the command line
     if "teachers" in given:
         given["teachers"] = [str(resolve_policy_checkpoint(t, "--teacher").absolute()) for t in given["teachers"]]
-    if args.resume:
-        return resume_config(args.out, given, cls=StudentRunConfig, resumable=RESUMABLE, flags=FLAGS,
-                             path_fields=PATH_FIELDS)
-    top = {k: v for k, v in given.items() if "." not in k and k != "preset"}
-    cfg = student_config(given.get("preset", DEFAULT_PRESET), **top)  # a student preset or an ablation of one
-    return replace_fields(cfg, {k: v for k, v in given.items() if "." in k})
+    return run_config_from_args(args, StudentRunConfig, DEFAULT_PRESET, names=FLAGS, path_fields=PATH_FIELDS,
+                                resumable=RESUMABLE, given=given,
+                                from_preset=student_config)  # a student preset or an ablation of one
 
 
 def run(args: argparse.Namespace) -> int:
-    from dreamwarp.commands.train_teacher import finished
-    from dreamwarp.data.clip import ClipError
-    from dreamwarp.learn.runners.on_policy import NonFiniteError
+    from dreamwarp.commands.train_teacher import train_and_report
     from dreamwarp.learn.runners.student import train_student
 
-    try:
-        cfg = run_config(args)
-        runner = train_student(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
-    except NonFiniteError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    except (ClipError, FileNotFoundError, FileExistsError, ValueError) as e:  # bad input: one line, exit 2
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return finished(runner)
+    return train_and_report(args, run_config, train_student)

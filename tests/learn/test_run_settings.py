@@ -37,10 +37,13 @@ def test_config_json_of_an_older_run_reads_and_writes_back_the_same(name, cls):
 
 
 def test_every_run_type_shares_the_tables():
-    for module in (teacher, dreamer):
+    from dreamwarp.learn.runners import student
+
+    for module in (teacher, dreamer, student):
         assert module.RESUMABLE is RESUMABLE
         assert {k: module.FLAGS[k] for k in RUN_FLAGS} == RUN_FLAGS
-        assert module.PATH_FIELDS == ("data", "assets", "scene")
+        assert module.PATH_FIELDS[:3] == ("data", "assets", "scene")
+    assert student.PATH_FIELDS[3:] == ("world_model", "reference_data") and student.FLAGS["teachers"] == "--teacher"
     assert teacher.FLAGS["ppo.learning_rate"] == "--lr" and dreamer.FLAGS["replay.train_ratio"] == "--train-ratio"
 
 

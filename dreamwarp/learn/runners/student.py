@@ -44,7 +44,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,7 +51,7 @@ from typing import Any
 
 from dreamwarp.assets.robot import RobotSpec, for_robot
 from dreamwarp.assets.robots import DEFAULT_ROBOT, ROBOT_NAMES, get_robot
-from dreamwarp.config_io import config_to_dict, load_config_json, replace_fields
+from dreamwarp.config_io import config_to_dict, replace_fields
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.segments import SEGMENT_MODES, STILL_MAX_SPEED, STILL_MIN_FRAMES
 from dreamwarp.distributed import (
@@ -74,31 +73,26 @@ from dreamwarp.learn.algorithms.student_distillation import (
     StudentDistillation,
     StudentDistillationConfig,
 )
-from dreamwarp.learn.runners.checkpoint import (
-    CheckpointError,
-    load_checkpoint,
-    load_latest_good,
-    prepare_run_folder,
-    require_keys,
-)
-from dreamwarp.learn.runners.on_policy import (
-    CHECKPOINT_KEYS,
-    OnPolicyRunner,
-    RunnerConfig,
-    seed_everything,
-)
+from dreamwarp.learn.runners import run_settings
+from dreamwarp.learn.runners.checkpoint import CheckpointError, prepare_run_folder
+from dreamwarp.learn.runners.on_policy import OnPolicyRunner, seed_everything
 from dreamwarp.learn.runners.reference import (
     check_reference,
     clip_source,
     ensure_reference,
 )
-from dreamwarp.learn.runners.teacher import (
-    ResumeConflictError,
-    TeacherRunConfig,
+from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - RESUMABLE re-exported (train-student)
+    RESUMABLE,
+    RUN_FLAGS,
+    config_beside,
     config_differences,
-    load_teacher,
-    saved_config,
+    load_run_checkpoint,
+    resume_checkpoint,
+    resumed_config,
+    runner_config,
+    weights_of,
 )
+from dreamwarp.learn.runners.teacher import TeacherRunConfig, load_teacher, saved_config
 from dreamwarp.learn.runners.teacher import select_clips as teacher_clips
 from dreamwarp.learn.world_model.online import OnlineWMConfig
 from dreamwarp.models.direct_student import DirectStudentPolicy, direct_policy_config
@@ -117,14 +111,12 @@ from dreamwarp.tasks.terminations import TerminationConfig
 
 log = logging.getLogger(__name__)
 
-# settings a resumed run may take from the caller (loop and execution only), as the teacher run's
-RESUMABLE = ("iterations", "device", "time_limit_s", "save_interval", "save_every_s", "compile")
-# command-line flag of a config field, where it is not "--" + the field name with dashes
-FLAGS = {"teachers": "--teacher", "world_model": "--world-model", "object_name": "--object", "subjects": "--subject",
-         "object_mass_scale": "--mass-scale", "time_limit_s": "--time-limit", "save_every_s": "--save-every",
-         "wm_mode": "--wm", "algorithm.pcg.mode": "--schedule", "algorithm.ppo.learning_rate": "--lr",
+# command-line flag of a config field, where it is not "--" + the field name with dashes (the shared fields' from
+# run_settings.RUN_FLAGS; RESUMABLE, the settings a resume may change, is run_settings', as every run type's)
+FLAGS = {**RUN_FLAGS, "teachers": "--teacher", "world_model": "--world-model", "wm_mode": "--wm",
+         "algorithm.pcg.mode": "--schedule", "algorithm.ppo.learning_rate": "--lr",
          "init.student_only": "--psi-student-only", "algorithm.signal": "--signal"}
-PATH_FIELDS = ("data", "assets", "scene", "world_model", "reference_data")  # stored as absolute paths by the command line
+PATH_FIELDS = (*run_settings.PATH_FIELDS, "world_model", "reference_data")  # stored as absolute paths by the command line
 WM_MODES = ("online", "frozen")
 TRAIN_GROUPS = ("teacher", "proprio", "goal", "privileged")  # STUDENT.md 6.2 (the image group comes with the camera)
 EVAL_GROUPS = ("proprio", "goal")  # what the student reads (+ image); no teacher or privileged group is built
@@ -526,14 +518,8 @@ def _train_student(cfg: StudentRunConfig, out: Path, ctx: DistContext, resume: b
     cfg = resolve_config(cfg, teacher_cfgs)
     found = None
     if saved is not None:
-        diffs = config_differences(saved, cfg, ignore=RESUMABLE)
-        if diffs:
-            shown = "; ".join(f"{k}: {new!r} (the run has {old!r})" for k, old, new in diffs[:5])
-            raise ResumeConflictError(f"resume of {out}: the given config differs from the run's own in {shown}")
-        cfg = dataclasses.replace(saved, **{k: getattr(cfg, k) for k in RESUMABLE})
-        found = load_latest_good(out, ctx.device, CHECKPOINT_KEYS, move_corrupt=ctx.is_main)
-        if found is None:
-            raise UserError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
+        cfg = resumed_config(saved, cfg, out)
+        found = resume_checkpoint(out, ctx.device, move_corrupt=ctx.is_main)
     if ctx.is_main:
         prepare_run_folder(out, resume=resume, overwrite=overwrite)
         cfg = ensure_reference(cfg, out)  # --reference retarget: the teachers' retarget into RUN/reference/ if none given
@@ -551,11 +537,8 @@ def _train_student(cfg: StudentRunConfig, out: Path, ctx: DistContext, resume: b
     env = make_train_env(cfg, teacher_cfgs, ctx)
     ensemble = TeacherEnsemble([p for p, _ in loaded])
     alg = StudentDistillation(policy, world_model, ensemble, cfg.algorithm, env.num_envs, env.device)
-    runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=cfg.iterations, save_interval=cfg.save_interval,
-                                                   seed=cfg.seed, progress_bar=ctx.is_main and os.environ.get("CI") is None,
-                                                   tensorboard=ctx.is_main, time_limit_s=cfg.time_limit_s,
-                                                   save_every_s=cfg.save_every_s),
-                            log_dir=out if ctx.is_main else None, run_config=run_cfg)
+    runner = OnPolicyRunner(env, alg, runner_config(cfg, main=ctx.is_main), log_dir=out if ctx.is_main else None,
+                            run_config=run_cfg)
     if found is not None:
         runner.load(found[0], found[1], restore_env=ctx.is_main)  # ranks > 0: rank 0's envs were saved, not theirs
         if not ctx.is_main:
@@ -567,37 +550,24 @@ def _train_student(cfg: StudentRunConfig, out: Path, ctx: DistContext, resume: b
 
 def read_run_config(path: str | Path) -> StudentRunConfig:
     """The StudentRunConfig of a checkpoint's run folder (its config.json, read strictly)."""
-    cfg_file = Path(path).parent / "config.json"
-    if not cfg_file.is_file():
-        raise FileNotFoundError(f"{cfg_file}: a student checkpoint needs the run's config.json beside it")
-    return load_config_json(StudentRunConfig, cfg_file)
+    return config_beside(path, StudentRunConfig, "student")
 
 
 def load_student(path: str | Path, device: str = "cpu") -> tuple[StudentPolicy, WorldModel | None, StudentRunConfig]:
     """Policy, world model (eval mode; None for a direct student) and run config of a student checkpoint ``model_<it>.pt``. The checkpoint's own
     config must agree with config.json beside it (except :data:`RESUMABLE`), else a :class:`CheckpointError`."""
     path = Path(path)
-    cfg = dataclasses.replace(read_run_config(path), device=device)
-    state = load_checkpoint(path, map_location=device)
-    require_keys(state, path, "algorithm")
-    if state.get("config") is not None:
-        diffs = config_differences(state["config"], cfg, ignore=RESUMABLE)
-        if diffs:
-            shown = "; ".join(f"{k}: {a!r} in the checkpoint, {b!r} in config.json" for k, a, b in diffs[:5])
-            raise CheckpointError(f"{path} was trained with other settings than its folder's config.json ({shown})")
+    cfg, state = load_run_checkpoint(path, StudentRunConfig, "student", device)
     if cfg.wm_config is None and cfg.features == "wm":
         raise CheckpointError(f"{path.parent / 'config.json'}: no wm_config (not a resolved student run config)")
     policy = build_policy(cfg)
     model = WorldModel(cfg.wm_config) if cfg.wm_config is not None else None
-    try:
+    with weights_of(path, f"its policy or world model does not fit {path.parent / 'config.json'}"):
         alg = state["algorithm"]
         policy.load_state_dict(alg["policy"])
         wm = alg["student"]["wm"]
         if model is not None:
             model.load_state_dict(wm["trainer"]["model"] if wm.get("trainer") is not None else wm["model"])
-    except (KeyError, RuntimeError, TypeError) as e:
-        raise CheckpointError(f"{path}: its policy or world model does not fit {path.parent / 'config.json'} "
-                              f"({type(e).__name__}: {str(e).strip().splitlines()[0][:300]})") from e
     return policy.to(device).eval(), (model.to(device).eval() if model is not None else None), cfg
 
 

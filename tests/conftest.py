@@ -13,6 +13,11 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("DREAMWARP_SHARED", ROOT.parent / "shared"))
 
+# under pytest-xdist (-n N) the workers share the cores: each takes its share of torch's intra-op threads
+# instead of all of them (N workers x all cores oversubscribes the CPU)
+if os.environ.get("PYTEST_XDIST_WORKER_COUNT"):
+    torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"])))
+
 
 def _need(path: Path) -> Path:
     if not path.exists():

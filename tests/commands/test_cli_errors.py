@@ -20,7 +20,7 @@ from dreamwarp.models.wm_config import preset
 def subprocess_dreamwarp(*args: str, cwd: Path | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
     """The real command line in a fresh process (for what only a process shows: stdout's file descriptor)."""
     env = {**os.environ, "CI": "1"}
-    return subprocess.run([sys.executable, "-m", "dreamwarp.cli", *args], capture_output=True, text=True, timeout=timeout,
+    return subprocess.run([sys.executable, "-m", "dreamwarp.cli", *args], check=False, capture_output=True, text=True, timeout=timeout,
                           cwd=cwd, env=env)
 
 
@@ -184,7 +184,7 @@ def test_world_model_commands(tmp_path, wm_run, dreamwarp):
 @pytest.mark.slow
 def test_json_stdout_is_only_the_document(tmp_path):
     """Warp's banner and module-load lines (it compiles kernels here) go to stderr, not stdout."""
-    proc = subprocess_dreamwarp("bench", "render", "--device", "cpu", "--worlds", "1", "--json")
+    proc = subprocess_dreamwarp("bench", "render", "--device", "cpu", "--worlds", "1", "--repeats", "1", "--no-sensor", "--json")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert isinstance(doc, dict)

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 import torch
 
 from dreamwarp.data.dataset import load_clips
@@ -88,6 +89,8 @@ def _same(a, b) -> bool:
     return a == b
 
 
+@pytest.mark.long  # three train-teacher processes, minutes on 2 cores: pytest -m long (the signal-and-resume
+# exactness of test_interrupt stays in the default run)
 def test_killed_run_resumes_bit_exactly(tmp_path):
     """kill -9 a train-teacher run once model_000002 exists, resume it to iteration 3: its model_000003
     (weights, optimiser moments, normaliser, env and simulator state, RNGs) equals an uninterrupted run's."""

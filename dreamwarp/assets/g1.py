@@ -22,7 +22,7 @@ relative layout; the reference root z is the G1's standing height (:data:`INIT_R
 the URDF for ``init_dof``; InterMimic's 0.94 drops the robot 0.15 m) and its rotation the clip's; untracked
 links follow the clip body of their nearest tracked ancestor (only the tracked bodies enter the reward).
 Collision meshes become one convex hull each of at most 64 of its vertices (``collision="hull"``, default,
-:mod:`dreamwarp.assets.hull_simplify`, cached; inside the exact hull, at most 4.1 mm from it: the torso), the
+:mod:`dreamwarp.assets.hull_simplify`, cached; MuJoCo's own reduction, inside the exact hull, <= 12.9 mm off), the
 exact hull (``"exact-hull"``: Newton's finalize then spends ~27 s checking 46,231 hull vertices) or CoACD pieces
 (``collision="coacd"``, cached by :mod:`dreamwarp.assets.convex_decomposition`; one finger link took 142 s
 on the 2-core VM, so it is not the default). No self-collision (as SMPL-X's). Body rows of the spec carry a

@@ -121,3 +121,21 @@ def test_the_config_beside_a_checkpoint_is_named_when_missing_or_malformed(tmp_p
     assert config_beside(ckpt, teacher.TeacherRunConfig, "teacher").object_name == "box"
     with pytest.raises(ConfigError, match=r"config.json: unknown keys? .*network"):  # a teacher's config is no Dreamer's
         config_beside(ckpt, dreamer.DreamerRunConfig, "Dreamer")
+
+
+def test_a_resume_continues_from_the_newest_good_checkpoint_with_the_merged_config(tmp_path):
+    from dreamwarp.learn.runners.checkpoint import NoCheckpointError, checkpoint_path, save_checkpoint
+    from dreamwarp.learn.runners.on_policy import CHECKPOINT_KEYS
+    from dreamwarp.learn.runners.run_settings import resume_run
+
+    saved = teacher.TeacherRunConfig(num_envs=4, iterations=10)
+    with pytest.raises(NoCheckpointError, match=r"--resume: .*run has no model_\*\.pt checkpoint"):
+        resume_run(saved, saved, tmp_path / "run")
+    for it in (1, 2):
+        save_checkpoint(checkpoint_path(tmp_path / "run", it), {k: it for k in CHECKPOINT_KEYS})
+    checkpoint_path(tmp_path / "run", 3).write_bytes(b"truncated")  # newest, corrupt: skipped (left in place here)
+    cfg, (path, state) = resume_run(saved, dataclasses.replace(saved, iterations=20), tmp_path / "run", move_corrupt=False)
+    assert cfg == dataclasses.replace(saved, iterations=20)
+    assert path.name == "model_000002.pt" and state["iteration"] == 2 and checkpoint_path(tmp_path / "run", 3).exists()
+    with pytest.raises(ResumeConflictError, match="num_envs"):
+        resume_run(saved, dataclasses.replace(saved, num_envs=2), tmp_path / "run")

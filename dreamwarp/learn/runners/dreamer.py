@@ -39,8 +39,7 @@ from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - PATH_FIELDS, 
     RUN_FLAGS,
     config_beside,
     load_run_checkpoint,
-    resume_checkpoint,
-    resumed_config,
+    resume_run,
     runner_config,
     weights_of,
 )
@@ -200,8 +199,7 @@ def train_dreamer(cfg: DreamerRunConfig, out: str | Path, *, resume: bool = Fals
     cfg = resolve_config(cfg)
     found = None
     if resume:
-        cfg = resumed_config(saved_config(out, DreamerRunConfig), cfg, out)
-        found = resume_checkpoint(out, cfg.device)
+        cfg, found = resume_run(saved_config(out, DreamerRunConfig), cfg, out)
     seed_everything(cfg.seed)
     assert cfg.wm_config is not None  # resolved
     world_model = WorldModel(cfg.wm_config)

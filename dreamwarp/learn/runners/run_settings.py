@@ -9,7 +9,8 @@
 * :func:`resumed_config` (a resume: the saved config with the caller's resumable settings, or a
   :class:`ResumeConflictError` naming what else differs) and :func:`check_checkpoint_config` (loading: the
   checkpoint's own config must be config.json's, else a :class:`CheckpointError`), both on
-  :func:`config_differences`; :func:`resume_checkpoint`, the checkpoint a resume continues from;
+  :func:`config_differences`; :func:`resume_checkpoint`, the checkpoint a resume continues from (both at once:
+  :func:`resume_run`);
   :func:`load_run_checkpoint` (:func:`config_beside`), a checkpoint with its folder's config.json, and
   :func:`weights_of`, loading its weights into the modules that config describes (an error naming the file when
   they do not fit);
@@ -115,6 +116,15 @@ def resume_checkpoint(out: str | Path, device: str | torch.device, *, move_corru
     if found is None:  # another process emptied the folder since prepare_run_folder checked it
         raise NoCheckpointError(f"--resume: {out} has no model_*.pt checkpoint to resume from")
     return found
+
+
+def resume_run(saved: C, cfg: Any, out: str | Path, device: str | torch.device | None = None, *,
+               move_corrupt: bool = True) -> tuple[C, tuple[Path, dict[str, Any]]]:
+    """A resume of the run in ``out`` (its saved config ``saved``) asked with ``cfg``: (the config it continues with,
+    :func:`resumed_config`; (path, state) of the checkpoint it continues from, :func:`resume_checkpoint`, loaded onto
+    ``device``, default the resumed config's)."""
+    cfg = resumed_config(saved, cfg, out)
+    return cfg, resume_checkpoint(out, cfg.device if device is None else device, move_corrupt=move_corrupt)
 
 
 def runner_config(cfg: Any, *, main: bool = True) -> RunnerConfig:

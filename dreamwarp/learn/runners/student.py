@@ -87,8 +87,7 @@ from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - RESUMABLE re-
     config_beside,
     config_differences,
     load_run_checkpoint,
-    resume_checkpoint,
-    resumed_config,
+    resume_run,
     runner_config,
     weights_of,
 )
@@ -518,8 +517,7 @@ def _train_student(cfg: StudentRunConfig, out: Path, ctx: DistContext, resume: b
     cfg = resolve_config(cfg, teacher_cfgs)
     found = None
     if saved is not None:
-        cfg = resumed_config(saved, cfg, out)
-        found = resume_checkpoint(out, ctx.device, move_corrupt=ctx.is_main)
+        cfg, found = resume_run(saved, cfg, out, ctx.device, move_corrupt=ctx.is_main)
     if ctx.is_main:
         prepare_run_folder(out, resume=resume, overwrite=overwrite)
         cfg = ensure_reference(cfg, out)  # --reference retarget: the teachers' retarget into RUN/reference/ if none given

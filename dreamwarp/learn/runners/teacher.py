@@ -46,8 +46,7 @@ from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - ResumeConflic
     ResumeConflictError,
     config_differences,
     load_run_checkpoint,
-    resume_checkpoint,
-    resumed_config,
+    resume_run,
     runner_config,
     weights_of,
 )
@@ -231,8 +230,8 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
         torch.distributed.barrier()  # every rank checked the folder before any rank writes a run file into it
     found = None
     if resume:
-        cfg = resumed_config(saved_config(out), cfg, out)
-        found = resume_checkpoint(out, cfg.device if ctx.world_size == 1 else ctx.device, move_corrupt=ctx.is_main)
+        cfg, found = resume_run(saved_config(out), cfg, out, None if ctx.world_size == 1 else ctx.device,
+                                move_corrupt=ctx.is_main)
         log.info("resuming with the saved config of %s", out)
     run_cfg = cfg
     if ctx.world_size > 1:

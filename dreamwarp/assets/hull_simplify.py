@@ -5,9 +5,9 @@ Newton's ``ModelBuilder.finalize`` checks every ``CONVEX_MESH`` collision shape'
 its faces and vertices (``_convex_hull_adjacency``) and builds a support lookup table for hulls of >= 256
 vertices: the G1's 40 exact hulls (46,231 vertices, 89,218 faces) took 27 of a 47 s env build on the 2-core VM
 (BENCHMARKS.md, G1 section). Yet the MuJoCo solver never simulated those hulls: Newton hands MuJoCo each mesh with
-``Mesh.maxhullvert`` = 64, and MuJoCo's mesh compiler reduces it with Qhull ``Qt TA60``. Here each mesh's convex
-hull is reduced the same way once (scipy's Qhull, ``Qt TA{max_vertices - 4}``), so Newton and MuJoCo see one
-64-vertex hull and the contacts stay MuJoCo's: the standing G1 keeps its root at 0.783 m. The result is the hull of
+``Mesh.maxhullvert`` = 64, and MuJoCo's collision hull of it has at most 64 vertices (the exact foot's: 124 faces).
+Here each mesh's convex hull is reduced once by Qhull with that cap (scipy, ``Qt TA{max_vertices - 4}``, as Newton's
+``remesh_convex_hull``), so Newton and MuJoCo see one 64-vertex hull and MuJoCo's contacts stay as they were: the standing G1 keeps its root at 0.783 m. The result is the hull of
 a subset of the exact hull's vertices, so it lies inside the exact hull: the one-sided error (how far an exact-hull
 vertex lies outside it, Euclidean, nearest facet point) is the Hausdorff distance between the two; on the G1 it is
 0.15-12.9 mm (feet 9.0 mm), and a hull whose error exceeds ``max_error`` is refused with an error naming the file.
@@ -41,11 +41,11 @@ ALGORITHM_VERSION = "qhull-Qt-TA-v3"  # part of the cache key: bump when simplif
 
 @dataclass(frozen=True)
 class HullParams:
-    """Budget and tolerance of :func:`simplify_hull` (lengths in the mesh's unit, m for the G1).
+    """Vertex budget and error bound of :func:`simplify_hull` (lengths in the mesh's unit, m for the G1).
 
-    max_vertices 64: Newton's ``Mesh.maxhullvert`` default, with which Newton's MuJoCo solver already reduced every
-    exact hull it was given (MuJoCo's Qhull ``Qt TA60``), so MuJoCo's contacts are unchanged; it keeps the G1's 40
-    links within 4.1 mm (BENCHMARKS.md, G1 section) and below Newton's 256-vertex support lookup table.
+    max_vertices 64: Newton's ``Mesh.maxhullvert`` default, the cap MuJoCo already put on every exact hull it was
+    given, so MuJoCo's contacts stay; below Newton's 256-vertex support lookup table. The G1's 40 links are then
+    0.15-12.9 mm off their exact hulls (BENCHMARKS.md, G1 section).
     """
 
     max_vertices: int = 64
@@ -167,7 +167,7 @@ def simplify_hull(points: np.ndarray, params: HullParams = HullParams(), source:
         _spanning_tetrahedron(pts)
     except ValueError as e:
         raise ValueError(f"{source}: {e}") from None
-    sel = ConvexHull(pts, qhull_options=f"Qt TA{params.max_vertices - 4}").vertices  # as MuJoCo's mesh compiler
+    sel = ConvexHull(pts, qhull_options=f"Qt TA{params.max_vertices - 4}").vertices  # TA: points added after the simplex
     hull = trimesh.convex.convex_hull(pts[sel])
     verts, faces = np.asarray(hull.vertices, np.float64), np.asarray(hull.faces, np.int64)
     error = float(outside_distance(pts, verts, faces).max())

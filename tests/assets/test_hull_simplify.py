@@ -45,7 +45,7 @@ def _exact_hull_vertices(mesh_file) -> np.ndarray:
     return v[ConvexHull(v).vertices]
 
 
-@pytest.mark.parametrize("link", ["torso_link_rev_1_0", "head_link", "left_ankle_roll_link", "left_hand_thumb_0_link"])
+@pytest.mark.parametrize("link", ["left_hip_roll_link", "left_hand_thumb_2_link", "left_ankle_roll_link", "left_hand_thumb_0_link"])
 def test_g1_hull_is_inside_the_exact_hull_and_within_its_error(assets_dir, link):
     f = assets_dir / G1_MESHES / f"{link}.STL"
     params = HullParams()

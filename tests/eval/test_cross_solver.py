@@ -7,7 +7,9 @@ against the two per-clip CSVs, summarised here independently of dreamwarp.eval.m
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import math
 import subprocess
@@ -121,8 +123,10 @@ def two_clips(tmp_path_factory) -> Path:
 def cross_eval(tiny_teacher_run, two_clips, tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("cross") / "ev"
     ckpt = tiny_teacher_run / "model_000001.pt"
-    code = main(["eval", str(ckpt), "--data", str(two_clips), "--solver", "mujoco_cpu", "--out", str(out)])
-    return {"code": code, "out": out, "ckpt": ckpt, "data": two_clips}
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):  # the command's document (emit writes to sys.stdout)
+        code = main(["eval", str(ckpt), "--data", str(two_clips), "--solver", "mujoco_cpu", "--out", str(out)])
+    return {"code": code, "out": out, "ckpt": ckpt, "data": two_clips, "text": printed.getvalue()}
 
 
 def _summary_from_csv(path: Path) -> dict[str, dict[str, float]]:
@@ -169,19 +173,18 @@ def test_cross_solver_eval_writes_both_tables_and_their_differences(cross_eval, 
 
 
 @pytest.mark.slow
-def test_cross_solver_tables_print_and_json(cross_eval, capsys):
-    """The printed form: both tables, then the differences; --json prints summary.json."""
-    proc = run_cli(capsys, "eval", str(cross_eval["ckpt"]), "--data", str(cross_eval["data"]), "--solver", "mujoco_cpu",
-                   "--out", str(cross_eval["out"].parent / "printed"))
-    assert proc.returncode == 0, proc.stderr
-    text = proc.stdout
+def test_cross_solver_tables_print(cross_eval):
+    """The printed form: both tables, then the differences, whose rows are summary.json's deltas."""
+    text = cross_eval["text"]
     i, j, k = text.index("under mujoco_warp (trained"), text.index("under mujoco_cpu (1 world(s) per env)"), \
         text.index("mujoco_cpu minus mujoco_warp")
     assert i < j < k and "dSucc (pp)" in text[k:] and text.count("| **all** |") == 3
-    doc = json.loads((cross_eval["out"].parent / "printed" / "summary.json").read_text())
-    first = json.loads((cross_eval["out"] / "summary.json").read_text())
-    for s in ("mujoco_warp", "mujoco_cpu"):  # deterministic: the same runs give the same steps
-        assert [c["steps"] for c in doc["solvers"][s]["clips"]] == [c["steps"] for c in first["solvers"][s]["clips"]]
+    doc = json.loads((cross_eval["out"] / "summary.json").read_text())
+    assert f"summary: {cross_eval['out'] / 'summary.json'}" in text
+    all_row = [c.strip() for c in text[k:].split("| **all** |")[1].splitlines()[0].split("|")]  # clips, dSucc, dTime, dE_r, dE_o
+    for cell, field, places in zip(all_row[1:5], DELTA_FIELDS, (1, 2, 1, 1)):
+        want = doc["delta"]["all"][field]
+        assert cell == "-" if want is None else float(cell) == pytest.approx(want, abs=0.6 * 10 ** -places), field
 
 
 @pytest.mark.slow

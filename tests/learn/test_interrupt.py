@@ -76,9 +76,15 @@ def test_signal_saves_after_the_current_iteration_and_resumes_exactly(tmp_path, 
 
 
 def test_a_second_signal_stops_at_once(tmp_path):
-    runner = _runner(tmp_path / "run", SignallingEnv(at=3, signals=(signal.SIGINT, signal.SIGINT)))
-    with pytest.raises(KeyboardInterrupt):
-        runner.learn(10)
+    # the handler before the run is Python's own (KeyboardInterrupt), as in a command-line run; a pytest-xdist
+    # worker ignores SIGINT, so the test puts Python's handler in place and restores the worker's afterwards
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        runner = _runner(tmp_path / "run", SignallingEnv(at=3, signals=(signal.SIGINT, signal.SIGINT)))
+        with pytest.raises(KeyboardInterrupt):
+            runner.learn(10)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert checkpoints(tmp_path / "run") == []
 
 

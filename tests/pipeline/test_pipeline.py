@@ -213,7 +213,7 @@ def test_the_whole_pipeline_interrupted_in_the_student_stage_and_resumed(tmp_pat
     # the student checkpoint in Rerun through the CLI: its world-model streams are there
     rrd = tmp_path / "s.rrd"
     assert main(["view", str(out / "student"), "--steps", "3", "--out", str(rrd)]) == 0
-    assert "(student)" in capsys.readouterr().out
+    assert "(student, solver mujoco_warp)" in capsys.readouterr().out  # view names the kind and the solver
     from dreamwarp.viz.rerun_log import read_rrd
 
     data = read_rrd(rrd)

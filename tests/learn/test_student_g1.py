@@ -13,11 +13,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+
+sys.path.insert(0, str(Path(__file__).parent))  # helpers of the student-run tests (import-mode=importlib)
+from test_student_run import _short_clips  # noqa: E402
 
 from dreamwarp.assets.robot import default_robot
 from dreamwarp.cli import main
@@ -202,18 +206,6 @@ def g1_teacher_run(tmp_path_factory, assets_dir, tiny_teacher_config) -> Path:
     out = tmp_path_factory.mktemp("g1_teacher") / "box"
     train_teacher(tiny_teacher_config("box", robot="g1", assets=str(assets_dir), iterations=1), out)
     return out
-
-
-def _short_clips(folder: Path, frames: int = 10) -> Path:
-    """The first frames of two embedded box clips, as clip files."""
-    from dreamwarp.data.dataset import load_clips
-
-    folder.mkdir()
-    for clip in [c for c in load_clips(None).clips if c.object_name == "box"][:2]:
-        cut = {f.name: getattr(clip, f.name)[:frames] for f in dataclasses.fields(clip)
-               if isinstance(getattr(clip, f.name), torch.Tensor)}
-        dataclasses.replace(clip, **cut).save(folder / f"{clip.name}.pt")
-    return folder
 
 
 @pytest.mark.long

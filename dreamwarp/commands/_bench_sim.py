@@ -20,6 +20,11 @@ subject's fitted offsets, one template per batch).
 ``--targets exact`` (default) uses hinge angles converted from the clip's body rotations (the
 motion library's joint_q); ``--targets dof`` feeds the clip's rotation-vector columns straight to
 the hinges, as InterMimic does.
+``--robot g1|g1-nohands``: the clip is first retargeted to the robot's joint angles
+(:mod:`dreamwarp.assets.motion_ik`: key-body targets with the robot's bone lengths, IK of all frames), the
+PD targets follow those angles; "up" is the root above the robot's termination height (G1: 0.15 m), the
+key-body error is against the env's reference of that robot (the clip's key bodies, xy x 0.75) and, beside
+it, against the IK solution (what open-loop PD loses); the IK's own distance from both is reported too.
 """
 
 from __future__ import annotations
@@ -63,6 +68,9 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--targets", choices=("exact", "dof"), default="exact", help="hinge targets (see the module docstring)")
     q.add_argument("--skeleton", choices=("generic", "fitted"), default="generic",
                    help="generic: the XML skeleton (as InterMimic simulates); fitted: the subject's fitted offsets")
+    q.add_argument("--robot", choices=("smplx", "g1", "g1-nohands"), default="smplx",
+                   help="the humanoid; g1 / g1-nohands replay the clip retargeted by IK (--targets/--skeleton are SMPL-X's)")
+    q.add_argument("--ik-iterations", type=positive_int, default=None, help="IK steps of the retargeting (robots other than smplx)")
     _sim_options(q)
     q.add_argument("--json", action="store_true")
     q.set_defaults(func=run_pd_replay)
@@ -286,14 +294,15 @@ def run_pd_replay(args: argparse.Namespace) -> int:
     rows = []
     if not args.json:
         emit(f"{'clip':<24} {'frames':>6} {'up':>5} {'tracked':>7} {'key-body cm':>11} {'object cm':>9}")
+    replay = _replay_group if getattr(args, "robot", "smplx") == "smplx" else _replay_group_robot
     for (obj_name, subject), cs in sorted(groups.items()):
-        rows += _replay_group(args, obj_name, subject, cs)
+        rows += replay(args, obj_name, subject, cs)
         if not args.json:
             for r in rows[-len(cs):]:
                 _print_replay_row(r)
     summary = _replay_summary(rows, time.perf_counter() - t0)
     if args.json:
-        emit(json.dumps({"bench": "pd-replay", **info, "targets": args.targets, "skeleton": args.skeleton, "solver": args.solver,
+        emit(json.dumps({"bench": "pd-replay", **info, "robot": getattr(args, "robot", "smplx"), "targets": args.targets, "skeleton": args.skeleton, "solver": args.solver,
                           "summary": summary, "clips": rows}, indent=2))
     else:
         emit(f"all {summary['clips']} clips: up {summary['frames_up']}/{summary['frames']} frames "
@@ -362,6 +371,90 @@ def _replay_group(args: argparse.Namespace, obj_name: str, subject: str, clips: 
         rows.append({"clip": c.name, "object": obj_name, "subject": subject, "frames": int(lengths[i]),
                      "frames_up": int(frames_up[i]), "frames_tracked": int(frames_tracked[i]),
                      "key_body_err_cm": 100.0 * float(kb_sum[i]) / cnt, "obj_err_cm": 100.0 * float(obj_sum[i]) / cnt,
+                     "nan_repairs_in_batch": repairs, "batch_wall_s": round(wall, 1)})
+    return rows
+
+
+def _replay_group_robot(args: argparse.Namespace, obj_name: str, subject: str, clips: list) -> list[dict]:
+    """A URDF robot (the G1) replaying its IK retargeting of each clip, all clips of one (object, subject) in
+    parallel worlds; one row per clip (the SMPL-X row plus the IK's fit and the error against the IK)."""
+    import dataclasses
+
+    from dreamwarp.assets.motion_ik import MotionIKConfig, TreeFK, retarget_clip
+    from dreamwarp.assets.objects import get_object, resolve_assets_dir
+    from dreamwarp.assets.robot import for_robot
+    from dreamwarp.assets.robots import get_robot
+    from dreamwarp.data.motion_library import MotionLibrary
+    from dreamwarp.sim.simulator import Simulator
+    from dreamwarp.sim.state import ResetState
+    from dreamwarp.tasks.terminations import TerminationConfig
+
+    assets = resolve_assets_dir(args.assets, near=args.path) if args.path else args.assets
+    robot = get_robot(args.robot, args.assets)
+    dev = torch.device(wp.device_to_torch(args.device))
+    lib = MotionLibrary(clips, dev, assets_dir=assets, robot=robot)
+    ik_cfg = MotionIKConfig() if args.ik_iterations is None else dataclasses.replace(MotionIKConfig(), iterations=args.ik_iterations)
+    fk = TreeFK(robot, dev)
+    t0 = time.perf_counter()
+    motions = []
+    for c in clips:
+        c = c.to(dev)
+        if args.max_frames is not None and c.num_frames > args.max_frames:
+            c = dataclasses.replace(c, **{f.name: getattr(c, f.name)[: args.max_frames] for f in dataclasses.fields(c)
+                                          if isinstance(getattr(c, f.name), torch.Tensor)})
+        motions.append(retarget_clip(robot, c, ik_cfg, fk))
+    ik_s = time.perf_counter() - t0
+    n = len(clips)
+    lengths = torch.tensor([m.joint_q.shape[0] for m in motions], device=dev)
+    t_max = int(lengths.max())
+    q = torch.stack([_pad_rows(m.joint_q, t_max) for m in motions])  # [n, T, D]
+    ik_key = torch.stack([_pad_rows(m.key_pos.flatten(1), t_max) for m in motions]).view(n, t_max, -1, 3)  # [n, T, K, 3]
+    vel = [m.velocities() for m in motions]
+    ids = torch.arange(n, device=dev)
+    key = torch.tensor(robot.key_body_ids, device=dev)
+    up_height = for_robot(TerminationConfig(), robot, {}).termination_height
+    sim = Simulator(_config(args, n), get_object(obj_name, assets), None, robot)
+    r0 = lib.reference(ids, torch.zeros(n, dtype=torch.long, device=dev))
+    sim.reset(ids, ResetState(torch.stack([m.root_pos[0] for m in motions]), torch.stack([m.root_quat[0] for m in motions]),
+                              q[:, 0], r0.obj_pos[:, 0], r0.obj_quat[:, 0], torch.stack([v[0][0] for v in vel]),
+                              torch.stack([v[1][0] for v in vel]), torch.stack([v[2][0] for v in vel]),
+                              r0.obj_lin_vel[:, 0], r0.obj_ang_vel[:, 0]))
+    up = torch.ones(n, dtype=torch.bool, device=dev)
+    alive = torch.ones(n, dtype=torch.bool, device=dev)
+    frames_up = torch.ones(n, dtype=torch.long, device=dev)
+    frames_tracked = torch.ones(n, dtype=torch.long, device=dev)
+    sums = {k: torch.zeros(n, device=dev) for k in ("kb", "kb_ik", "obj", "ik_ref", "count")}
+    t0 = time.perf_counter()
+    for t in range(1, t_max):
+        ref = lib.reference(ids, torch.full((n,), t, dtype=torch.long, device=dev))
+        sim.step(targets=q[:, t])
+        valid = t < lengths
+        body = sim.state.body_pos[:, key]
+        ref_key = ref.body_pos[:, 0][:, key]
+        kb = (body - ref_key).norm(dim=-1).mean(-1)
+        z = sim.state.root_pos[:, 2]
+        up &= (z > up_height) | ~valid
+        alive &= ((z > up_height) & (kb <= KEY_BODY_FAIL)) | ~valid
+        frames_up += (up & valid).long()
+        frames_tracked += (alive & valid).long()
+        w = (up & valid).float()
+        sums["kb"] += kb * w
+        sums["kb_ik"] += (body - ik_key[:, t]).norm(dim=-1).mean(-1) * w
+        sums["obj"] += (sim.state.obj_pos - ref.obj_pos[:, 0]).norm(dim=-1) * w
+        sums["ik_ref"] += (ik_key[:, t] - ref_key).norm(dim=-1).mean(-1) * valid.float()
+        sums["count"] += w
+    wall = time.perf_counter() - t0
+    repairs = int(sim.nan_guard.count) if sim.nan_guard is not None else 0
+    rows = []
+    for i, (c, m) in enumerate(zip(clips, motions, strict=True)):
+        cnt = max(float(sums["count"][i]), 1.0)
+        rows.append({"clip": c.name, "object": obj_name, "subject": subject, "robot": robot.name, "frames": int(lengths[i]),
+                     "frames_up": int(frames_up[i]), "frames_tracked": int(frames_tracked[i]),
+                     "key_body_err_cm": 100.0 * float(sums["kb"][i]) / cnt,
+                     "key_body_err_vs_ik_cm": 100.0 * float(sums["kb_ik"][i]) / cnt,
+                     "obj_err_cm": 100.0 * float(sums["obj"][i]) / cnt,
+                     "ik_fit_cm": m.info["fit_cm"], "ik_vs_reference_cm": 100.0 * float(sums["ik_ref"][i]) / max(int(lengths[i]) - 1, 1),
+                     "ik_iterations": m.info["iterations"], "ik_s_batch": round(ik_s, 1),
                      "nan_repairs_in_batch": repairs, "batch_wall_s": round(wall, 1)})
     return rows
 

@@ -1,0 +1,142 @@
+# SPDX-License-Identifier: MIT
+"""Retargeting a clip onto the G1 (dreamwarp.assets.motion_ik): the torch FK against the numpy URDF FK and
+Newton's, the key-body targets' bone lengths and directions, the IK recovering a motion made by the FK, and a real
+OMOMO pushing clip."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from dreamwarp.assets.g1 import G1_NOHANDS_MJCF, G1_URDF, g1_nohands_spec, g1_spec, link_transforms
+from dreamwarp.assets.motion_ik import MotionIKConfig, TreeFK, key_targets, key_tree, retarget_clip, solve_ik
+from dreamwarp.rotations import quat_from_rotvec
+
+
+@pytest.fixture(scope="module")
+def g1(assets_dir):
+    return g1_spec(assets_dir / G1_URDF)
+
+
+def _random_pose(spec, t: int, seed: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = spec.dof_limits()
+    q = lo + (hi - lo) * torch.rand(t, spec.num_dofs, generator=g)
+    root = torch.randn(t, 3, generator=g) * 0.5 + torch.tensor([0.0, 0.0, 0.8])
+    quat = quat_from_rotvec(torch.randn(t, 3, generator=g))
+    return root, quat, q
+
+
+@pytest.mark.parametrize("which", ["g1", "g1-nohands"])
+def test_tree_fk_matches_the_numpy_urdf_fk(assets_dir, which):
+    spec = g1_spec(assets_dir / G1_URDF) if which == "g1" else g1_nohands_spec(assets_dir / G1_NOHANDS_MJCF)
+    fk = TreeFK(spec, dtype=torch.float64)
+    root, quat, q = _random_pose(spec, 4, seed=1)
+    pos, rot = fk(root.double(), quat.double(), q.double())
+    assert pos.shape == (4, spec.num_bodies, 3) and rot.shape == (4, spec.num_bodies, 3, 3)
+    for t in range(4):
+        x = np.eye(4)
+        x[:3, :3] = Rotation.from_quat(quat[t].numpy()).as_matrix()  # scipy: xyzw, as the clips
+        x[:3, 3] = root[t].numpy()
+        ref = link_transforms(fk.links, fk.joints, dict(zip(spec.dof_names, q[t].tolist(), strict=True)), x)
+        want = np.stack([ref[n][:3, 3] for n in fk.names])
+        want_rot = np.stack([ref[n][:3, :3] for n in fk.names])
+        np.testing.assert_allclose(pos[t].numpy(), want, atol=1e-9)
+        np.testing.assert_allclose(rot[t].numpy(), want_rot, atol=1e-9)
+
+
+def test_tree_fk_matches_newton(g1):
+    """Body origins after a simulator reset to random joint angles (Newton's eval_fk) against the torch FK."""
+    from dreamwarp.assets.objects import get_object
+    from dreamwarp.sim.config import SimConfig
+    from dreamwarp.sim.simulator import Simulator
+    from dreamwarp.sim.state import ResetState
+
+    n = 2
+    sim = Simulator(SimConfig(device="cpu", num_worlds=n), get_object("box"), None, g1)
+    root, quat, q = _random_pose(g1, n, seed=2)
+    obj = torch.tensor([[5.0, 5.0, 0.3]]).expand(n, 3).clone()
+    sim.reset(torch.arange(n), ResetState(root, quat, q, obj, torch.tensor([[0.0, 0.0, 0.0, 1.0]]).expand(n, 4).clone()))
+    pos, _ = TreeFK(g1)(root, quat, q)
+    assert torch.allclose(sim.state.body_pos, pos, atol=2e-5)
+
+
+def test_key_tree_follows_the_robot(g1):
+    names = [g1.bodies[b].name for b in g1.key_body_ids]
+    parent = {names[k]: (names[p] if p >= 0 else "root") for k, p in enumerate(key_tree(g1))}
+    assert parent["left_hip_yaw_link"] == "root" and parent["left_knee_link"] == "left_hip_yaw_link"
+    assert parent["left_ankle_roll_link"] == "left_knee_link" and parent["torso_link"] == "root"
+    assert parent["mid360_link"] == "torso_link" and parent["left_shoulder_yaw_link"] == "torso_link"
+    assert parent["right_wrist_yaw_link"] == "right_elbow_link"
+    assert parent["right_hand_thumb_tip_link"] == "right_wrist_yaw_link"
+
+
+def _short(clip, frames: int):
+    return dataclasses.replace(clip, **{f.name: getattr(clip, f.name)[:frames] for f in dataclasses.fields(clip)
+                                        if isinstance(getattr(clip, f.name), torch.Tensor)})
+
+
+@pytest.fixture(scope="module")
+def pushing_clip(omomo_dir):
+    from dreamwarp.data.dataset import load_clips
+
+    return _short(load_clips(omomo_dir / "sub2_largetable_000.pt").clips[0], 40)
+
+
+def test_limb_targets_keep_the_human_direction_and_the_robot_length(g1, pushing_clip):
+    cfg = MotionIKConfig()
+    fk = TreeFK(g1)
+    root, tgt = key_targets(g1, fk, pushing_clip, cfg)
+    assert tgt.shape == (40, len(g1.key_body_ids), 3)
+    zero = {n: t[:3, 3] for n, t in link_transforms(fk.links, fk.joints, {}).items()}
+    names = [g1.bodies[b].name for b in g1.key_body_ids]
+    tree = key_tree(g1)
+    for k, p in ((names.index("left_elbow_link"), names.index("left_shoulder_yaw_link")),
+                 (names.index("right_knee_link"), names.index("right_hip_yaw_link"))):
+        assert tree[k] == p
+        seg = tgt[:, k] - tgt[:, p]
+        length = np.linalg.norm(zero[names[k]] - zero[names[p]])
+        assert torch.allclose(seg.norm(dim=-1), torch.full((40,), float(length)), atol=1e-5)
+        human = (pushing_clip.body_pos[:, g1.clip_body_ids[g1.key_body_ids[k]]]
+                 - pushing_clip.body_pos[:, g1.clip_body_ids[g1.key_body_ids[p]]])
+        assert torch.nn.functional.cosine_similarity(seg, human, dim=-1).min() > 0.9999
+    # the root: xy as the env's G1 reference (x 0.75), z x the standing-height ratio
+    assert torch.allclose(root[:, :2], pushing_clip.root_pos[:, :2] * 0.75)
+    assert float(root[0, 2]) == pytest.approx(g1.init_root_height, abs=1e-5)
+
+
+def test_ik_recovers_a_motion_made_by_the_fk(g1):
+    """Targets from the FK of a smooth motion inside the limits: the IK finds key bodies within 1.5 cm of them."""
+    t_n = 12
+    fk = TreeFK(g1)
+    init = torch.tensor(g1.init_dof)
+    lo, hi = g1.dof_limits()
+    phase = torch.linspace(0.0, 1.0, t_n)[:, None]
+    q_true = torch.maximum(torch.minimum(init + 0.25 * torch.sin(3.0 * phase + torch.arange(g1.num_dofs) * 0.7), hi), lo)
+    root = torch.tensor([0.3, -0.2, g1.init_root_height]) + phase * torch.tensor([0.2, 0.1, 0.0])
+    quat = quat_from_rotvec(phase * torch.tensor([0.0, 0.0, 0.6]))
+    targets = fk(root, quat, q_true)[0][:, list(g1.key_body_ids)]
+    cfg = dataclasses.replace(MotionIKConfig(), iterations=250, ground_weight=0.0, fingertip_weight=1.0)
+    root_pos, root_quat, q, kp, info = solve_ik(g1, fk, root + 0.03, quat, targets, cfg)
+    assert (q >= lo - 1e-6).all() and (q <= hi + 1e-6).all()
+    assert info["fit_cm"] < 1.5, info
+    assert torch.allclose(kp, fk(root_pos, root_quat, q)[0][:, list(g1.key_body_ids)], atol=1e-5)
+
+
+def test_retarget_a_pushing_clip(g1, pushing_clip):
+    """sub2_largetable_000 (pushing a table), 40 frames: key bodies within a few cm of the targets, hinges in their
+    limits, the feet on the ground, smooth hinge motion (measured: fit 3.0 cm at 400 iterations on 153 frames)."""
+    m = retarget_clip(g1, pushing_clip, dataclasses.replace(MotionIKConfig(), iterations=200))
+    lo, hi = g1.dof_limits()
+    assert m.joint_q.shape == (40, g1.num_dofs) and m.root_quat.shape == (40, 4)
+    assert (m.joint_q >= lo - 1e-6).all() and (m.joint_q <= hi + 1e-6).all()
+    assert m.info["fit_cm"] < 5.0, m.info
+    assert m.info["min_ankle_z_m"] > m.info["foot_height_m"] - 0.02
+    assert float((m.joint_q[1:] - m.joint_q[:-1]).abs().max()) < 0.3  # rad per frame: no jumps
+    lin, ang, qd = m.velocities()
+    assert lin.shape == (40, 3) and ang.shape == (40, 3) and qd.shape == (40, g1.num_dofs)
+    assert torch.allclose(lin[0], (m.root_pos[1] - m.root_pos[0]) * 30.0)

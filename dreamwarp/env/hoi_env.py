@@ -148,6 +148,8 @@ class HoiEnv:
         self.ig_sim, self.ig_ref = InteractionGraph(n, points, **ig), InteractionGraph(n, points, **ig)
         camera_cfg = for_robot(cfg.camera_cfg, robot, {"mount_body": "camera_mount_body"})
         self.camera = DepthCamera(self.sim.model, hum_bodies, obj_body, camera_cfg, seed=cfg.seed) if cfg.camera else None
+        # the camera's construction draw (per-world jitter + its generator), which set_clips puts back
+        self._camera_jitter0 = self.camera.jitter_state() if self.camera is not None else None
         self.object_points = self.motion.object_points[0]  # [P, 3]
 
         mocap = self._mocap_init_states()
@@ -285,8 +287,17 @@ class HoiEnv:
         self._obs = self._observe(sim)
         return self._obs
 
-    def set_clips(self, clip_ids: torch.Tensor, start_frames: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Put every env on a chosen clip (evaluation, stateInit Start): clip_ids [N], frames [N] (default 0)."""
+    def set_clips(self, clip_ids: torch.Tensor, start_frames: torch.Tensor | None = None, *,
+                  camera_jitter: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
+        """Put every env on a chosen clip (evaluation, stateInit Start): clip_ids [N], frames [N] (default 0).
+
+        The env is first put back into a freshly built env's state (:meth:`restore_fresh_state`), so a stepped env
+        then observes, steps and rewards as a new env of the same config after its own ``set_clips`` (one env can run
+        batch after batch of evaluation runs, :func:`dreamwarp.eval.evaluate.evaluate_policy`). ``camera_jitter``:
+        (offset [K, 3], pitch [K]) for the cameras of worlds [0, K) (K <= N); the others keep a fresh env's draw."""
+        self.restore_fresh_state()
+        if camera_jitter is not None:
+            self._set_camera_jitter(*camera_jitter)
         frames = torch.zeros_like(clip_ids) if start_frames is None else start_frames
         init = self.psi.states[clip_ids, 0, frames]  # slot 0 = the MoCap state
         mask = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
@@ -300,6 +311,42 @@ class HoiEnv:
         self.prev = sim.clone()
         self._obs = self._observe(sim)
         return self._obs
+
+    def restore_fresh_state(self) -> None:
+        """Put back what :meth:`step` (and its auto-resets) changed beyond the episode bookkeeping that
+        :meth:`set_clips` / :meth:`reset` rewrite (clip, progress, start, returns, lengths, hand counters, the previous
+        state, the observation; the simulator's joint state, PD targets, NaN-guard fallback and MuJoCo warm start,
+        which ``Simulator.reset_where`` clears), as a freshly built env of this config has it:
+
+        * the simulator's contact buffer: emptied (a new simulator has no contacts before its first step), so the
+          contact features and flags of the first observation are zero instead of the last step's;
+        * the reset generator: re-seeded with ``cfg.seed``;
+        * the PSI buffer (D.5/D.6): slots 1.. back to the MoCap state with score 0, the recorded history zeroed;
+        * the camera (on): its construction jitter and jitter generator.
+
+        Kept: the NaN guard's repair counts and saved states and ``sim.step_count`` (diagnostics over the env's
+        life, read by nothing the env computes), MuJoCo's clock ``time`` (read by nothing here), a captured CUDA
+        graph and the phase timer."""
+        self.sim.contacts.clear()
+        self.generator.manual_seed(self.cfg.seed)
+        psi = self.psi
+        psi.states[:, 1:] = psi.states[:, :1]  # slot 0 (MoCap) is never replaced (PhysicalStateBuffer.update)
+        psi.ref_reward[:, 1:] = 0.0
+        if psi.history is not None:
+            psi.history.zero_()
+        if self.camera is not None:
+            self.camera.load_jitter_state(self._camera_jitter0)
+
+    def _set_camera_jitter(self, offset: torch.Tensor, pitch: torch.Tensor) -> None:
+        """Camera jitter rows offset [K, 3], pitch [K] for worlds [0, K)."""
+        if self.camera is None:
+            raise ValueError("camera_jitter given to an env whose camera is off (HoiEnvConfig.camera)")
+        k = offset.shape[0]
+        if offset.shape != (k, 3) or pitch.shape != (k,) or k > self.num_envs:
+            raise ValueError(f"camera_jitter must be (offset [K, 3], pitch [K]) with K <= {self.num_envs}, got "
+                             f"{list(offset.shape)} and {list(pitch.shape)}")
+        self.camera.jitter_offset[:k] = offset
+        self.camera.jitter_pitch[:k] = pitch
 
     # ------------------------------------------------------------------ step
     def step(self, actions: torch.Tensor, *, auto_reset: bool = True, psi_eligible: torch.Tensor | None = None

@@ -6,9 +6,10 @@ each clip runs ``repeats`` times and keeps its best run (most execution steps, t
 human + object error); errors of failed clips are averaged over the frames executed. One world per
 (clip, repeat); worlds run until they fail or time out and are not reset (auto_reset off). A solver that
 simulates fewer worlds than that (``mujoco_cpu``: one; ``max_worlds`` of :mod:`dreamwarp.sim.solvers`) runs
-the (clip, repeat) pairs a batch of worlds after another, each batch in a fresh env (a reused one would start
-the next run with the last run's contacts in its first observation) with a student's filter restarted and the
-camera jitter its runs' worlds draw in the batched env, so the tables of two solvers score the same runs.
+the (clip, repeat) pairs a batch of worlds after another in one env, which ``HoiEnv.set_clips`` puts back into a
+freshly built env's state before each batch (:meth:`~dreamwarp.env.hoi_env.HoiEnv.restore_fresh_state`: no contacts
+of the last run in the next run's first observation), with a student's filter restarted and the camera jitter its
+runs' worlds draw in the batched env, so the tables of two solvers score the same runs.
 
 The policy comes in through an adapter of its run kind (:mod:`dreamwarp.eval.policy_adapter`): a teacher's
 ActorCritic reads the ``teacher`` group; a student (STUDENT.md 6.11) runs its world model's filter (reset at the
@@ -139,18 +140,16 @@ def evaluate_policy(
     tracker = EvalTracker(k, env.motion.lengths, dev, metrics)
     steps = 0
     limit = min(max_steps, int(env.motion.lengths.max()))
-    for first in range(0, n, k):  # one batch when the solver simulates every run at once
-        if first > 0:  # a fresh env: every batch starts as the batched env's worlds do
-            del env
-            env = build(cfg, num_envs=k, init=init, terminations=term, clips=clips)
+    # one batch when the solver simulates every run at once; else one env for all batches, each set_clips putting it
+    # back into a fresh env's state (HoiEnv.restore_fresh_state)
+    for first in range(0, n, k):
         real = min(k, n - first)
         live = torch.arange(k, device=dev) < real  # the last batch may leave worlds idle (clip 0, not tracked)
         clip_ids = torch.cat([runs[first:first + real], torch.zeros(k - real, dtype=torch.long, device=dev)])
-        if jitter is not None:  # the camera jitter these runs' worlds have in the batched env
-            env.camera.jitter_offset[:real] = jitter[0][first:first + real]
-            env.camera.jitter_pitch[:real] = jitter[1][first:first + real]
+        # the camera jitter these runs' worlds have in the batched env (idle worlds: the env's own draw)
+        batch_jitter = (jitter[0][first:first + real], jitter[1][first:first + real]) if jitter is not None else None
         adapter.reset(k, env.num_actions, dev)  # every env starts its episode (a student's filter restarts)
-        obs = env.set_clips(clip_ids)
+        obs = env.set_clips(clip_ids, camera_jitter=batch_jitter)
         tracker.begin(live, clip_ids)
         alive = live.clone()
         for t in range(limit):

@@ -197,7 +197,7 @@ def test_one_world_after_another_equals_the_batched_evaluation(cross_eval):
     assert [r.name for r in rep.results] == [r["name"] for r in batched]
     for r, s in zip(rep.results, batched):
         assert r.steps == int(s["steps"]) and r.runs == 1
-        assert r.human_error_cm == pytest.approx(float(s["human_error_cm"]), abs=1e-3)  # one env reused for both runs: 1.2e-2 cm off
+        assert r.human_error_cm == pytest.approx(float(s["human_error_cm"]), abs=1e-3)  # one env for both runs; without set_clips' restore_fresh_state 1.2e-2 cm off
         assert r.object_error_cm == pytest.approx(float(s["object_error_cm"]), abs=1e-3)
 
 

@@ -182,7 +182,10 @@ class UrdfRobotSpec(RobotSpec):
     per DoF; init_dof: the reset pose [D]; init_root_height (m); reference_xy_scale: reference root, body and object
     xy factor; collision: "hull", "exact-hull" or "coacd" (urdf_world.COLLISION_MODES). ``clip_body_ids`` names the clip body each body follows;
     ``keypoint_reference`` tells the motion library that only positions and rotations are followed (no joint
-    angles: the reference DoF pose is ``init_dof``).
+    angles: the reference DoF pose is ``init_dof``). ``reference_mode`` says how the motion library builds the
+    reference from a clip: "keypoints" (the clip's key bodies placed by :meth:`reference_positions`, the DoF pose
+    ``init_dof``; InterMimic's) or "ik" (the clip retargeted to the robot's joint angles,
+    :mod:`dreamwarp.assets.motion_ik`, every body from its forward kinematics; reachable by the robot).
     """
 
     urdf: str = ""
@@ -197,6 +200,7 @@ class UrdfRobotSpec(RobotSpec):
     reference_xy_scale: float = 1.0
     collision: str = "hull"
     keypoint_reference: bool = True
+    reference_mode: str = "keypoints"  # or "ik" (REFERENCE_MODES in dreamwarp.data.motion_library)
 
     @property
     def num_dofs(self) -> int:

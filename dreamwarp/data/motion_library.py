@@ -17,7 +17,11 @@ tree must be a subtree of the clip's (each body's parent follows the clip parent
 so that its forward kinematics reproduces those bodies exactly. A robot with ``keypoint_reference`` (the G1,
 :mod:`dreamwarp.assets.g1`) follows any clip bodies' positions and rotations without that condition: its
 ``reference_positions`` places root, bodies and object (xy x 0.75 for the G1), its reference joint angles are its
-``reference_joint_q`` (a fixed pose), and only its contact bodies keep the clip's contact labels.
+``reference_joint_q`` (a fixed pose), and only its contact bodies keep the clip's contact labels. Such a robot with
+``reference_mode="ik"`` (``g1-ik``) follows the clip retargeted to its joint angles instead
+(:func:`dreamwarp.assets.motion_ik_cache.retargeted_motions`, all clips in one IK solve, cached on disk): root
+pose and hinge angles from the motion, every body's pose from its forward kinematics (:class:`TreeFK`), the
+object and contact labels as in the keypoint mode.
 """
 
 from __future__ import annotations
@@ -34,7 +38,9 @@ from dreamwarp.assets.objects import get_object
 from dreamwarp.assets.robot import RobotSpec, default_robot
 from dreamwarp.body_index import index_tensor
 from dreamwarp.data.clip import CLIP_ROBOT, ClipError, HoiClip
-from dreamwarp.rotations import quat_conjugate, quat_mul, quat_to_rotvec
+from dreamwarp.rotations import matrix_to_quat, quat_conjugate, quat_mul, quat_to_rotvec
+
+REFERENCE_MODES = ("keypoints", "ik")  # UrdfRobotSpec.reference_mode
 
 
 @dataclass
@@ -150,7 +156,9 @@ class MotionLibrary:
         self.clip_object = torch.tensor([self.object_names.index(c.object_name) for c in clips], device=self.device)
         self.clip_subject = torch.tensor([self.subject_names.index(c.subject) for c in clips], device=self.device)
         t_max = int(self.lengths.max())
-        per_clip = [self._frames(c.to(self.device), first_frame_velocity) for c in clips]
+        moved = [c.to(self.device) for c in clips]
+        motions = self._retargeted(moved)
+        per_clip = [self._frames(c, first_frame_velocity, m) for c, m in zip(moved, motions, strict=True)]
         self.data: dict[str, torch.Tensor] = {}
         for name in _FRAME_FIELDS:
             rows = []
@@ -170,16 +178,36 @@ class MotionLibrary:
     def num_clips(self) -> int:
         return len(self.names)
 
-    def _frames(self, c: HoiClip, first: str) -> dict[str, torch.Tensor]:
+    def _retargeted(self, clips: list[HoiClip]) -> list:
+        """The clips retargeted by IK (one solve, disk cache) for a robot with ``reference_mode="ik"``, else Nones."""
+        mode = getattr(self.robot, "reference_mode", "keypoints")
+        if mode not in REFERENCE_MODES:
+            raise ValueError(f"robot {self.robot.name!r}: reference_mode {mode!r} is not one of {REFERENCE_MODES}")
+        if mode == "keypoints":
+            return [None] * len(clips)
+        if not getattr(self.robot, "keypoint_reference", False) or not hasattr(self.robot, "urdf"):
+            raise ValueError(f"robot {self.robot.name!r}: reference_mode 'ik' needs a URDF robot (UrdfRobotSpec)")
+        from dreamwarp.assets.motion_ik import TreeFK
+        from dreamwarp.assets.motion_ik_cache import retargeted_motions
+
+        self._fk = TreeFK(self.robot, self.device)
+        return retargeted_motions(self.robot, clips)
+
+    def _frames(self, c: HoiClip, first: str, motion=None) -> dict[str, torch.Tensor]:
+        """Reference tensors [T, ...] of one clip; ``motion``: its :class:`RetargetedMotion` (reference_mode "ik")."""
         sel = index_tensor(self._bodies, c.body_quat.device)
         body_pos, body_quat, contact = c.body_pos[:, sel], c.body_quat[:, sel], c.contact[:, sel]
-        root_pos, obj_pos = c.root_pos, c.obj_pos
+        root_pos, root_quat, obj_pos = c.root_pos, c.root_quat, c.obj_pos
         if getattr(self.robot, "keypoint_reference", False):  # the robot's own reference placement and DoF pose
             root_pos, body_pos, obj_pos = self.robot.reference_positions(root_pos, body_pos, obj_pos)
             tracked = torch.zeros(self.robot.num_bodies, dtype=torch.bool, device=contact.device)
             tracked[list(self.robot.contact_body_ids)] = True
             contact = torch.where(tracked, contact, torch.zeros_like(contact))
             jq = self.robot.reference_joint_q(c.num_frames, body_quat.dtype, body_quat.device)
+            if motion is not None:  # the retargeted motion: root, hinges and (by FK) every body; object as above
+                root_pos, root_quat, jq = motion.root_pos, motion.root_quat, motion.joint_q
+                pos, rot = self._fk(root_pos, root_quat, jq)
+                body_pos, body_quat = pos, matrix_to_quat(rot)
         else:
             jq = joint_coords_from_body_quat(body_quat, self.robot.parents)
         jqd = torch.zeros_like(jq)
@@ -188,9 +216,9 @@ class MotionLibrary:
             jqd[0] = jqd[1]
         return {
             "root_pos": root_pos,
-            "root_quat": c.root_quat,
+            "root_quat": root_quat,
             "root_lin_vel": linear_velocity(root_pos, c.fps, first),
-            "root_ang_vel": angular_velocity(c.root_quat, c.fps, first),
+            "root_ang_vel": angular_velocity(root_quat, c.fps, first),
             "joint_q": jq,
             "joint_qd": jqd,
             "body_pos": body_pos,

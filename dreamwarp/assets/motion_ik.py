@@ -197,24 +197,58 @@ def key_targets(spec: UrdfRobotSpec, fk: TreeFK, clip, cfg: MotionIKConfig) -> t
 def retarget_clip(spec: UrdfRobotSpec, clip, cfg: MotionIKConfig | None = None, fk: TreeFK | None = None,
                   log_every: int = 0) -> RetargetedMotion:
     """Retarget one clip (module docstring, steps 1 and 2); runs on the clip's device."""
+    return retarget_clips(spec, [clip], cfg, fk, log_every)[0]
+
+
+def retarget_clips(spec: UrdfRobotSpec, clips, cfg: MotionIKConfig | None = None, fk: TreeFK | None = None,
+                   log_every: int = 0) -> list[RetargetedMotion]:
+    """Retarget several clips (of one device) in one IK solve: their frames are concatenated (one FK batch per
+    step, so K clips cost about as much as one long clip) and the smoothness term does not cross from one clip
+    into the next; each motion's ``info`` holds its own fit figures."""
     cfg = cfg or MotionIKConfig()
-    fk = fk or TreeFK(spec, clip.root_pos.device)
-    root_t, targets = key_targets(spec, fk, clip, cfg)
-    root_pos, root_quat, q, kp, info = solve_ik(spec, fk, root_t, clip.root_quat, targets, cfg, log_every)
-    return RetargetedMotion(clip.name, root_pos, root_quat, q, targets, kp, fps=float(clip.fps), info=info)
+    if not clips:
+        raise ValueError("retarget_clips needs at least one clip")
+    fk = fk or TreeFK(spec, clips[0].root_pos.device)
+    parts = [key_targets(spec, fk, c, cfg) for c in clips]
+    lengths = [c.num_frames for c in clips]
+    root_t = torch.cat([p[0] for p in parts])
+    targets = torch.cat([p[1] for p in parts])
+    root_q = torch.cat([c.root_quat for c in clips])
+    first = torch.zeros(root_t.shape[0], dtype=torch.bool, device=root_t.device)
+    first[torch.tensor([0, *np.cumsum(lengths)[:-1].tolist()], device=root_t.device)] = True
+    root_pos, root_quat, q, kp, info = solve_ik(spec, fk, root_t, root_q, targets, cfg, log_every, segment_start=first)
+    out, a = [], 0
+    for c, n in zip(clips, lengths, strict=True):
+        sl = slice(a, a + n)
+        out.append(RetargetedMotion(c.name, root_pos[sl].clone(), root_quat[sl].clone(), q[sl].clone(), targets[sl].clone(),
+                                    kp[sl].clone(), fps=float(c.fps), info=_fit_info(spec, kp[sl], targets[sl], info)))
+        a += n
+    return out
+
+
+def _fit_info(spec: UrdfRobotSpec, kp: torch.Tensor, targets: torch.Tensor, shared: dict) -> dict:
+    """Fit figures (cm) of key bodies [T, K, 3] against their targets, with the solve's shared entries."""
+    names = [spec.bodies[b].name for b in spec.key_body_ids]
+    err = (kp - targets).norm(dim=-1)
+    out = {**shared, "fit_cm": 100.0 * float(err.mean()), "fit_max_cm": 100.0 * float(err.max()),
+           "fit_cm_per_body": {n: round(100.0 * float(e), 2) for n, e in zip(names, err.mean(0), strict=True)}}
+    feet = [list(spec.key_body_ids).index(f) for f in spec.foot_body_ids if f in spec.key_body_ids]
+    if feet:  # the feet are key bodies (both G1s): this motion's own lowest ankle
+        out["min_ankle_z_m"] = float(kp[:, feet, 2].min())
+    return out
 
 
 def solve_ik(spec: UrdfRobotSpec, fk: TreeFK, root_target: torch.Tensor, root_quat_ref: torch.Tensor, targets: torch.Tensor,
-             cfg: MotionIKConfig, log_every: int = 0
+             cfg: MotionIKConfig, log_every: int = 0, segment_start: torch.Tensor | None = None
              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict]:
     """Step 2: root position [T, 3] (starting at ``root_target``), root rotation [T, 4] (near ``root_quat_ref``)
     and hinge angles [T, D] whose key bodies [T, K, 3] meet ``targets`` [T, K, 3]; returns those four and the fit
-    figures (cm)."""
+    figures (cm). ``segment_start`` [T] bool marks the first frame of each clip of a concatenation (no smoothness
+    term spans it; default: frame 0 only)."""
     dev = targets.device
     t_n = targets.shape[0]
     key = torch.tensor(spec.key_body_ids, device=dev)
-    names = [spec.bodies[b].name for b in spec.key_body_ids]
-    w = torch.tensor([cfg.fingertip_weight if cfg.fingertip_marker in n else 1.0 for n in names], device=dev)
+    w = torch.tensor([cfg.fingertip_weight if cfg.fingertip_marker in n else 1.0 for n in (spec.bodies[b].name for b in spec.key_body_ids)], device=dev)
     feet = torch.tensor(spec.foot_body_ids, device=dev)
     init = torch.tensor(spec.init_dof, dtype=torch.float32, device=dev)
     lo, hi = spec.dof_limits(torch.float32, dev)
@@ -227,8 +261,12 @@ def solve_ik(spec: UrdfRobotSpec, fk: TreeFK, root_target: torch.Tensor, root_qu
     opt = torch.optim.Adam([root_pos, root_rv, q], lr=cfg.lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.iterations, eta_min=0.1 * cfg.lr)
 
+    # a second difference at t (frames t-1, t, t+1) stays inside one clip unless t or t+1 starts a clip
+    start = segment_start if segment_start is not None else torch.zeros(t_n, dtype=torch.bool, device=dev)
+    inside = (~(start[1:-1] | start[2:])).to(targets.dtype)[:, None] if t_n > 2 else None
+
     def second_diff(x: torch.Tensor) -> torch.Tensor:
-        return (x[2:] - 2.0 * x[1:-1] + x[:-2]).square().sum() if x.shape[0] > 2 else x.sum() * 0.0
+        return ((x[2:] - 2.0 * x[1:-1] + x[:-2]).square() * inside).sum() if inside is not None else x.sum() * 0.0
 
     def pose() -> tuple[torch.Tensor, torch.Tensor]:
         quat = quat_normalize(quat_mul(quat_from_rotvec(root_rv), root_quat_ref))
@@ -254,9 +292,7 @@ def solve_ik(spec: UrdfRobotSpec, fk: TreeFK, root_target: torch.Tensor, root_qu
     with torch.no_grad():
         quat, pos = pose()
         kp = pos[:, key]
-        err = (kp - targets).norm(dim=-1)
-        info = {"iterations": cfg.iterations, "fit_cm": 100.0 * float(err.mean()), "fit_max_cm": 100.0 * float(err.max()),
-                "fit_cm_per_body": {n: round(100.0 * float(e), 2) for n, e in zip(names, err.mean(0), strict=True)},
-                "foot_height_m": foot_h, "min_ankle_z_m": float(pos[:, feet, 2].min()),
-                "root_rotation_deg": math.degrees(float(root_rv.norm(dim=-1).max()))}
+        info = _fit_info(spec, kp, targets, {
+            "iterations": cfg.iterations, "foot_height_m": foot_h, "min_ankle_z_m": float(pos[:, feet, 2].min()),
+            "root_rotation_deg": math.degrees(float(root_rv.norm(dim=-1).max()))})
     return root_pos.detach().clone(), quat.clone(), q.detach().clone(), kp.clone(), info

@@ -39,6 +39,7 @@ from collections.abc import Callable
 import torch
 import warp as wp
 
+from dreamwarp.assets.robots import ROBOT_NAMES
 from dreamwarp.commands._args import device, emit, positive_int
 
 log = logging.getLogger(__name__)
@@ -54,7 +55,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=positive_int, default=None, help="timed control steps per world count (default 20 CPU, 200 GPU)")
     _sim_options(p)
     p.add_argument("--actions", choices=("zero", "random"), default="zero", help="zero: PD hold of the default pose (SMPL-X: the T-pose); random: that + uniform in [-0.1, 0.1]")
-    p.add_argument("--robot", choices=("smplx", "g1", "g1-nohands"), default="smplx", help="the humanoid (g1, g1-nohands: their asset in the assets folder)")
+    p.add_argument("--robot", choices=ROBOT_NAMES, default="smplx", help="the humanoid (g1, g1-nohands: their asset in the assets folder)")
     p.add_argument("--profile", action="store_true", help="also break one control step down (see the module docstring)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run_sim)
@@ -68,7 +69,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--targets", choices=("exact", "dof"), default="exact", help="hinge targets (see the module docstring)")
     q.add_argument("--skeleton", choices=("generic", "fitted"), default="generic",
                    help="generic: the XML skeleton (as InterMimic simulates); fitted: the subject's fitted offsets")
-    q.add_argument("--robot", choices=("smplx", "g1", "g1-nohands"), default="smplx",
+    q.add_argument("--robot", choices=ROBOT_NAMES, default="smplx",
                    help="the humanoid; g1 / g1-nohands replay the clip retargeted by IK (--targets/--skeleton are SMPL-X's)")
     q.add_argument("--ik-iterations", type=positive_int, default=None, help="IK steps of the retargeting (robots other than smplx)")
     _sim_options(q)
@@ -380,7 +381,7 @@ def _replay_group_robot(args: argparse.Namespace, obj_name: str, subject: str, c
     parallel worlds; one row per clip (the SMPL-X row plus the IK's fit and the error against the IK)."""
     import dataclasses
 
-    from dreamwarp.assets.motion_ik import MotionIKConfig, TreeFK, retarget_clip
+    from dreamwarp.assets.motion_ik import MotionIKConfig, TreeFK, retarget_clips
     from dreamwarp.assets.objects import get_object, resolve_assets_dir
     from dreamwarp.assets.robot import for_robot
     from dreamwarp.assets.robots import get_robot
@@ -396,13 +397,14 @@ def _replay_group_robot(args: argparse.Namespace, obj_name: str, subject: str, c
     ik_cfg = MotionIKConfig() if args.ik_iterations is None else dataclasses.replace(MotionIKConfig(), iterations=args.ik_iterations)
     fk = TreeFK(robot, dev)
     t0 = time.perf_counter()
-    motions = []
+    short = []
     for c in clips:
         c = c.to(dev)
         if args.max_frames is not None and c.num_frames > args.max_frames:
             c = dataclasses.replace(c, **{f.name: getattr(c, f.name)[: args.max_frames] for f in dataclasses.fields(c)
                                           if isinstance(getattr(c, f.name), torch.Tensor)})
-        motions.append(retarget_clip(robot, c, ik_cfg, fk))
+        short.append(c)
+    motions = retarget_clips(robot, short, ik_cfg, fk)  # one IK solve for the batch
     ik_s = time.perf_counter() - t0
     n = len(clips)
     lengths = torch.tensor([m.joint_q.shape[0] for m in motions], device=dev)

@@ -24,11 +24,12 @@ DEFAULT_PRESET = "tiny"
 def _flags() -> list:
     """train-teacher's config flags (TeacherRunConfig fields; names from teacher.FLAGS, help from the fields'
     comments unless given here)."""
+    from dreamwarp.assets.robots import ROBOT_NAMES
     from dreamwarp.commands._args import nonneg_float, positive_float
     from dreamwarp.commands._config_flags import Flag, run_flags, size_flags, task_flags
 
     return [
-        *task_flags(), Flag("robot", choices=("smplx", "g1", "g1-nohands")),
+        *task_flags(), Flag("robot", choices=ROBOT_NAMES),
         Flag("preset", choices=sorted(PRESETS), help=f"size and recipe (default: {DEFAULT_PRESET})"),
         *size_flags(), Flag("solver"),
         Flag("object_mass_scale", type=positive_float),

@@ -12,8 +12,21 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from dreamwarp.assets.g1 import G1_NOHANDS_MJCF, G1_URDF, g1_nohands_spec, g1_spec, link_transforms
-from dreamwarp.assets.motion_ik import MotionIKConfig, TreeFK, key_targets, key_tree, retarget_clip, solve_ik
+from dreamwarp.assets.g1 import (
+    G1_NOHANDS_MJCF,
+    G1_URDF,
+    g1_nohands_spec,
+    g1_spec,
+    link_transforms,
+)
+from dreamwarp.assets.motion_ik import (
+    MotionIKConfig,
+    TreeFK,
+    key_targets,
+    key_tree,
+    retarget_clip,
+    solve_ik,
+)
 from dreamwarp.rotations import quat_from_rotvec
 
 
@@ -140,3 +153,18 @@ def test_retarget_a_pushing_clip(g1, pushing_clip):
     lin, ang, qd = m.velocities()
     assert lin.shape == (40, 3) and ang.shape == (40, 3) and qd.shape == (40, g1.num_dofs)
     assert torch.allclose(lin[0], (m.root_pos[1] - m.root_pos[0]) * 30.0)
+
+
+def test_clips_retargeted_together_match_each_alone(g1, pushing_clip):
+    """One IK solve of two clips (concatenated, no smoothness across the seam) gives each the motion it gets alone."""
+    from dreamwarp.assets.motion_ik import retarget_clips
+
+    a, b = _short(pushing_clip, 10), dataclasses.replace(_short(pushing_clip, 25), name="b")
+    b = dataclasses.replace(b, **{f.name: getattr(b, f.name)[12:] for f in dataclasses.fields(b)
+                                  if isinstance(getattr(b, f.name), torch.Tensor)})  # frames 12-24: another pose
+    cfg = dataclasses.replace(MotionIKConfig(), iterations=120)
+    both = retarget_clips(g1, [a, b], cfg)
+    assert [m.name for m in both] == [a.name, "b"] and [m.joint_q.shape[0] for m in both] == [10, 13]
+    for alone, together in zip((retarget_clip(g1, a, cfg), retarget_clip(g1, b, cfg)), both, strict=True):
+        assert (together.key_pos - alone.key_pos).norm(dim=-1).max() < 0.01  # m: Adam's path differs slightly
+        assert together.info["fit_cm"] == pytest.approx(alone.info["fit_cm"], abs=0.3)

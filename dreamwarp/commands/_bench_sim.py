@@ -393,7 +393,6 @@ def _replay_group_robot(args: argparse.Namespace, obj_name: str, subject: str, c
     assets = resolve_assets_dir(args.assets, near=args.path) if args.path else args.assets
     robot = get_robot(args.robot, args.assets)
     dev = torch.device(wp.device_to_torch(args.device))
-    lib = MotionLibrary(clips, dev, assets_dir=assets, robot=robot)
     ik_cfg = MotionIKConfig() if args.ik_iterations is None else dataclasses.replace(MotionIKConfig(), iterations=args.ik_iterations)
     fk = TreeFK(robot, dev)
     t0 = time.perf_counter()
@@ -406,6 +405,7 @@ def _replay_group_robot(args: argparse.Namespace, obj_name: str, subject: str, c
         short.append(c)
     motions = retarget_clips(robot, short, ik_cfg, fk)  # one IK solve for the batch
     ik_s = time.perf_counter() - t0
+    lib = MotionLibrary(short, dev, assets_dir=assets, robot=robot)  # g1-ik: its own (cached) IK of the same frames
     n = len(clips)
     lengths = torch.tensor([m.joint_q.shape[0] for m in motions], device=dev)
     t_max = int(lengths.max())

@@ -20,7 +20,7 @@ subject's fitted offsets, one template per batch).
 ``--targets exact`` (default) uses hinge angles converted from the clip's body rotations (the
 motion library's joint_q); ``--targets dof`` feeds the clip's rotation-vector columns straight to
 the hinges, as InterMimic does.
-``--robot g1|g1-nohands``: the clip is first retargeted to the robot's joint angles
+``--robot g1|g1-nohands|g1-ik|g1-nohands-ik``: the clip is first retargeted to the robot's joint angles
 (:mod:`dreamwarp.assets.motion_ik`: key-body targets with the robot's bone lengths, IK of all frames), the
 PD targets follow those angles; "up" is the root above the robot's termination height (G1: 0.15 m), the
 key-body error is against the env's reference of that robot (the clip's key bodies, xy x 0.75) and, beside
@@ -55,7 +55,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--steps", type=positive_int, default=None, help="timed control steps per world count (default 20 CPU, 200 GPU)")
     _sim_options(p)
     p.add_argument("--actions", choices=("zero", "random"), default="zero", help="zero: PD hold of the default pose (SMPL-X: the T-pose); random: that + uniform in [-0.1, 0.1]")
-    p.add_argument("--robot", choices=ROBOT_NAMES, default="smplx", help="the humanoid (g1, g1-nohands: their asset in the assets folder)")
+    p.add_argument("--robot", choices=ROBOT_NAMES, default="smplx", help="the humanoid (the G1s: their asset in the assets folder)")
     p.add_argument("--profile", action="store_true", help="also break one control step down (see the module docstring)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run_sim)
@@ -70,7 +70,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--skeleton", choices=("generic", "fitted"), default="generic",
                    help="generic: the XML skeleton (as InterMimic simulates); fitted: the subject's fitted offsets")
     q.add_argument("--robot", choices=ROBOT_NAMES, default="smplx",
-                   help="the humanoid; g1 / g1-nohands replay the clip retargeted by IK (--targets/--skeleton are SMPL-X's)")
+                   help="the humanoid; the G1s replay the clip retargeted by IK (--targets/--skeleton are SMPL-X's)")
     q.add_argument("--ik-iterations", type=positive_int, default=None, help="IK steps of the retargeting (robots other than smplx)")
     _sim_options(q)
     q.add_argument("--json", action="store_true")

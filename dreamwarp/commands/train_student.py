@@ -5,7 +5,7 @@
                             --device D --out RUN [--data D --assets A --object O] [--time-limit S] [--resume]
                             [--overwrite] [--schedule pcg|anneal|fixed] [--wm online|frozen]
                             [--features wm|resnet18|cnn|vit] [--signal dagger+rl|dagger|rl]
-                            [--reference mocap|retarget [--reference-data RETARGET_DIR]] [--robot smplx|g1|g1-nohands]
+                            [--reference mocap|retarget [--reference-data RETARGET_DIR]] [--robot ROBOT]
 
 RUN gets ``model_<iteration>.pt``, ``config.json``, ``metrics.jsonl`` and TensorBoard events as train-teacher's
 (:func:`dreamwarp.learn.runners.student.train_student` on the same runner, folder rules and resume checks). Exit status:

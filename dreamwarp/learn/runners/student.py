@@ -150,8 +150,8 @@ class StudentRunConfig:
     seed: int = 0  # seeds the initial weights, the envs (teacher k's: seed + k), PCG and the world model's replay
     solver: str | None = None  # physics solver (default: the teachers')
     object_mass_scale: float = 1.0  # object mass x K
-    # the humanoid (smplx, g1, g1-nohands): the teachers' (they must share one); given, it must be theirs. It sets the
-    # env, the camera mount and every observation and action size (resolve_config); None in an older config.json: smplx
+    # the humanoid (a name of dreamwarp.assets.robots.ROBOT_NAMES): the teachers' (they must share one); given, it must
+    # be theirs. It sets the env, the camera mount and every observation and action size (resolve_config); None in an older config.json: smplx
     robot: str | None = None
     compile: bool = False  # torch.compile the env's task terms
     time_limit_s: float | None = None  # stop and save after the iteration that passes this wall time

@@ -176,6 +176,36 @@ def test_two_tiny_teacher_iterations_on_the_g1(g1, assets_dir, tiny_teacher_conf
     assert policy.obs_dim == teacher_obs_dim(TeacherObsConfig().for_robot(g1))
 
 
+@pytest.mark.long  # ~60 s: the default run covers the ik library and env reset (tests/data/test_motion_library_ik.py)
+def test_two_tiny_teacher_iterations_on_the_g1_ik_reference(assets_dir, tiny_teacher_config, tmp_path, monkeypatch):
+    """``robot="g1-ik"``: the run's reference is the IK retargeting (few IK steps here, a private cache); its
+    episodes start on that reference, so the first reset's key bodies sit on it, and a second build reads the cache."""
+    import dataclasses
+
+    from dreamwarp.assets import motion_ik_cache
+    from dreamwarp.assets.motion_ik import MotionIKConfig
+    from dreamwarp.learn.runners.teacher import load_teacher, train_teacher
+
+    monkeypatch.setattr(motion_ik_cache, "DEFAULT_IK_CONFIG", dataclasses.replace(MotionIKConfig(), iterations=30))
+    monkeypatch.setattr(motion_ik_cache, "default_cache_dir", lambda: tmp_path / "ik")
+    cfg = tiny_teacher_config("box", robot="g1-ik", assets=str(assets_dir), iterations=2)
+    runner = train_teacher(cfg, tmp_path / "run")
+    assert len(runner.history) == 2
+    policy, saved = load_teacher(tmp_path / "run" / "model_000002.pt")
+    assert saved.robot == "g1-ik" and policy.action_dim == 43
+    cached = sorted((tmp_path / "ik").glob("*.npz"))
+    assert cached, "the IK motions were not cached"
+    # a fresh env of the run reads them (the solver would raise) and resets onto its reference
+    monkeypatch.setattr(motion_ik_cache, "retarget_clips", lambda *a, **k: (_ for _ in ()).throw(AssertionError("IK re-run")))
+    from dreamwarp.learn.runners.teacher import make_env
+
+    env = make_env(saved, num_envs=2)
+    env.reset()
+    key = list(env.robot.key_body_ids)
+    ref = env.motion.reference(env.clip, env.progress).body_pos[:, 0][:, key]
+    assert (env.sim.state.body_pos[:, key] - ref).norm(dim=-1).mean() < 0.02
+
+
 def mjcf_fk(xml, q: dict[str, float], root: np.ndarray) -> dict[str, np.ndarray]:
     """World 4x4 pose of every MJCF body: body pos / quat (wxyz) in the parent, then its hinge (axis, angle)."""
     out = {}

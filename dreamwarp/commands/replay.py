@@ -36,7 +36,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="kinematic replay of clips in Rerun (.rrd file or live viewer)",
                        description="Kinematic replay of HOI clips in Rerun: the humanoid's bodies as their shapes, "
                        "the object mesh (or proxy), contact labels as colours (1 green, 0 grey, -1 red), "
-                       "on a 30 fps frame/time timeline. Open the file with `rerun FILE.rrd`.")
+                       "on a 30 fps frame/time timeline. --robot g1|g1-nohands: each clip retargeted to the G1 by IK "
+                       "(cached on disk), the robot's collision shapes posed by FK, the object placed as the G1's "
+                       "keypoint reference places it, the IK targets and the solution's key bodies as points. "
+                       "Open the file with `rerun FILE.rrd`.")
     p.add_argument("path", nargs="?", default=None, help="a .pt clip or a folder of them (default: the embedded clips)")
     add_output_args(p, DEFAULT_OUT)
     p.add_argument("--clip", action="append", default=None, metavar="NAME", help="replay only this clip (repeatable)")

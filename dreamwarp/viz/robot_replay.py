@@ -135,6 +135,7 @@ def replay_robot_clips(
         if not sequence:
             offset = (cfg.grid_spacing * (k % cols), cfg.grid_spacing * (k // cols), 0.0)
             rec.log(path, rr.Transform3D(translation=offset), static=True)
+            set_time(rec, 0, c.fps)  # the clip's log line at its first frame
         else:
             set_time(rec, start, c.fps)
             if lf is not None:

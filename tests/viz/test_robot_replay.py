@@ -120,3 +120,46 @@ def test_meaningless_flag_combinations_are_refused(flags, needle, clip_dir, tmp_
     err = capsys.readouterr().err
     assert err.startswith("error:") and needle in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("layout", ["sequence", "grid"])
+def test_two_clips_in_sequence_and_grid(g1_replay, layout, tmp_path):
+    from dreamwarp.viz import rerun_log as rl
+    from dreamwarp.viz.robot_replay import replay_robot_clips
+
+    _, spec, clip, m = g1_replay
+    other = dataclasses.replace(clip, name="sub2_largetable_copy")
+    path = tmp_path / "two.rrd"
+    rec = rl.open_recording("dreamwarp_test", out=path)
+    summary = replay_robot_clips(rec, spec, [clip, other], [m, m], {"largetable": None}, RobotReplayConfig(layout=layout))
+    rl.close_recording(rec)
+    data = read_rrd(path)
+    first = data[f"{ROOT}/robot/pelvis"].temporal["Transform3D:translation"]
+    second = data["/clips/sub2_largetable_copy/robot/pelvis"].temporal["Transform3D:translation"]
+    start = FRAMES if layout == "sequence" else 0
+    assert [s.start for s in summary.clips] == [0, start]
+    assert list(second[0]) == list(range(start, start + FRAMES))
+    np.testing.assert_allclose(second[1][3], first[1][3], atol=1e-6)  # the same motion, shifted on the timeline
+    if layout == "grid":
+        offset = data["/clips/sub2_largetable_copy"].static["Transform3D:translation"]
+        np.testing.assert_allclose(offset[0], [RobotReplayConfig().grid_spacing, 0.0, 0.0])
+    else:  # the first clip is cleared where the second starts, the last one stays
+        clears = {k: v[0] for k, v in data[ROOT].temporal.items() if k.startswith("Clear")}
+        assert clears and all(list(f) == [FRAMES] for f in clears.values())
+        assert not any(k.startswith("Clear") for k in data.get("/clips/sub2_largetable_copy", rl.RrdEntity()).temporal)
+    with pytest.raises(ValueError, match="2 clips"):
+        replay_robot_clips(rec, spec, [clip, other], [m], {"largetable": None})
+
+
+def test_g1_nohands_ik_name_replays_the_hand_less_g1(fast_ik, clip_dir, assets_dir, tmp_path):
+    out = tmp_path / "nohands.rrd"
+    assert main(["replay", str(clip_dir), "--robot", "g1-nohands-ik", "--max-clips", "1", "--assets", str(assets_dir),
+                 "--out", str(out)]) == 0
+    spec = get_robot("g1-nohands", assets_dir)
+    data = read_rrd(out)
+    assert sorted(p for p in data if p.startswith(f"{ROOT}/robot/")) == sorted(f"{ROOT}/robot/{b.name}" for b in spec.bodies)
+    assert not any("hand_thumb" in b.name for b in spec.bodies)
+    m = motion_ik_cache.retargeted_motions(spec, load_clips(clip_dir).clips)[0]
+    np.testing.assert_allclose(data[f"{ROOT}/robot/{spec.bodies[0].name}"].latest_at("Transform3D:translation", 4)[0],
+                               m.root_pos[4].numpy(), atol=1e-5)
+    assert len(data[f"{ROOT}/ik_targets"].latest_at("Points3D:positions", 4)) == len(spec.key_body_ids)

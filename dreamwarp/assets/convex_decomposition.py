@@ -14,13 +14,13 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from dreamwarp.assets.npz_cache import cache_root, save_npz_atomic
 
 log = logging.getLogger(__name__)
 
@@ -50,8 +50,7 @@ class CoacdParams:
 
 def default_cache_dir() -> Path:
     """``$DREAMWARP_CACHE/coacd`` if set, else ``~/.cache/dreamwarp/coacd``."""
-    root = os.environ.get("DREAMWARP_CACHE")
-    return (Path(root) if root else Path.home() / ".cache" / "dreamwarp") / "coacd"
+    return cache_root("coacd")
 
 
 def _coacd_version() -> str:
@@ -78,16 +77,7 @@ def _save(path: Path, hulls: list[trimesh.Trimesh]) -> None:
     faces = np.concatenate([h.faces for h in hulls]).astype(np.int64)
     nv = np.array([len(h.vertices) for h in hulls], dtype=np.int64)
     nf = np.array([len(h.faces) for h in hulls], dtype=np.int64)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    os.close(fd)
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, vertices=verts, faces=faces, vertex_counts=nv, face_counts=nf)
-        os.replace(tmp, path)  # atomic: a concurrent reader never sees half a file
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    save_npz_atomic(path, vertices=verts, faces=faces, vertex_counts=nv, face_counts=nf)
 
 
 def _load(path: Path) -> list[trimesh.Trimesh]:

@@ -25,14 +25,14 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from dreamwarp.assets.npz_cache import cache_root, save_npz_atomic
 
 log = logging.getLogger(__name__)
 
@@ -74,8 +74,7 @@ class SimplifiedHull:
 
 def default_cache_dir() -> Path:
     """``$DREAMWARP_CACHE/hulls`` if set, else ``~/.cache/dreamwarp/hulls``."""
-    root = os.environ.get("DREAMWARP_CACHE")
-    return (Path(root) if root else Path.home() / ".cache" / "dreamwarp") / "hulls"
+    return cache_root("hulls")
 
 
 def cache_key(source: bytes, params: HullParams) -> str:
@@ -178,16 +177,7 @@ def simplify_hull(points: np.ndarray, params: HullParams = HullParams(), source:
 
 
 def _save(path: Path, hull: SimplifiedHull) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    os.close(fd)
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, vertices=hull.vertices, faces=hull.faces, error=hull.error, source_vertices=hull.source_vertices)
-        os.replace(tmp, path)  # atomic: a concurrent reader never sees half a file
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    save_npz_atomic(path, vertices=hull.vertices, faces=hull.faces, error=hull.error, source_vertices=hull.source_vertices)
 
 
 def _load(path: Path) -> SimplifiedHull:

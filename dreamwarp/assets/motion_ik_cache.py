@@ -16,8 +16,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
-import tempfile
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,6 +25,7 @@ import torch
 
 from dreamwarp.assets.g1 import UrdfRobotSpec
 from dreamwarp.assets.motion_ik import MotionIKConfig, RetargetedMotion, retarget_clips
+from dreamwarp.assets.npz_cache import cache_root, save_npz_atomic
 
 log = logging.getLogger(__name__)
 
@@ -40,8 +39,7 @@ _SPEC_FIELDS = ("key_body_ids", "clip_body_ids", "foot_body_ids", "dof_joint_nam
 
 def default_cache_dir() -> Path:
     """``$DREAMWARP_CACHE/motion_ik`` if set, else ``~/.cache/dreamwarp/motion_ik``."""
-    root = os.environ.get("DREAMWARP_CACHE")
-    return (Path(root) if root else Path.home() / ".cache" / "dreamwarp") / "motion_ik"
+    return cache_root("motion_ik")
 
 
 def cache_key(spec: UrdfRobotSpec, clip, cfg: MotionIKConfig) -> str:
@@ -63,17 +61,8 @@ def cache_key(spec: UrdfRobotSpec, clip, cfg: MotionIKConfig) -> str:
 
 
 def _save(path: Path, m: RetargetedMotion) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    os.close(fd)
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, **{k: getattr(m, k).detach().cpu().numpy() for k in _ARRAYS}, fps=np.float64(m.fps),
-                     name=np.array(m.name), info=np.array(json.dumps(m.info)))
-        os.replace(tmp, path)  # atomic: a concurrent reader never sees half a file
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    save_npz_atomic(path, **{k: getattr(m, k).detach().cpu().numpy() for k in _ARRAYS}, fps=np.float64(m.fps),
+                    name=np.array(m.name), info=np.array(json.dumps(m.info)))
 
 
 def _load(path: Path, spec: UrdfRobotSpec, clip, device: torch.device) -> RetargetedMotion:

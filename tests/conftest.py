@@ -55,6 +55,23 @@ def cuda_device() -> str:
     return "cuda:0"
 
 
+@pytest.fixture(scope="module")
+def fast_ik(request, tmp_path_factory):
+    """Retargeting with few IK steps (the module's ``FAST_IK`` MotionIKConfig, else 40 steps) and a private
+    motion cache folder for the module (dreamwarp.assets.motion_ik_cache); yields that folder."""
+    import dataclasses
+
+    from dreamwarp.assets import motion_ik_cache
+    from dreamwarp.assets.motion_ik import MotionIKConfig
+
+    cfg = getattr(request.module, "FAST_IK", dataclasses.replace(MotionIKConfig(), iterations=40, lr=0.05))
+    root = tmp_path_factory.mktemp("motion_ik_cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(motion_ik_cache, "DEFAULT_IK_CONFIG", cfg)
+        mp.setattr(motion_ik_cache, "default_cache_dir", lambda: root)
+        yield root
+
+
 # --------------------------------------------------------------------------- shared tiny teacher runs
 def _tiny_teacher_config(object_name: str = "box", **overrides):
     """The smallest teacher run: tiny preset, 2 envs, horizon 4, one 8-sample minibatch, a checkpoint per iteration."""

@@ -32,7 +32,11 @@ import rerun.blueprint as rrb
 import torch
 
 from dreamwarp.assets.fitting import SubjectSkeletons, key_body_error
-from dreamwarp.assets.kinematics import forward_kinematics, joint_coords_from_body_quat, local_quat_from_hinges
+from dreamwarp.assets.kinematics import (
+    forward_kinematics,
+    joint_coords_from_body_quat,
+    local_quat_from_hinges,
+)
 from dreamwarp.assets.objects import ObjectAsset
 from dreamwarp.data.clip import CLIP_ROBOT, ClipError, HoiClip
 from dreamwarp.viz.rerun_log import (
@@ -126,6 +130,41 @@ def fk_poses(clip: HoiClip, offsets: torch.Tensor) -> tuple[torch.Tensor, torch.
     return forward_kinematics(clip.root_pos, clip.root_quat, local, offsets.to(clip.root_pos), CLIP_ROBOT.parents)
 
 
+def begin_clip(rec: rr.RecordingStream, path: str, k: int, start: int, num_frames: int, fps: float, *, sequence: bool,
+               num_clips: int, grid_spacing: float) -> tuple[np.ndarray, int | None, np.ndarray | None]:
+    """Place clip ``k`` of ``num_clips`` on the timeline (sequence: from frame ``start``) or in the grid (its cell's
+    offset on ``path``) and set the time to its first frame; returns its timeline frames [T], the frame its static
+    shapes are logged at (sequence: ``start``, so the clip's Clear removes them; grid: None) and its clip-local
+    frames [T] (sequence of several clips, else None)."""
+    local = np.arange(num_frames)
+    at = start if sequence else None
+    lf = local if sequence and num_clips > 1 else None
+    if not sequence:
+        cols = math.ceil(math.sqrt(num_clips))
+        offset = (grid_spacing * (k % cols), grid_spacing * (k // cols), 0.0)
+        rec.log(path, rr.Transform3D(translation=offset), static=True)
+        set_time(rec, 0, fps)
+    else:
+        set_time(rec, start, fps)
+        if lf is not None:
+            rec.set_time("clip_frame", sequence=0)
+    return local + start, at, lf
+
+
+def end_clip(rec: rr.RecordingStream, path: str, k: int, start: int, num_frames: int, fps: float, *, sequence: bool,
+             num_clips: int) -> int:
+    """Clear a sequence clip's entities where the next clip starts (the last clip stays, so the timeline ends on a
+    real frame); returns the next clip's start frame."""
+    if not sequence:
+        return start
+    if k + 1 < num_clips:
+        set_time(rec, start + num_frames, fps)
+        if num_clips > 1:
+            rec.set_time("clip_frame", sequence=num_frames)
+        rec.log(path, rr.Clear(recursive=True))
+    return start + num_frames
+
+
 def replay_clips(
     rec: rr.RecordingStream,
     clips: Sequence[HoiClip],
@@ -137,7 +176,6 @@ def replay_clips(
         raise ClipError(f"clips have different frame rates {sorted({c.fps for c in clips})}; "
                         "one timeline needs one rate: replay them separately or use the grid layout")
     skeletons = SubjectSkeletons.fit(clips) if cfg.fk else None
-    cols = math.ceil(math.sqrt(len(clips)))
     summary = ReplaySummary()
     start = 0
     sequence = cfg.layout == "sequence"
@@ -148,17 +186,9 @@ def replay_clips(
         part = rr.escape_entity_path_part(c.name)
         path, plots = f"{cfg.root}/{part}", f"{cfg.plots_root}/{part}"
         t = c.num_frames
-        local = np.arange(t)
-        frames = local + start
-        at = start if sequence else None  # shapes at the first frame, so the clip's Clear removes them
-        lf = local if sequence and len(clips) > 1 else None
-        if not sequence:
-            offset = (cfg.grid_spacing * (k % cols), cfg.grid_spacing * (k // cols), 0.0)
-            rec.log(path, rr.Transform3D(translation=offset), static=True)
-        else:
-            set_time(rec, start, c.fps)
-            if lf is not None:
-                rec.set_time("clip_frame", sequence=0)
+        frames, at, lf = begin_clip(rec, path, k, start, t, c.fps, sequence=sequence, num_clips=len(clips),
+                                    grid_spacing=cfg.grid_spacing)
+        if sequence:
             rec.log("/log", rr.TextLog(f"{c.name}: {t} frames, object {c.object_name}, frames {start}-{start + t - 1}"))
 
         hum = f"{path}/humanoid"
@@ -178,12 +208,6 @@ def replay_clips(
             if cfg.plots:
                 err = key_body_error(fk_pos, c.body_pos) * 100.0
                 log_scalars(rec, f"{plots}/fk_error_cm", err, frames, c.fps, names=["key-body FK error (cm)"], local_frames=lf)
-        if sequence and k + 1 < len(clips):  # the last clip stays, so the timeline ends on a real frame
-            set_time(rec, start + t, c.fps)
-            if lf is not None:
-                rec.set_time("clip_frame", sequence=t)
-            rec.log(path, rr.Clear(recursive=True))
         summary.clips.append(ClipSpan(c.name, path, start, t))
-        if sequence:
-            start += t
+        start = end_clip(rec, path, k, start, t, c.fps, sequence=sequence, num_clips=len(clips))
     return summary

@@ -23,7 +23,6 @@ last; "grid": side by side). Everything per frame goes through ``send_columns``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -36,7 +35,7 @@ from dreamwarp.assets.motion_ik import RetargetedMotion, TreeFK
 from dreamwarp.assets.objects import ObjectAsset
 from dreamwarp.data.clip import ClipError, HoiClip
 from dreamwarp.rotations import matrix_to_quat
-from dreamwarp.viz.replay import LAYOUTS, ClipSpan, ReplaySummary
+from dreamwarp.viz.replay import LAYOUTS, ClipSpan, ReplaySummary, begin_clip, end_clip
 from dreamwarp.viz.rerun_log import (
     DEFAULT_STYLE,
     RerunStyle,
@@ -115,7 +114,6 @@ def replay_robot_clips(
                         "one timeline needs one rate: replay them separately or use the grid layout")
     fk = TreeFK(spec)
     key_clip_bodies = None if spec.clip_body_ids is None else [spec.clip_body_ids[b] for b in spec.key_body_ids]
-    cols = math.ceil(math.sqrt(len(clips)))
     summary = ReplaySummary()
     start = 0
     sequence = cfg.layout == "sequence"
@@ -128,18 +126,8 @@ def replay_robot_clips(
             raise ValueError(f"clip {c.name}: {t} frames but its retargeted motion {m.name} has {m.root_pos.shape[0]}")
         part = rr.escape_entity_path_part(c.name)
         path, plots = f"{cfg.root}/{part}", f"{cfg.plots_root}/{part}"
-        local = np.arange(t)
-        frames = local + start
-        at = start if sequence else None  # shapes at the first frame, so the clip's Clear removes them
-        lf = local if sequence and len(clips) > 1 else None
-        if not sequence:
-            offset = (cfg.grid_spacing * (k % cols), cfg.grid_spacing * (k // cols), 0.0)
-            rec.log(path, rr.Transform3D(translation=offset), static=True)
-            set_time(rec, 0, c.fps)  # the clip's log line at its first frame
-        else:
-            set_time(rec, start, c.fps)
-            if lf is not None:
-                rec.set_time("clip_frame", sequence=0)
+        frames, at, lf = begin_clip(rec, path, k, start, t, c.fps, sequence=sequence, num_clips=len(clips),
+                                    grid_spacing=cfg.grid_spacing)
         fit = m.info.get("fit_cm") if isinstance(m.info, dict) else None
         rec.log("/log", rr.TextLog(f"{c.name} on {spec.name}: {t} frames, object {c.object_name}"
                                    + (f", frames {start}-{start + t - 1}" if sequence else "")
@@ -166,12 +154,6 @@ def replay_robot_clips(
             err = (m.key_pos.cpu() - m.targets.cpu()).norm(dim=-1).mean(-1) * 100.0
             log_scalars(rec, f"{plots}/ik_error_cm", err, frames, c.fps, names=["mean key body - IK target (cm)"],
                         local_frames=lf)
-        if sequence and k + 1 < len(clips):  # the last clip stays, so the timeline ends on a real frame
-            set_time(rec, start + t, c.fps)
-            if lf is not None:
-                rec.set_time("clip_frame", sequence=t)
-            rec.log(path, rr.Clear(recursive=True))
         summary.clips.append(ClipSpan(c.name, path, start, t))
-        if sequence:
-            start += t
+        start = end_clip(rec, path, k, start, t, c.fps, sequence=sequence, num_clips=len(clips))
     return summary

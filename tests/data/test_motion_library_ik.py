@@ -37,16 +37,6 @@ def clip(omomo_dir):
 
 
 @pytest.fixture(scope="module")
-def fast_ik(tmp_path_factory):
-    """Few IK iterations and a private cache folder for this module; yields that folder."""
-    root = tmp_path_factory.mktemp("motion_ik_cache")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(motion_ik_cache, "DEFAULT_IK_CONFIG", FAST_IK)
-        mp.setattr(motion_ik_cache, "default_cache_dir", lambda: root)
-        yield root
-
-
-@pytest.fixture(scope="module")
 def g1_ik(assets_dir):
     return get_robot("g1-ik", assets_dir)
 

@@ -28,16 +28,6 @@ ROOT = "/clips/sub2_largetable_000"
 
 
 @pytest.fixture(scope="module")
-def fast_ik(tmp_path_factory):
-    """Few IK iterations and a private cache folder for this module; yields that folder."""
-    root = tmp_path_factory.mktemp("motion_ik_cache")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(motion_ik_cache, "DEFAULT_IK_CONFIG", FAST_IK)
-        mp.setattr(motion_ik_cache, "default_cache_dir", lambda: root)
-        yield root
-
-
-@pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory, omomo_dir):
     """A folder holding the first FRAMES frames of sub2_largetable_000 in the clip format."""
     d = tmp_path_factory.mktemp("clips")

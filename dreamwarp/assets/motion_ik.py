@@ -78,11 +78,6 @@ class RetargetedMotion:
     fps: float = 30.0
     info: dict = field(default_factory=dict)  # fit figures (cm), iterations
 
-    @property
-    def fit_error(self) -> torch.Tensor:
-        """Per-frame mean key-body distance to the targets [T] (m)."""
-        return (self.key_pos - self.targets).norm(dim=-1).mean(-1)
-
     def velocities(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Finite-difference root linear [T, 3], root angular (world) [T, 3] and hinge [T, D] velocities (the
         forward difference, the last frame repeats the one before)."""

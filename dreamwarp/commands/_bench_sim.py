@@ -25,6 +25,8 @@ the hinges, as InterMimic does.
 PD targets follow those angles; "up" is the root above the robot's termination height (G1: 0.15 m), the
 key-body error is against the env's reference of that robot (the clip's key bodies, xy x 0.75) and, beside
 it, against the IK solution (what open-loop PD loses); the IK's own distance from both is reported too.
+For the ``-ik`` robots the fit goes through their motion cache (``ik_from_cache`` says whether it was read, then
+``ik_s_batch`` is the read, not the IK), so the env reference and the replayed motion are one fit.
 """
 
 from __future__ import annotations
@@ -403,9 +405,19 @@ def _replay_group_robot(args: argparse.Namespace, obj_name: str, subject: str, c
             c = dataclasses.replace(c, **{f.name: getattr(c, f.name)[: args.max_frames] for f in dataclasses.fields(c)
                                           if isinstance(getattr(c, f.name), torch.Tensor)})
         short.append(c)
-    motions = retarget_clips(robot, short, ik_cfg, fk)  # one IK solve for the batch
+    from_cache = False
+    if getattr(robot, "reference_mode", "keypoints") == "ik":
+        # the library's reference is the motion-cache fit: solve through that cache, so the library reads this one
+        from dreamwarp.assets import motion_ik_cache as mc
+
+        if args.ik_iterations is None:
+            ik_cfg = mc.DEFAULT_IK_CONFIG  # (--ik-iterations: the library's reference is still the default fit)
+        from_cache = all((mc.default_cache_dir() / f"{mc.cache_key(robot, c, ik_cfg)}.npz").is_file() for c in short)
+        motions = mc.retargeted_motions(robot, short, ik_cfg)
+    else:
+        motions = retarget_clips(robot, short, ik_cfg, fk)  # one IK solve for the batch
     ik_s = time.perf_counter() - t0
-    lib = MotionLibrary(short, dev, assets_dir=assets, robot=robot)  # g1-ik: its own (cached) IK of the same frames
+    lib = MotionLibrary(short, dev, assets_dir=assets, robot=robot)
     n = len(clips)
     lengths = torch.tensor([m.joint_q.shape[0] for m in motions], device=dev)
     t_max = int(lengths.max())
@@ -456,7 +468,7 @@ def _replay_group_robot(args: argparse.Namespace, obj_name: str, subject: str, c
                      "key_body_err_vs_ik_cm": 100.0 * float(sums["kb_ik"][i]) / cnt,
                      "obj_err_cm": 100.0 * float(sums["obj"][i]) / cnt,
                      "ik_fit_cm": m.info["fit_cm"], "ik_vs_reference_cm": 100.0 * float(sums["ik_ref"][i]) / max(int(lengths[i]) - 1, 1),
-                     "ik_iterations": m.info["iterations"], "ik_s_batch": round(ik_s, 1),
+                     "ik_iterations": m.info["iterations"], "ik_s_batch": round(ik_s, 1), "ik_from_cache": from_cache,
                      "nan_repairs_in_batch": repairs, "batch_wall_s": round(wall, 1)})
     return rows
 

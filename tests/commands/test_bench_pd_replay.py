@@ -48,3 +48,19 @@ def test_smplx_replay_of_the_same_clip(capsys, pushing_dir, assets_dir):
     assert doc["robot"] == "smplx" and row["frames"] == 8 and 1 <= row["frames_tracked"] <= row["frames_up"] <= 8
     assert "ik_fit_cm" not in row
     assert 0.0 <= row["key_body_err_cm"] < 50.0
+
+
+@pytest.mark.slow
+def test_g1_ik_replays_its_reference_fit_solved_once(capsys, pushing_dir, assets_dir, fast_ik):
+    """``--robot g1-ik``: the replayed fit is the env's reference (one fit, through the motion cache); a second run
+    reads it from the cache."""
+    argv = ["bench", "pd-replay", str(pushing_dir), "--robot", "g1-ik", "--assets", str(assets_dir), "--max-frames", "8",
+            "--json"]
+    assert main(argv) == 0
+    (row,) = _doc(capsys)["clips"]
+    assert row["robot"] == "G1-ik" and not row["ik_from_cache"]
+    assert row["ik_vs_reference_cm"] < 1e-3, row  # the reference's key bodies are the replayed fit's
+    assert len(list(fast_ik.glob("*.npz"))) == 1
+    assert main(argv) == 0
+    (again,) = _doc(capsys)["clips"]
+    assert again["ik_from_cache"] and again["ik_fit_cm"] == pytest.approx(row["ik_fit_cm"])

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: MIT
 """The Dreamer baseline's imagination actor-critic and its loop: the actor loss's sign and scale by hand,
-imagination shapes and weights, gradient isolation (the actor's loss never reaches the world model or the critic),
+imagination shapes and weights, gradient isolation (``torch.autograd.grad`` of the library's actor and critic losses
+over every parameter: neither reaches the representation, the continuation head or the other net's update),
 the slow critic, and the algorithm's records, update cadence and exact state round trip on the point-mass env."""
 
 from __future__ import annotations
@@ -84,31 +85,91 @@ def test_imagination_shapes_weights_and_reward_units():
     torch.testing.assert_close(traj.reward, raw)
 
 
-def test_actor_gradients_never_reach_the_world_model_or_the_critic():
-    alg, _, _ = _filled()
+# the world model's representation (the encoder, the posterior, the decoder, the learned initial state): the
+# imagined rollout starts from detached posterior states, so no loss of the actor-critic may have a path into it
+_REPRESENTATION = ("encoder.", "rssm.obs_out.", "rssm.post_logits.", "rssm.init_deter", "decoder.")
+
+
+def _record_loss_gradients(monkeypatch, alg) -> dict[str, dict[str, torch.Tensor | None]]:
+    """Wrap the library's ``actor_loss`` / ``critic_loss`` so that ``train_step`` runs unchanged while every
+    parameter's gradient of each loss (``torch.autograd.grad``, graph kept) is recorded: {"actor"|"critic":
+    {"wm.<name>"|"cont.<name>"|"critic.<name>"|"actor.<name>": grad or None}}."""
+    import dreamwarp.learn.algorithms.imagination as imag
+
+    named = [(f"{tag}.{n}", p) for tag, mod in (("wm", alg.wm), ("cont", alg.cont_head), ("critic", alg.critic),
+                                                ("actor", alg.actor)) for n, p in mod.named_parameters()]
+    rec: dict[str, dict[str, torch.Tensor | None]] = {}
+
+    def wrap(key, fn):
+        def wrapped(*args, **kw):
+            loss = fn(*args, **kw)
+            grads = torch.autograd.grad(loss, [p for _, p in named], allow_unused=True, retain_graph=True)
+            rec[key] = {n: g for (n, _), g in zip(named, grads)}
+            return loss
+        return wrapped
+
+    monkeypatch.setattr(imag, "actor_loss", wrap("actor", imag.actor_loss))
+    monkeypatch.setattr(imag, "critic_loss", wrap("critic", imag.critic_loss))
+    return rec
+
+
+def _reached(grads: dict[str, torch.Tensor | None], prefixes: tuple[str, ...]) -> list[str]:
+    """Names under ``prefixes`` whose gradient is neither None nor all zero."""
+    return [n for n, g in grads.items() if n.startswith(prefixes) and g is not None and float(g.abs().max()) > 0]
+
+
+def _start_with_graph(alg):
+    """Posterior start states [N] straight from the world model's filter, NOT detached (the batch's graph into the
+    encoder and the posterior is kept), with their continuation flags [N]."""
     batch = alg.batch()
-    _, post = alg.world_model_step(batch)
+    alg.world_model_step(batch)  # one step: the reward head's output layer is no longer zero
+    post, _ = alg.wm.observe(batch)
+    start = post.map(lambda x: x.reshape(-1, *x.shape[2:]))
+    assert _reached(dict(zip((f"wm.{n}" for n, _ in alg.wm.named_parameters()),
+                             torch.autograd.grad(start.deter.sum(), list(alg.wm.parameters()), allow_unused=True,
+                                                 retain_graph=True))), ("wm.encoder.",))  # the start has a graph
+    return start, 1.0 - batch["is_terminal"].float().reshape(-1)
+
+
+@pytest.mark.parametrize("actor_grad", ["backprop", "reinforce"])
+def test_actor_gradients_never_reach_the_world_model_or_the_critic(monkeypatch, actor_grad):
+    torch.manual_seed(0)
+    alg, _, _ = _filled(imagination=ImaginationConfig(actor_grad=actor_grad))
+    start, start_cont = _start_with_graph(alg)
+    alg.wm.zero_grad(set_to_none=True)
     wm_before = copy.deepcopy(alg.wm.state_dict())
     cont_before = copy.deepcopy(alg.cont_head.state_dict())
-    actor_before = copy.deepcopy(alg.actor.state_dict())
-    start = post.map(lambda x: x.reshape(-1, *x.shape[2:]))
-    # the actor's loss alone: backward(inputs=actor) leaves every other parameter without a gradient
-    traj = imagine(alg.wm, alg.cont_head, alg.actor, start, torch.ones(start.deter.shape[0]), alg.ac.cfg)
-    value = alg.critic.value(traj.feat)
-    loss = -(traj.reward.sum() + value.sum())
-    loss.backward(inputs=list(alg.actor.parameters()))
-    assert all(p.grad is None for p in alg.wm.parameters())
-    assert all(p.grad is None for p in alg.critic.parameters())
-    assert all(p.grad is None for p in alg.cont_head.parameters())
-    assert sum(float(p.grad.abs().sum()) for p in alg.actor.parameters()) > 0  # through the dynamics (backprop)
-    # a full actor-critic step changes the actor (and critic), never the world model or the continuation head
-    alg.actor.zero_grad(set_to_none=True)
-    alg.ac.train_step(start, torch.ones(start.deter.shape[0]))
+    rec = _record_loss_gradients(monkeypatch, alg)
+    alg.ac.train_step(start, start_cont)  # the library's own step, its losses recorded on the way
+    g_actor, g_critic = rec["actor"], rec["critic"]
+    wm_repr = tuple(f"wm.{p}" for p in _REPRESENTATION)
+    assert _reached(g_actor, ("actor.",))
+    if actor_grad == "reinforce":
+        # -log pi(sg a) sg(adv) on sg(feat): the actor's loss has no path to any other parameter
+        assert _reached(g_actor, ("wm.", "cont.", "critic.")) == []
+    else:
+        # dynamics backprop (v1 actor_grad_cont: backprop): the loss differentiates through the prior transition,
+        # the reward head and the critic's value, but never into the representation or the continuation mode
+        assert _reached(g_actor, wm_repr + ("cont.",)) == []
+        assert _reached(g_actor, ("wm.rssm.img_in.",)) and _reached(g_actor, ("wm.heads.nets.reward.",))
+        assert _reached(g_actor, ("critic.",))
+    # the critic's loss reads sg(feat) and sg(R): it reaches the critic only
+    assert _reached(g_critic, ("critic.",)) and _reached(g_critic, ("wm.", "cont.", "actor.")) == []
+    # nothing of either loss was deposited on the world model or the continuation head, and they did not move
+    assert [n for n, p in alg.wm.named_parameters() if p.grad is not None] == []
+    assert [n for n, p in alg.cont_head.named_parameters() if p.grad is not None] == []
     for k, v in alg.wm.state_dict().items():
         assert torch.equal(v, wm_before[k]), k
     for k, v in alg.cont_head.state_dict().items():
         assert torch.equal(v, cont_before[k]), k
-    assert any(not torch.equal(v, actor_before[k]) for k, v in alg.actor.state_dict().items())
+    # the gradients the optimisers stepped with are each loss's own (below the clip norm 100, so unscaled): the
+    # critic's holds nothing of the actor's loss, the actor's nothing of the critic's
+    for tag, mod, grads in (("critic", alg.critic, g_critic), ("actor", alg.actor, g_actor)):
+        total = torch.sqrt(sum((g ** 2).sum() for n, g in grads.items() if n.startswith(f"{tag}.") and g is not None))
+        assert float(total) < alg.ac.cfg.grad_clip
+        for n, p in mod.named_parameters():
+            want = grads[f"{tag}.{n}"]
+            torch.testing.assert_close(p.grad, torch.zeros_like(p) if want is None else want, msg=f"{tag}.{n}")
 
 
 def test_slow_critic_follows_with_fraction_002():

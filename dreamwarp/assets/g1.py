@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: MIT
-"""The Unitree G1 with three-finger hands as a :class:`RobotSpec` plus its Newton build (issue 17 §1).
+"""The Unitree G1 with three-finger hands as a :class:`RobotSpec` plus its Newton build.
 
 Asset: ``<assets>/g1/with_hand/g1_29dof_with_hand.urdf`` and its collision meshes (../shared/assets/g1/README.md;
-never copied into git). Facts from REFERENCE.md H and InterMimic's ``omomo_g1_29dof_with_hand.yaml`` /
-``intermimic_g1.py``:
+never copied into git). Facts from InterMimic's ``omomo_g1_29dof_with_hand.yaml`` /
+``intermimic_g1.py`` (docs/sources.md#g1):
 
 * 59 links in Newton's depth-first order (``add_urdf``): the root ``pelvis`` floats, 43 revolute joints
   (one DoF each, 12 legs + 3 waist + 2 x (4 arm + 3 wrist + 7 hand)), 15 fixed links kept as bodies (the
@@ -66,7 +66,7 @@ SPEC_SPHERE_RADIUS = 0.02  # the spec rows' drawing sphere (m)
 
 
 def _gains(joint: str) -> tuple[float, float]:
-    """REFERENCE.md H: kp/kd by joint group."""
+    """InterMimic's G1 kp/kd by joint group (docs/sources.md#g1)."""
     if any(k in joint for k in ("hip", "knee", "ankle")):
         return 500.0, 50.0
     if "waist" in joint or "shoulder" in joint or "elbow" in joint:
@@ -75,7 +75,7 @@ def _gains(joint: str) -> tuple[float, float]:
         return 200.0, 20.0
     if "hand" in joint:
         return 100.0, 10.0
-    raise ValueError(f"G1 joint {joint!r} belongs to no PD gain group of REFERENCE.md H")
+    raise ValueError(f"G1 joint {joint!r} belongs to no PD gain group of the G1 (docs/sources.md#g1)")
 
 
 def _init_dof(names: tuple[str, ...]) -> tuple[float, ...]:
@@ -218,7 +218,7 @@ class UrdfRobotSpec(RobotSpec):
 
     def action_offset_scale(self, *, dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu",
                             **_quirks: Any) -> tuple[torch.Tensor, torch.Tensor]:
-        """REFERENCE.md H: offset = mid range, scale = half range, no quirks (the SMPL-X quirk flags are ignored)."""
+        """InterMimic's G1 (docs/sources.md#g1): offset = mid range, scale = half range, no quirks (the SMPL-X quirk flags are ignored)."""
         lo, hi = self.dof_limits(torch.float64)
         return (0.5 * (hi + lo)).to(device=device, dtype=dtype), (0.5 * (hi - lo)).to(device=device, dtype=dtype)
 

@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: MIT
 """Kinematic retargeting of a clip onto a URDF robot (the G1): key-body targets with the robot's bone lengths,
-then inverse kinematics of every frame at once (issue 17 §3, the G1's PD replay).
+then inverse kinematics of every frame at once (the G1's PD replay).
 
-Neither InterMimic nor DreamMimic retargets OMOMO to G1 joint angles (REFERENCE.md H: the G1 tracks the SMPL-X
+Neither InterMimic nor DreamMimic retargets OMOMO to G1 joint angles (docs/sources.md#g1: the G1 tracks the SMPL-X
 key bodies directly), so this is our own, in two steps:
 
 1. **Targets** [T, K, 3] for the robot's K key bodies (:attr:`RobotSpec.key_body_ids`, each following the clip

@@ -2,7 +2,7 @@
 """``dreamwarp eval CHECKPOINT``: Succ / Time / E_r / E_o per clip, per object and overall (docs/task.md#evaluation).
 
 A teacher or generalist checkpoint is evaluated on its ``teacher`` observation; a student checkpoint (train-student)
-through its world model and camera (STUDENT.md 6.11): deterministic mu_S, the filter reset at each clip's start, a
+through its world model and camera (docs/student.md#evaluation): deterministic mu_S, the filter reset at each clip's start, a
 camera jitter of its own per (clip, repeat). The run kind comes from the config.json beside the checkpoint.
 
 ``--solver NAME`` evaluates the checkpoint under its run's Newton solver and under NAME (dreamwarp/sim/solvers.py;

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp retarget CHECKPOINT --out DIR``: the teacher-corrected reference (STUDENT.md 1).
+"""``dreamwarp retarget CHECKPOINT --out DIR``: the teacher-corrected reference (docs/student.md#reference).
 
     dreamwarp retarget TEACHER_CKPT --out DIR [--data D] [--assets A] [--object O] [--device D] [--min-fraction F] [--json]
 

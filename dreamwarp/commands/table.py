@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--only-given", action="store_true",
                    help="only the given runs' rows (default: every paper row, those without a run marked missing)")
     p.add_argument("--paper", action="store_true",
-                   help="show the paper's numbers (MISSION.md) above each paper row, and its dataset columns")
+                   help="show the DreamMimic paper's numbers above each paper row, and its dataset columns")
     p.add_argument("--title", default=None, help="a heading above the Markdown table")
     p.set_defaults(func=run)
 

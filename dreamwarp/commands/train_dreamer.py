@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp train-dreamer``: the single-stage Dreamer baseline (STUDENT.md 6.8 b), resumable.
+"""``dreamwarp train-dreamer``: the single-stage Dreamer baseline (docs/student.md#dreamer-baseline), resumable.
 
     dreamwarp train-dreamer --preset tiny|gpu-1k --device D --out RUN [--data D --assets A --object O]
                             [--train-ratio R] [--time-limit S] [--resume] [--overwrite]

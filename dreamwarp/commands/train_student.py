@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp train-student``: the DreamMimic vision student (STUDENT.md 6.1-6.7), resumable.
+"""``dreamwarp train-student``: the DreamMimic vision student (docs/student.md), resumable.
 
     dreamwarp train-student --teacher T/model_000500.pt [--teacher T2/...] [--world-model WM_RUN] --preset tiny|gpu-1k|[BASE/]ABLATION
                             --device D --out RUN [--data D --assets A --object O] [--time-limit S] [--resume]
@@ -70,8 +70,8 @@ def _flags() -> list:
         Flag("object_mass_scale", type=positive_float), Flag("episode_length", type=positive_int),
         Flag("compile", help="torch.compile the env's task terms (default: on for gpu-1k, off for tiny)"),
         Flag("algorithm.ppo.learning_rate", type=positive_float, help="override the preset's learning rate"),
-        Flag("init.student_only", help="only student-driven episodes update the reference buffer (PSI, STUDENT.md "
-                                       "6.7; default on); --no-psi-student-only lets every episode update it"),
+        Flag("init.student_only", help="only student-driven episodes update the reference buffer (PSI, the student "
+                                       "curriculum; default on); --no-psi-student-only lets every episode update it"),
         *run_flags(),
     ]
 

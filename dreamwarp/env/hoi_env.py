@@ -352,7 +352,7 @@ class HoiEnv:
     def step(self, actions: torch.Tensor, *, auto_reset: bool = True, psi_eligible: torch.Tensor | None = None
              ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
         """One control step of every env (see the class docstring). ``psi_eligible`` [N] bool (the student's
-        reference-buffer curriculum, STUDENT.md 6.7): with ``cfg.init.student_only`` only the ended episodes of these
+        reference-buffer curriculum, docs/student.md#reference-buffer-curriculum): with ``cfg.init.student_only`` only the ended episodes of these
         envs update the PSI slots (all envs keep sampling from them); without it the mask is not used and every ended
         episode updates them, as for a teacher."""
         if self._obs is None:

@@ -12,7 +12,7 @@ of the last run in the next run's first observation), with a student's filter re
 runs' worlds draw in the batched env, so the tables of two solvers score the same runs.
 
 The policy comes in through an adapter of its run kind (:mod:`dreamwarp.eval.policy_adapter`): a teacher's
-ActorCritic reads the ``teacher`` group; a student (STUDENT.md 6.11) runs its world model's filter (reset at the
+ActorCritic reads the ``teacher`` group; a student (docs/student.md#evaluation) runs its world model's filter (reset at the
 episode start) and its deterministic mu_S on proprio + goal + phi, with the camera on, each (clip, repeat) env
 drawing its own camera offset and pitch jitter.
 """

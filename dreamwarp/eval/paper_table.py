@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The paper's result tables (MISSION.md Tables I, II and the visual-modality ablation) from evaluation JSONs.
+"""The paper's result tables (DreamMimic Tables I, II and the visual-modality ablation; docs/student.md#paper-tables) from evaluation JSONs.
 
 :func:`paper_table` collects the evaluation summaries of any runs (``dreamwarp eval``'s ``summary.json``: the
 ``--out`` folder or ``RUN/eval_<checkpoint>_mass<K>/``; a pipeline's ``RUN/eval/<name>.json``; or the files
@@ -36,7 +36,7 @@ MASSES = (1.0, 2.0, 5.0)  # the paper's columns: normal mass, x2 (BEHAVE), x5 (O
 DATASET_ORDER = ("OMOMO", "BEHAVE")
 STATUS_OK, STATUS_MISSING, STATUS_UNDER, STATUS_UNKNOWN = "ok", "missing", "under budget", "budget unknown"
 
-# (section, method, distill) of every row of MISSION.md's tables, in their order; DreamMimic's PCG row is shared
+# (section, method, distill) of every row of the paper's tables, in their order; DreamMimic's PCG row is shared
 PAPER_ROWS: tuple[tuple[str, str, str], ...] = (
     ("Table I", "InterMimic teacher", "teacher"),
     ("Table I", "ResNet-18 + policy", "RL"),
@@ -61,7 +61,7 @@ PAPER_ROWS: tuple[tuple[str, str, str], ...] = (
     ("Tables I, II", "DreamMimic", "DAgger+RL (PCG)"),
 )
 
-# the paper's cells (MISSION.md), by (method, distill) and (dataset, mass); "-" where the paper gives none
+# the paper's cells (docs/sources.md#paper-results), by (method, distill) and (dataset, mass); "-" where the paper gives none
 _T1 = {("InterMimic teacher", "teacher"): ("100.0 / 190.51 / 9.4 / 6.8", "68.6 / 157.96 / 11.7 / 15.0"),
        ("ResNet-18 + policy", "RL"): ("0.0 / 18.53 / 19.8 / -", "0.0 / 18.51 / 20.0 / -"),
        ("Dreamer (single-stage)", "RL"): ("0.0 / 28.73 / 25.6 / -", "0.0 / 28.22 / 25.9 / -"),
@@ -141,7 +141,7 @@ class TableRow:
 class PaperTable:
     rows: list[TableRow]
     columns: list[tuple[str, float]]
-    with_paper: bool = False  # a "paper" line (MISSION.md's numbers) under each paper row
+    with_paper: bool = False  # a "paper" line (the paper's numbers) under each paper row
 
     def column_names(self) -> list[str]:
         return [column_name(d, m) for d, m in self.columns]

@@ -5,10 +5,10 @@ An adapter reads only its role's observation groups (``groups``; ``camera``: it 
 
 * :class:`TeacherAdapter` - teacher and generalist runs: ``ActorCritic`` on the ``teacher`` group, its mean
   action (``None``: zero actions).
-* :class:`StudentAdapter` - student runs (STUDENT.md 6.11): the world model's filter step on [proprio | goal], the
+* :class:`StudentAdapter` - student runs (docs/student.md#evaluation): the world model's filter step on [proprio | goal], the
   image and the previously executed action (restarting at every episode start), then the student's deterministic
   mean mu_S of [proprio | goal | phi]. It never reads the teacher or privileged groups. A direct visual student
-  (``world_model=None``, a :class:`~dreamwarp.models.direct_student.DirectStudentPolicy`, STUDENT.md 6.8 (a)) reads
+  (``world_model=None``, a :class:`~dreamwarp.models.direct_student.DirectStudentPolicy`, docs/student.md#direct-visual-students) reads
   the image itself as phi: no filter, its encoder is part of the policy.
 * :class:`DreamerAdapter` - the single-stage Dreamer baseline (train-dreamer): the same filter step on [proprio | goal],
   the image and a_{t-1}, then the actor's deterministic mode tanh(mean) of feat = [stoch, deter].

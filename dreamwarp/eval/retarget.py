@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The teacher-corrected reference ("retarget", STUDENT.md 1; InterMimic's OMOMO_retarget): a trained teacher
+"""The teacher-corrected reference ("retarget", docs/student.md#reference; InterMimic's OMOMO_retarget): a trained teacher
 rolled out on every clip exactly as evaluation runs it (docs/task.md#evaluation: stateInit Start, the policy's
 deterministic mean, no auto-reset; :mod:`dreamwarp.eval.evaluate`), its simulated states written back as clips
 in the same ``.pt`` format ([T, 591] float32, 30 fps, :class:`dreamwarp.data.clip.HoiClip`).
@@ -21,8 +21,8 @@ clip, whose last frame is then that step's state) are kept whole; with ``min_fra
 written clip is validated (format and plausibility) before it is kept. States are collected on the device
 into preallocated buffers [T, N, ...] and copied to the host once, after the rollout.
 
-Contact labels, against InterMimic: OMOMO_retarget keeps the source clips' labels unchanged (REFERENCE.md
-A.4: "identical contact labels"), although its states differ from the MoCap by centimetres, so a label 1
+Contact labels, against InterMimic: OMOMO_retarget keeps the source clips' labels unchanged (measured on
+InterMimic's public files, docs/student.md#reference), although its states differ from the MoCap by centimetres, so a label 1
 can name a hand the corrected motion holds off the object and 0 a body it rests on. Here the 1 / 0 labels
 describe the corrected states themselves, read from the simulated contacts with the object only (touching
 the ground stays 0, "unconstrained", as the feet are in the source). The -1 labels are a constraint, not an

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Direct visual student (STUDENT.md 6.8 (a)): the DreamMimic student's token fusion and actor-critic, with the
+"""Direct visual student (docs/student.md#direct-visual-students): the DreamMimic student's token fusion and actor-critic, with the
 world model's tokens replaced by one image token from an image encoder trained with the policy.
 
 Its flat observation (the same PPO interface as :class:`~dreamwarp.models.student_policy.StudentPolicy`)::

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The single-stage Dreamer baseline's networks on the RSSM feature feat = [stoch, deter] (STUDENT.md 6.8 b).
+"""The single-stage Dreamer baseline's networks on the RSSM feature feat = [stoch, deter] (docs/student.md#dreamer-baseline).
 
 * :class:`GaussianActor` - DreamerV3 v1 ``actor_dist_cont: normal`` (``jaxutils`` MLP head ``normal``): an MLP to
   2A outputs (mean, std), pi(a | s) = Normal(tanh(mean), (maxstd - minstd) sigmoid(std + 2) + minstd) per action
@@ -7,7 +7,7 @@
 * :class:`TwoHotCritic` - v(s) as a symlog two-hot distribution over 255 bins (v1 ``critic.dist: symlog_disc``,
   ``outscale 0``: the last layer starts at zero, so v = 0 everywhere at first).
 * :class:`ContinueHead` - the world model's continuation flag (v1 ``cont`` head, Bernoulli on 1 - is_terminal;
-  STUDENT.md 6.8 b: "add a continuation head from is_terminal"), trained with the world model.
+  docs/student.md#dreamer-baseline: a continuation head on 1 - is_terminal), trained with the world model.
 
 Sizes are :class:`DreamerNetConfig` (v1 uses 5 x 1024 for actor / critic at XL, 2 x 512 in the NM512 port; here the
 DreamMimic world model's widths by default).

@@ -1,10 +1,10 @@
 # SPDX-License-Identifier: MIT
-"""Image encoders of the direct visual students (STUDENT.md 6.8 (a); MISSION.md Table I baselines).
+"""Image encoders of the direct visual students (docs/student.md#direct-visual-students; DreamMimic Table I baselines).
 
 Each maps the student camera's image [N, C, S, S] (C = 2: depth and segmentation, S = 32, values in [0, 1]) to an
 embedding [N, D] that takes the place of the world model's features in the student's token fusion
 (:class:`dreamwarp.models.direct_student.DirectStudentPolicy`). The paper names the encoders but not their
-architectures; these are STUDENT.md 6.8's proposals:
+architectures; these are ours (docs/student.md#direct-visual-students):
 
 * ``resnet18``: torchvision's ResNet-18, first conv C -> 64 with a 3x3 kernel, stride 1 and no max-pool (the
   CIFAR-style stem: the ImageNet 7x7 / 2 stem and pool would leave a 1x1 map after layer3 at 32x32), global average
@@ -62,19 +62,19 @@ def import_torchvision() -> ModuleType:
 
 @dataclass(frozen=True)
 class ImageEncoderConfig:
-    """Sizes of the direct students' image encoders (STUDENT.md 6.8 proposals; the kind is chosen by
+    """Sizes of the direct students' image encoders (ours, docs/student.md#direct-visual-students; the kind is chosen by
     ``StudentRunConfig.features``)."""
 
     image_channels: int = 2  # G.5: depth + segmentation
     image_size: int = 32  # G.5: 32 x 32
     resnet_groups: int = 8  # ours: GroupNorm groups in place of BatchNorm (module docstring)
-    resnet_stem: str = "cifar"  # STUDENT.md 6.8 adapted to 32x32: 3x3 / 1, no pool; "imagenet": torchvision's 7x7 / 2 + pool
+    resnet_stem: str = "cifar"  # ours, adapted to 32x32: 3x3 / 1, no pool; "imagenet": torchvision's 7x7 / 2 + pool
     cnn_channels: tuple[int, int] = (6, 16)  # LeNet conv5-6, conv5-16
     cnn_kernel: int = 5  # LeNet 5x5 convolutions
-    cnn_out: int = 256  # STUDENT.md 6.8: FC -> 256
-    vit_patch: int = 4  # STUDENT.md 6.8: patch 4 on 32x32 -> 64 tokens
+    cnn_out: int = 256  # LeNet-style FC -> 256
+    vit_patch: int = 4  # patch 4 on 32x32 -> 64 tokens
     vit_dim: int = 192  # ViT-Tiny d 192
-    vit_layers: int = 6  # ViT-Tiny-style depth (STUDENT.md 6.8: 6)
+    vit_layers: int = 6  # ViT-Tiny-style depth (6)
     vit_heads: int = 3  # ViT-Tiny heads
     vit_mlp: int = 768  # ViT-Tiny MLP 4 x 192
 

@@ -8,7 +8,7 @@ The heads predict normalised targets (x - mean) / std, so world-frame quantities
 metres away from the origin, velocities) can be fit; ``denormalize`` maps predictions back to target units.
 Statistics live in buffers (saved with the model) and are updated on device without host syncs.
 
-``freeze()`` stops the updates (STUDENT.md 2: a student reads the heads' *normalised* predictions, so their units
+``freeze()`` stops the updates (docs/student.md#frozen-head-normalisers: a student reads the heads' *normalised* predictions, so their units
 must not drift while it trains). The flag is a plain attribute, not a buffer: checkpoints of frozen and unfrozen
 normalisers load into each other, and whoever freezes (the student's algorithm) sets it again after loading.
 

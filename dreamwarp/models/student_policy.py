@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The DreamMimic student policy (STUDENT.md 6.1, REFERENCE.md E.2 ``intermimic_student_wm``).
+"""The DreamMimic student policy (docs/student.md#policy; DreamMimic ``intermimic_student_wm``).
 
 Input c_t = [p_t, g_t, phi_t], passed as ONE flat observation [N, obs_dim] so that the PPO machinery (rollout
 storage, minibatches, ``act`` / ``evaluate`` / ``value``) drives it like :class:`~dreamwarp.models.actor_critic.
@@ -56,7 +56,7 @@ _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
 @dataclass(frozen=True)
 class StudentPolicyConfig:
-    """Sizes and switches of :class:`StudentPolicy`; defaults = DreamMimic (REFERENCE.md E.2)."""
+    """Sizes and switches of :class:`StudentPolicy`; defaults = DreamMimic (docs/student.md#policy)."""
 
     action_dim: int = 153  # B.1 SMPL-X DoF
     proprio_dim: int = 1041  # E.2 proprio (student_observation.PROPRIO_DIM)
@@ -64,7 +64,7 @@ class StudentPolicyConfig:
     goal_per_horizon: int = 77  # E.2: root dpos 3, root quat 4, 21 key bodies 63, object pos 3, object quat 4
     goal_object_start: int = 70  # E.2: object pos 3 + quat 4 are the last 7 values of each horizon
     goal_object_dim: int = 7  # E.2
-    goal_mode: str = "full"  # "object_pose": ablation "object-pose-goal-only policy" (MISSION.md)
+    goal_mode: str = "full"  # "object_pose": ablation "object-pose-goal-only policy" (docs/student.md#policy)
     paper_prop_truncation: bool = False  # E.2 prop_dim 1189 (a quirk, off; see the module docstring)
     paper_prop_dim: int = 1189  # E.2 prop_dim
     latent_source: str = "deter"  # G.1 policy_feature_source; "stoch" = ablation "stochastic latent feature only"

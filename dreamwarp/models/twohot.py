@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Symlog two-hot distribution over fixed bins: the DreamerV3 critic's output (DREAMER.md 1a, v1 ``symlog_disc``).
+"""Symlog two-hot distribution over fixed bins: the DreamerV3 critic's output (docs/student.md#dreamer-baseline, v1 ``symlog_disc``).
 
 v1 (danijar/dreamerv3 84ecf19, ``jaxutils.DiscDist``): 255 bins spaced uniformly in symlog space over [-20, 20]; a
 scalar target y is encoded as the two-hot vector of symlog(y) on its two neighbouring bins (weights by linear

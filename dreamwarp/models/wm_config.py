@@ -51,7 +51,7 @@ class EncoderConfig:
     # the reference code feeds the action only to the transition, which is the default here)
     channels: tuple[int, ...] | None = None  # ours: the image channels the encoder sees and RecH reconstructs, as
     # indices into the image group [depth 0, object mask 1]; None = all (G.2). The paper's visual-modality ablation
-    # (MISSION.md): (0,) depth only, (1,) segmentation only
+    # (docs/student.md#paper-tables): (0,) depth only, (1,) segmentation only
 
     def __post_init__(self) -> None:
         if self.channels is not None:

@@ -96,7 +96,7 @@ class WorldModel(nn.Module):
 
     def freeze_normalizers(self, frozen: bool = True) -> None:
         """Freeze (or unfreeze) the head-target normalisers: ``update_normalizers`` then leaves them as they are, so
-        phi's normalised predictions keep their meaning while a student reads them (STUDENT.md 2)."""
+        phi's normalised predictions keep their meaning while a student reads them (docs/student.md#frozen-head-normalisers)."""
         for norm in self.heads.norms.values():
             norm.freeze(frozen)
 

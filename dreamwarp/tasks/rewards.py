@@ -67,11 +67,11 @@ class RewardConfig:
     foot_body_ids: tuple[int, ...] = default_robot().foot_body_ids  # r_p weight 1: L_Ankle, L_Toe, R_Ankle, R_Toe
     ankle_weight_quirk: bool = True
     other_contact_quirk: bool = True
-    # a robot that tracks the clip's bodies through a subset of its own (the G1, REFERENCE.md H): r_r over these
+    # a robot that tracks the clip's bodies through a subset of its own (the G1, docs/task.md#the-g1-and-its-retargeting): r_r over these
     # bodies only (None: every body); set by the robot's config_overrides
     rotation_body_ids: tuple[int, ...] | None = None
     # (lo, hi): every factor clamped to [lo, hi] before the product (DreamMimic's G1 rewards clamp their factors,
-    # REFERENCE.md H; the bounds are not given there); None: no clamp
+    # docs/sources.md#g1; the bounds are not given there); None: no clamp
     factor_clamp: tuple[float, float] | None = None
 
     @classmethod

@@ -15,7 +15,7 @@ Entities (``<i>`` the env index)::
                                       those the tracking compares (:func:`reference_body_ids`): SMPL-X, every body
                                       (the clip's own); a robot that follows clip keypoints (the G1,
                                       ``keypoint_reference``), only its key bodies (the G1: the 20 links mapped to
-                                      the clip's SMPL-X bodies by REFERENCE.md H keyIndex, each at the pose of its
+                                      the clip's SMPL-X bodies by InterMimic's keyIndex (docs/sources.md#g1), each at the pose of its
                                       clip body, xy x 0.75), the bodies the position and rotation rewards and the
                                       key-body error use; its other links only copy an ancestor's clip body
     /world/env_<i>/reference_object   the reference object pose, translucent

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The single-stage Dreamer baseline (STUDENT.md 6.8 b, MISSION.md Tables I/II "Dreamer (single-stage)"): the RSSM
+"""The single-stage Dreamer baseline (docs/student.md#dreamer-baseline; DreamMimic Tables I/II "Dreamer (single-stage)"): the RSSM
 world model and a DreamerV3 actor-critic trained in imagination on the task reward; no teacher.
 
 The algorithm fits :class:`~dreamwarp.learn.runners.on_policy.OnPolicyRunner` (an iteration = ``horizon`` env steps,
@@ -55,7 +55,7 @@ class DreamerConfig:
     ``replay`` settings)."""
 
     horizon: int = 16  # ours: env steps per iteration (logging / checkpoint cadence only; updates follow train_ratio)
-    prop_groups: tuple[str, ...] = ("proprio", "goal")  # STUDENT.md 6.8: the student's non-privileged inputs
+    prop_groups: tuple[str, ...] = ("proprio", "goal")  # docs/student.md#dreamer-baseline: the student's non-privileged inputs
     image_group: str = "image"
     cont_scale: float = 1.0  # v1 loss_scales.cont
     action_clip: float = 1.0  # B.5: the env executes actions clamped to +-1 (the runner clamps)

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The direct students' feature source (STUDENT.md 6.8 (a)): the camera image itself, in the place of
+"""The direct students' feature source (docs/student.md#direct-visual-students): the camera image itself, in the place of
 :class:`~dreamwarp.learn.world_model.online.OnlineWorldModel` inside
 :class:`~dreamwarp.learn.algorithms.student_distillation.StudentDistillation`.
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""DreamerV3's actor-critic in imagination (DREAMER.md 1a; danijar/dreamerv3 84ecf19 ``ImagActorCritic``,
+"""DreamerV3's actor-critic in imagination (docs/student.md#dreamer-baseline; danijar/dreamerv3 84ecf19 ``ImagActorCritic``,
 ``VFunction``, ``WorldModel.imagine``), on this package's RSSM.
 
 From every posterior state z_0 of a replayed batch (detached), the actor imagines H = 15 steps with the RSSM prior:
@@ -48,7 +48,7 @@ ACTOR_GRADS = ("backprop", "reinforce")
 
 @dataclass(frozen=True)
 class ImaginationConfig:
-    """The actor-critic's settings; defaults = DreamerV3 v1 (danijar/dreamerv3 84ecf19 configs.yaml, DREAMER.md 1a)."""
+    """The actor-critic's settings; defaults = DreamerV3 v1 (danijar/dreamerv3 84ecf19 configs.yaml, docs/sources.md#dreamer-baseline)."""
 
     horizon: int = 15  # v1 imag_horizon
     discount_horizon: float = 333.0  # v1 horizon: gamma = 1 - 1/333 = 0.997

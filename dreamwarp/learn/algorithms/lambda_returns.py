@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""TD(lambda) returns of an imagined trajectory (DreamerV3 v1 ``VFunction.score``, DREAMER.md 1a: lambda 0.95).
+"""TD(lambda) returns of an imagined trajectory (DreamerV3 v1 ``VFunction.score``, docs/student.md#dreamer-baseline: lambda 0.95).
 
 Index k = 0..H over the trajectory's H + 1 states; reward[k] and disc[k] belong to the transition k -> k + 1
 (the reward predicted for state k + 1, disc = gamma * cont(k + 1)):

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Performance-Conditioned Guidance (PCG; DreamMimic III-C, REFERENCE.md G.4, STUDENT.md 6.3).
+"""Performance-Conditioned Guidance (PCG; DreamMimic III-C, docs/student.md#pcg).
 
 Each env is teacher-driven (m = 1: it executes the teacher's sampled action) or student-driven (m = 0) for a whole
 episode; roles are drawn m ~ Bernoulli(rho) at every episode start. Every env step, when both groups are non-empty:
@@ -9,9 +9,9 @@ episode; roles are drawn m ~ Bernoulli(rho) at every episode start. Every env st
     rho* = rho_max - progress (rho_max - rho_min),   rho <- clip(0.95 rho + 0.05 rho*, rho_min, rho_max)
 
 with rho_0 = rho_max = 0.80 and rho_min = 0.30. A step with one group empty carries no comparison and changes
-nothing (REFERENCE.md G.4 does not say what DreamMimic does then). R_T and R_S start at 0 and are always updated
+nothing (the DreamMimic code does not say what happens then). R_T and R_S start at 0 and are always updated
 together, so pi is their ratio from the first step on. Baselines (``mode``): ``"anneal"``, IM-style
-rho(it) = clip(1 - max(it - it0, 0) / T, rho_min, 1) (STUDENT.md 6.3 "naive annealing"), and ``"fixed"``
+rho(it) = clip(1 - max(it - it0, 0) / T, rho_min, 1) ("naive annealing", docs/student.md#pcg), and ``"fixed"``
 (rho = rho_init throughout); the EMAs are kept in every mode, for logging.
 
 Everything stays on the device: no host sync per step (``torch.where`` selects, never a Python ``if`` on a tensor).
@@ -29,7 +29,7 @@ PCG_MODES = ("pcg", "anneal", "fixed")
 
 @dataclass(frozen=True)
 class PCGConfig:
-    """PCG constants (DreamMimic ``dm_ref_pcg.yaml``, REFERENCE.md G.4) and the baselines' schedules."""
+    """PCG constants (DreamMimic ``dm_ref_pcg.yaml``, docs/sources.md#student) and the baselines' schedules."""
 
     mode: str = "pcg"  # "pcg" | "anneal" (naive annealing, Table II) | "fixed"
     rho_max: float = 0.80  # G.4 teacher_ratio max (and 1 - student_ratio min 0.20)
@@ -39,8 +39,8 @@ class PCGConfig:
     ratio_ema: float = 0.05  # G.4 pcg_ratio_ema
     perf_target: float = 0.85  # G.4 pcg_perf_target
     eps: float = 1e-6  # G.4: pi = R_S / (R_T + 1e-6)
-    anneal_start: int = 500  # STUDENT.md 6.3 it0 (IM beta schedule, E.1; the paper's values are not given)
-    anneal_steps: int = 5000  # STUDENT.md 6.3 T
+    anneal_start: int = 500  # naive-annealing it0 (IM beta schedule, E.1; the paper's values are not given; docs/student.md#pcg)
+    anneal_steps: int = 5000  # naive-annealing T
 
     def __post_init__(self) -> None:
         if self.mode not in PCG_MODES:
@@ -66,7 +66,7 @@ class PerformanceGuidance:
 
     ``teacher_driven`` [N] bool are the roles of the running episodes. Per env step call ``observe(reward)`` (the
     step's rewards, with the roles that produced them), then ``redraw(done)``; per iteration ``set_iteration(it)``
-    (mode "anneal" only changes rho there). ``psi_eligible`` = student-driven envs (STUDENT.md 6.7).
+    (mode "anneal" only changes rho there). ``psi_eligible`` = student-driven envs (docs/student.md#reference-buffer-curriculum).
     """
 
     def __init__(self, cfg: PCGConfig, num_envs: int, device: str | torch.device = "cpu", seed: int = 0) -> None:
@@ -101,7 +101,7 @@ class PerformanceGuidance:
     @property
     def psi_eligible(self) -> torch.Tensor:
         """[N] bool mask for ``HoiEnv.step(..., psi_eligible=...)``: only student-driven episodes update the
-        reference buffer (STUDENT.md 6.7, DreamMimic ``useStudentRewardCurriculum``)."""
+        reference buffer (docs/student.md#reference-buffer-curriculum, DreamMimic ``useStudentRewardCurriculum``)."""
         return ~self.teacher_driven
 
     # ------------------------------------------------------------------ guidance

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""DreamerV3's return normaliser: EMAs of the 5th and 95th percentiles of the lambda-returns (DREAMER.md 1a).
+"""DreamerV3's return normaliser: EMAs of the 5th and 95th percentiles of the lambda-returns (docs/student.md#dreamer-baseline).
 
 v1 (``jaxutils.Moments``, impl ``perc_ema``; decay 0.99, max 1.0, perclo 5, perchi 95): per update
 

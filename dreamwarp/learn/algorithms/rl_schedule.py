@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The student's RL-loss weight c_RL over training (DreamMimic III-F, REFERENCE.md G.4, STUDENT.md 6.4).
+"""The student's RL-loss weight c_RL over training (DreamMimic III-F, docs/student.md#losses-and-schedule).
 
     c_RL(it) = final * clip((it - warmup) / ramp, 0, 1)        (ramp = 0: a step to ``final`` after ``warmup``)
 

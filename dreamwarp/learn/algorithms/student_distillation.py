@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The DreamMimic student learner (STUDENT.md 6.2-6.6; REFERENCE.md E.2, G.3, G.4): DAgger action matching with
+"""The DreamMimic student learner (docs/student.md#env-loop to #world-model-in-the-loop): DAgger action matching with
 Performance-Conditioned Guidance, a low-weight PPO regulariser after a warm-up, multi-step latent distillation, and
 the world model filtering (and training on) the student's own experience.
 
@@ -38,7 +38,7 @@ The env must provide the groups ``proprio`` [N, 1041], ``goal`` [N, 154], ``imag
 ``privileged`` [N, 170] (world-model targets only), ``teacher`` [N, 3198], optionally ``specialist`` [N] long, and
 ``info["final_obs"]`` with the same groups. ``psi_eligible`` is the mask for ``HoiEnv.step(..., psi_eligible=)``.
 
-Baselines (STUDENT.md 6.8 (a)). ``world_model=None`` makes phi the flattened image (:class:`ImageFeatures`; a
+Baselines (docs/student.md#direct-visual-students). ``world_model=None`` makes phi the flattened image (:class:`ImageFeatures`; a
 :class:`~dreamwarp.models.direct_student.DirectStudentPolicy` embeds it with its own encoder, which the losses train);
 there is no latent distillation and no world-model step. ``signal`` chooses the training signal: ``"dagger+rl"``
 (the loss above), ``"dagger"`` (the action matching and the latent distillation only, c_RL = 0 throughout: no PPO
@@ -75,12 +75,12 @@ from dreamwarp.models.student_policy import StudentPolicy
 from dreamwarp.models.world_model import WorldModel
 
 BOOTSTRAP_FEATURES = ("filter", "pre_step")
-SIGNALS = ("dagger+rl", "dagger", "rl")  # STUDENT.md 6.8 regimes: DAgger + RL (DreamMimic), DAgger only, RL only
+SIGNALS = ("dagger+rl", "dagger", "rl")  # docs/student.md#losses-and-schedule regimes: DAgger + RL (DreamMimic), DAgger only, RL only
 
 
 @dataclass(frozen=True)
 class StudentDistillationConfig:
-    """Student learner settings; defaults = DreamMimic (REFERENCE.md E.2, G.3, G.4; STUDENT.md 6.4)."""
+    """Student learner settings; defaults = DreamMimic (docs/student.md#losses-and-schedule)."""
 
     # E.2: 1024 envs, horizon 16, minibatch 4096 (the script's override), 6 mini-epochs, Adam 2e-5, gamma 0.99,
     # lambda 0.95, clip 0.2, critic 5, bounds 10, no grad clip, advantages normalised over the batch
@@ -92,7 +92,7 @@ class StudentDistillationConfig:
     action_coef: float = 1.0  # G.4: c * w_a = 1 (sup_coef 1.0, pcg_anneal_sup false)
     imitation_dropout: bool = True  # ours: dropout regularises the supervised terms only (module docstring)
     teacher_action_clip: float = 1.0  # E.1: teacher action = clamp(sample, +-1)
-    bootstrap_features: str = "filter"  # STUDENT.md 6.2 (7): phi of the terminal obs; "pre_step" = DreamMimic
+    bootstrap_features: str = "filter"  # docs/student.md#env-loop: phi of the terminal obs; "pre_step" = DreamMimic
     teacher_group: str = "teacher"
     specialist_group: str = "specialist"  # [N] long: which teacher supervises each env (absent: teacher 0)
     signal: str = "dagger+rl"  # training signal: dagger+rl (DreamMimic), dagger (no PPO), rl (PPO only, no teacher)

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The single-stage Dreamer baseline's run (``dreamwarp train-dreamer``; STUDENT.md 6.8 b, MISSION.md Tables I/II).
+"""The single-stage Dreamer baseline's run (``dreamwarp train-dreamer``; docs/student.md#dreamer-baseline, DreamMimic Tables I/II).
 
 The RSSM world model and a DreamerV3 actor-critic trained in imagination on the task reward
 (:class:`~dreamwarp.learn.algorithms.dreamer.Dreamer`), collecting experience in HoiEnv with the camera on and only
@@ -56,7 +56,7 @@ log = logging.getLogger(__name__)
 # command-line flag of a config field, where it is not "--" + the field name with dashes (the shared fields' from
 # run_settings.RUN_FLAGS; RESUMABLE and PATH_FIELDS are run_settings', the same for every run type)
 FLAGS = {**RUN_FLAGS, "replay.train_ratio": "--train-ratio"}
-GROUPS = ("proprio", "goal")  # STUDENT.md 6.8: the student's non-privileged inputs (+ the image with the camera)
+GROUPS = ("proprio", "goal")  # docs/student.md#dreamer-baseline: the student's non-privileged inputs (+ the image with the camera)
 
 
 @dataclass

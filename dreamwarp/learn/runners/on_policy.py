@@ -16,7 +16,7 @@ and after the iteration during which SIGINT or SIGTERM arrived (a second signal 
 ``learn()`` returns with ``interrupted`` naming the signal. A non-finite reward term, reward or loss
 stops training with :class:`NonFiniteError` naming it and the iteration (nothing is saved from it).
 
-An algorithm with a ``psi_eligible`` attribute ([N] bool, the student's: STUDENT.md 6.7) gets it passed as
+An algorithm with a ``psi_eligible`` attribute ([N] bool, the student's: docs/student.md#reference-buffer-curriculum) gets it passed as
 ``env.step(actions, psi_eligible=...)`` every step, read after ``act`` (the roles of the running episodes), when the
 env's ``step`` takes that keyword (HoiEnv, MultiObjectEnv); other envs are stepped as before.
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Which reference a student tracks and is scored against (issue 13 §0, STUDENT.md 1): ``mocap`` (the run's
+"""Which reference a student tracks and is scored against (docs/student.md#reference): ``mocap`` (the run's
 ``data``, the MoCap clips the teachers were trained on) or ``retarget`` (the teacher-corrected clips of
 ``dreamwarp retarget``: the teachers' own simulated states on the clips they complete), as InterMimic's and
 DreamMimic's students train on the teachers' retarget. The tracked clips are also E_r's and E_o's reference at

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The vision student's run (``dreamwarp train-student``; STUDENT.md 4, 6.1-6.7), composed as the teacher run is.
+"""The vision student's run (``dreamwarp train-student``; docs/student.md), composed as the teacher run is.
 
 A run folder holds ``config.json`` (the resolved :class:`StudentRunConfig`), ``model_<it>.pt`` checkpoints (policy
 with its normaliser, optimiser, PCG roles and ratio, the world model with its normalisers, optimiser, replay and
@@ -20,18 +20,18 @@ Pieces (one env group per teacher):
   proprio, goal and action widths (:func:`policy_sizes`) and the world model's prop, action, image and IG sizes
   (:func:`world_model_dims`).
 * world model: warm-started from a ``train-wm`` run (``world_model``; its head normalisers frozen from the start,
-  STUDENT.md 6.6), or a new one of ``wm_preset`` with the env's sizes; :class:`OnlineWorldModel` trains it online
+  docs/student.md#world-model-in-the-loop), or a new one of ``wm_preset`` with the env's sizes; :class:`OnlineWorldModel` trains it online
   (``wm_mode="online"``) or keeps it frozen. A new world model hands the student its head predictions in raw target
   units and keeps its normalisers updating (ours): frozen after its first update they hold the statistics of one
   batch of a few envs (std floored at 1 cm), and its privileged and object-state losses then grew from ~200 to
   ~4,500 within two updates on the tiny preset, while raw predictions keep their meaning however the statistics move.
 * observation roles: student = [proprio | goal | phi] (phi from the world model's filter of [proprio | goal], the
   image and the executed action); teacher = the ``teacher`` group; the world model's head targets = ``privileged``.
-* features (``features``): the world model's phi (``wm``, DreamMimic) or, for the direct visual baselines (STUDENT.md
-  6.8 (a)), the image itself embedded by an encoder trained with the policy (``resnet18``, ``cnn``, ``vit``:
+* features (``features``): the world model's phi (``wm``, DreamMimic) or, for the direct visual baselines
+  (docs/student.md#direct-visual-students), the image itself embedded by an encoder trained with the policy (``resnet18``, ``cnn``, ``vit``:
   :class:`DirectStudentPolicy`, ``encoder`` its sizes; no world model is built). ``algorithm.signal`` is the training
   signal (dagger+rl, dagger, rl: :mod:`dreamwarp.learn.algorithms.student_distillation`).
-* the reference-buffer curriculum (STUDENT.md 6.7): ``init.student_only`` (on by default) lets only student-driven
+* the reference-buffer curriculum (docs/student.md#reference-buffer-curriculum): ``init.student_only`` (on by default) lets only student-driven
   envs update the PSI slots (the runner passes ``alg.psi_eligible`` to ``HoiEnv.step``); all envs sample from them.
 
 Presets: ``tiny`` (CPU, embedded clips, minutes: small networks, the c_RL warm-up and ramp and the world model's
@@ -117,7 +117,7 @@ FLAGS = {**RUN_FLAGS, "teachers": "--teacher", "world_model": "--world-model", "
          "init.student_only": "--psi-student-only", "algorithm.signal": "--signal"}
 PATH_FIELDS = (*run_settings.PATH_FIELDS, "world_model", "reference_data")  # stored as absolute paths by the command line
 WM_MODES = ("online", "frozen")
-TRAIN_GROUPS = ("teacher", "proprio", "goal", "privileged")  # STUDENT.md 6.2 (the image group comes with the camera)
+TRAIN_GROUPS = ("teacher", "proprio", "goal", "privileged")  # docs/student.md#run (the image group comes with the camera)
 EVAL_GROUPS = ("proprio", "goal")  # what the student reads (+ image); no teacher or privileged group is built
 OBJ_STATE_DIM = 13  # G.2: the privileged group's object state (position 3, quaternion 4, velocities 3 + 3)
 GOAL_OBJECT_DIM = 7  # E.2: each goal horizon ends with the reference object's position 3 and quaternion 4
@@ -164,7 +164,7 @@ class StudentRunConfig:
     episode_length: int = 300  # D.4 rolloutLength: the episode cap, and the PSI window (ReferenceInitConfig)
     init: ReferenceInitConfig = field(default_factory=lambda: ReferenceInitConfig(student_only=True))  # 6.7
     policy: StudentPolicyConfig = field(default_factory=StudentPolicyConfig)  # E.2 (dims set from the world model)
-    encoder: ImageEncoderConfig = field(default_factory=ImageEncoderConfig)  # a direct student's encoder (STUDENT.md 6.8)
+    encoder: ImageEncoderConfig = field(default_factory=ImageEncoderConfig)  # a direct student's encoder (docs/student.md#direct-visual-students)
     algorithm: StudentDistillationConfig = field(default_factory=StudentDistillationConfig)  # E.2, G.3, G.4
     wm_config: WorldModelConfig | None = None  # the world model's config (resolved: the WM run's or the preset's)
     wm_overrides: dict[str, Any] = field(default_factory=dict)  # dotted WorldModelConfig fields (ablations,

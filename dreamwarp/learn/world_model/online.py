@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The world model inside the student's loop (STUDENT.md 6.2, 6.6; REFERENCE.md G.3).
+"""The world model inside the student's loop (docs/student.md#world-model-in-the-loop).
 
 Per control step, for the observation o_t the env returned:
 
@@ -17,13 +17,13 @@ Per control step, for the observation o_t the env returned:
 The world model's "prop" is concat(proprio, goal) = 1195, as ``record-rollouts`` writes it
 (:func:`dreamwarp.learn.rollouts.record.wm_records`), so an offline-trained model can be warm-started; its head
 targets come from the ``privileged`` group [obj_state 13 | IG | object contact 1]. The replay holds the last
-``capacity`` (64) steps of every env, teacher- and student-driven alike (STUDENT.md 6.12, DreamMimic: all envs).
+``capacity`` (64) steps of every env, teacher- and student-driven alike (docs/student.md#open-questions, DreamMimic: all envs).
 
 Training (``OnlineWMConfig.train``): ``update()`` once per PPO iteration runs the gradient steps due,
 ``updates_per_iteration`` (G.3: 2) of ``replay.batch x replay.length`` (8 x 16) sequences per iteration after
 ``warmup_env_steps`` (G.3: 8192) recorded env-steps, with its own Adam (:class:`WMTrainer`); the policy's losses
 never reach it (phi is detached, the latent distillation freezes the RSSM). The head-target normalisers are frozen
-once the student starts (``freeze_head_normalizers="start"``, STUDENT.md 2), so phi's normalised predictions keep
+once the student starts (``freeze_head_normalizers="start"``, docs/student.md#frozen-head-normalisers), so phi's normalised predictions keep
 their meaning; ``"first_update"`` lets the first update fit them (a world model not warm-started), ``"never"``
 keeps updating them. No call per step syncs with the host. Under torchrun every rank runs the same number of
 gradient steps per iteration (the fewest any rank is due), whose gradients and head statistics :class:`WMTrainer`
@@ -54,12 +54,12 @@ FREEZE_MODES = ("start", "first_update", "never")
 
 @dataclass(frozen=True)
 class OnlineWMConfig:
-    """The world model in the student's loop; defaults = DreamMimic (REFERENCE.md G.3)."""
+    """The world model in the student's loop; defaults = DreamMimic (docs/student.md#world-model-in-the-loop)."""
 
     train: bool = True  # G.3: keeps training on student experience; False = frozen (eval, ablations)
     updates_per_iteration: int = 2  # G.3 train_steps_per_epoch (one PPO epoch = one iteration here)
     warmup_env_steps: int | None = None  # None = the world model's replay.warmup_env_steps (G.3: 8192)
-    freeze_head_normalizers: str = "start"  # STUDENT.md 2 / 6.6 (recommended, not in the paper)
+    freeze_head_normalizers: str = "start"  # docs/student.md#frozen-head-normalisers (ours, not in the paper)
     save_replay: bool = True  # ours: the replay in the checkpoint (exact resume; ~450 MB at 1024 envs x 64 steps)
     action_clip: float = 1.0  # B.5: the env executes the policy's action clamped to +-1 (runner, HoiEnv)
     proprio_group: str = "proprio"

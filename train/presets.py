@@ -4,7 +4,7 @@
 Each entry of :data:`ABLATIONS` is a :class:`Preset`: a base student preset
 (:data:`dreamwarp.learn.runners.student.STUDENT_PRESETS`), dotted :class:`StudentRunConfig` fields it changes (the
 world model's under ``wm_overrides``, applied when the run resolves its world model), a one-line description and the
-row of the paper's tables (MISSION.md) it reproduces. They are overrides, not copies: a change to the base preset
+row of the paper's tables (docs/student.md#paper-tables) it reproduces. They are overrides, not copies: a change to the base preset
 reaches every ablation. ``dreamwarp train-student --preset NAME`` trains one on its base (``gpu-1k``: the paper's
 recipe); ``--preset tiny/NAME`` puts the same overrides on the ``tiny`` preset (CPU). ``dreamwarp presets`` lists
 them with the teacher, world-model, student and pipeline presets; ``dreamwarp table`` places a run by its preset's
@@ -102,11 +102,11 @@ ABLATIONS: dict[str, Preset] = {
                      "DAgger+RL (naive annealing)", TABLE_II),
     "fixed-ratio": Preset(GPU, {"algorithm.pcg.mode": "fixed"}, "a fixed teacher ratio (rho_init 0.8) instead of "
                           "PCG - ours, beside Table II's schedules", "DreamMimic", "DAgger+RL (fixed ratio)", OURS),
-    # reference-buffer curriculum (PSI, STUDENT.md 6.7)
+    # reference-buffer curriculum (PSI, docs/student.md#reference-buffer-curriculum)
     "psi-off": Preset(GPU, {"init.psi": 1}, "reference-buffer curriculum off: no PSI slots beyond the MoCap state "
-                      "(psi 1) - ours, STUDENT.md 6.7", "curriculum off", table=OURS),
+                      "(psi 1) - ours, docs/student.md", "curriculum off", table=OURS),
     "psi-all-envs": Preset(GPU, {"init.student_only": False}, "PSI updated by every episode, teacher-driven ones too "
-                           "(InterMimic's rule) - ours, STUDENT.md 6.7", "curriculum from all envs", table=OURS),
+                           "(InterMimic's rule) - ours, docs/student.md", "curriculum from all envs", table=OURS),
     # world model in the loop
     "wm-frozen": Preset(GPU, {"wm_mode": "frozen"}, "the world model only filters (no online updates; give "
                         "--world-model, a train-wm run) - ours, beside the online world model (G.3)",

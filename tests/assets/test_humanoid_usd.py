@@ -101,7 +101,7 @@ def test_standing_height_puts_the_feet_on_the_floor(stage):
     from pxr import UsdGeom
 
     z = standing_height()
-    assert 0.9 < z < 0.97  # NEWTON.md §1: 0.936 for the MJCF's geoms
+    assert 0.9 < z < 0.97  # docs/sources.md#data-and-humanoid: 0.936 for the MJCF's geoms
     root = UsdGeom.Xformable(stage.GetPrimAtPath("/humanoid"))
     assert root.GetLocalTransformation().ExtractTranslation()[2] == pytest.approx(z)
     bbox = UsdGeom.BBoxCache(0, ["default"]).ComputeWorldBound(stage.GetPrimAtPath("/humanoid"))

@@ -68,7 +68,7 @@ def test_fitted_offsets_differ_from_xml_and_are_subject_specific(omomo_dir):
     clips = load_clips(omomo_dir).clips
     sub2 = fit_offsets([c for c in clips if c.subject == "sub2"])
     sub8 = fit_offsets([c for c in clips if c.subject == "sub8"])
-    # REFERENCE.md A.5: L_Hip offset in data (-0.024, 0.056, -0.101) vs XML (-0.011, 0.076, -0.095)
+    # docs/sources.md#data-and-humanoid: L_Hip offset in data (-0.024, 0.056, -0.101) vs XML (-0.011, 0.076, -0.095)
     assert (sub2[1] - generic_offsets()[1]).norm() > 0.01
     assert (sub2 - sub8).abs().max() > 1e-3
     assert torch.all(sub2[0] == 0)
@@ -80,7 +80,7 @@ def test_fit_offsets_requires_clips():
 
 
 def test_unreliable_finger_bones_keep_generic_offsets(omomo_dir):
-    """sub8's index-finger bodies are unreliable (REFERENCE.md A.4): their fitted offsets stay generic."""
+    """sub8's index-finger bodies are unreliable (docs/task.md#clip-format): their fitted offsets stay generic."""
     clips = [c for c in load_clips(omomo_dir).clips if c.subject == "sub8"]
     sub8 = fit_offsets(clips)
     from dreamwarp.assets.smplx import body_index

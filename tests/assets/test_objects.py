@@ -25,7 +25,7 @@ def test_procedural_box_and_chair():
 def test_real_objects(assets_dir):
     lb = get_object("largebox", assets_dir)
     assert lb.kind == "mesh" and np.allclose(lb.mesh.vertices.mean(0), 0.0, atol=1e-6)
-    assert lb.mass == pytest.approx(7.5, abs=0.3)  # REFERENCE.md C: hull mass <= 7.5 kg at density 200
+    assert lb.mass == pytest.approx(7.5, abs=0.3)  # docs/sources.md#data-and-humanoid: hull mass <= 7.5 kg at density 200
     sb = get_object("smallbox", assets_dir)
     assert sb.kind == "points_proxy" and sb.points.shape == (1024, 3)
     raw = np.load(assets_dir / "objects" / "smallbox" / "sample_points.npy")

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: MIT
 """Clip validation (dreamwarp.data.clip) and folder loading (dreamwarp.data.dataset): every bad input gets
-a ClipError naming the file and the problem; the real OMOMO clips load and match REFERENCE.md A.2/A.4."""
+a ClipError naming the file and the problem; the real OMOMO clips load and match docs/task.md#clip-format."""
 
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ def test_valid_raw_round_trip_and_layout():
 
 def test_save_load_round_trip(tmp_path):
     raw = _raw(9, seed=3)
-    raw.requires_grad_(True)  # as in the InterMimic files (REFERENCE.md A.1)
+    raw.requires_grad_(True)  # as in the InterMimic files (docs/task.md#clip-format)
     clip = clip_from_raw(raw, "sub1_chair_002")
     clip.save(tmp_path / "sub1_chair_002.pt")
     back = load_clip(tmp_path / "sub1_chair_002.pt")
@@ -249,7 +249,7 @@ def test_real_clips_counts(omomo):
 
 
 def test_real_clips_rotvec_columns_are_local_rotations(omomo):
-    """REFERENCE.md A.2: DoF columns = rotvec(inv(q_parent) q_child) of the body quaternions (xyzw)."""
+    """docs/task.md#clip-format: DoF columns = rotvec(inv(q_parent) q_child) of the body quaternions (xyzw)."""
     parents = np.array(PARENTS[1:])
     worst = 0.0
     for c in omomo.clips:

@@ -38,7 +38,7 @@ def test_lookup_offsets_clamp_and_velocities():
     assert torch.allclose(ref.joint_q[0, 0, 6], a.dof_rotvec[3, 6], atol=1e-5)
     expected_qd = (a.dof_rotvec[4, 6] - a.dof_rotvec[3, 6]) * 30
     assert torch.allclose(ref.joint_qd[0, 1, 6], expected_qd, atol=1e-3)
-    # frame 0 has zero velocity by default (REFERENCE.md A.3) and v[1] with first_frame_velocity="next"
+    # frame 0 has zero velocity by default (docs/task.md#motion-library) and v[1] with first_frame_velocity="next"
     r0 = ml.reference(torch.tensor([0]), torch.tensor([0]))
     assert torch.all(r0.root_lin_vel == 0)
     ml2 = MotionLibrary([a], first_frame_velocity="next")

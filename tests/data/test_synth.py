@@ -246,7 +246,7 @@ def test_other_bodies_keep_clear_and_follow_the_label_semantics(clips):
         lab = c.contact.numpy()
         assert (lab[:, FEET] == 0).all()
         assert (lab[:, [b for b in others if b not in FEET]] == -1).all()
-        assert (lab[c.obj_contact.numpy() == 0][:, ARM["L"] + ARM["R"]] == -1).all()  # REFERENCE.md A.2: free hands are -1
+        assert (lab[c.obj_contact.numpy() == 0][:, ARM["L"] + ARM["R"]] == -1).all()  # docs/task.md#clip-format: free hands are -1
         frames = np.arange(0, c.num_frames, 3)
         d = body_distances(c, others, frames)
         assert d.min() > 0.015, f"{c.name}: {BODY_NAMES[others[int(d.min(0).argmin())]]} {d.min():.3f} m from the object"

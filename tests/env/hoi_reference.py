@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""An independent float64 numpy model of the InterMimic task (REFERENCE.md D.2-D.4, E.2, G.2).
+"""An independent float64 numpy model of the InterMimic task (docs/task.md: teacher and student observations, reward, terminations; docs/world_model.md#heads).
 
 Written from the reference document, not from ``dreamwarp.tasks``: its own quaternion algebra,
 nearest-point search, contact-force sums, reward, terminations and observation layouts. Inputs are
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# ------------------------------------------------------------------ body sets (REFERENCE.md B.4, D.2, D.3)
+# ------------------------------------------------------------------ body sets (docs/task.md#humanoid)
 BODY_NAMES_KEY = ("L_Hip", "L_Knee", "L_Ankle", "L_Toe", "R_Hip", "R_Knee", "R_Ankle", "R_Toe", "Torso", "Spine",
                   "Chest", "Neck", "Head", "L_Thorax", "L_Shoulder", "L_Elbow", "L_Wrist", "R_Thorax", "R_Shoulder",
                   "R_Elbow", "R_Wrist")

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""PD action mapping (REFERENCE.md B.5) against hand-computed values."""
+"""PD action mapping (docs/task.md#actions) against hand-computed values."""
 
 from __future__ import annotations
 

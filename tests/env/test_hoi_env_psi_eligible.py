@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The reference-buffer curriculum switch (STUDENT.md 6.7): ``HoiEnv.step(actions, psi_eligible=mask)`` lets only
+"""The reference-buffer curriculum switch (docs/student.md#reference-buffer-curriculum): ``HoiEnv.step(actions, psi_eligible=mask)`` lets only
 the masked envs' ended episodes write PSI slots when ``init.student_only`` is set; without the switch every ended
 episode does, and a student-only buffer without a mask is an error. The expected slots are recomputed from the
 episodes' clip, start and end frames by the D.6 rule."""

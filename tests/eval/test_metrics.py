@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Evaluation metrics (REFERENCE.md F) on hand-made trajectories with hand-computed values."""
+"""Evaluation metrics (docs/task.md#evaluation) on hand-made trajectories with hand-computed values."""
 
 import csv
 import json

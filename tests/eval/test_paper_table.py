@@ -115,7 +115,7 @@ def test_the_papers_numbers_beside_the_runs(runs):
     md = t.to_markdown().splitlines()
     i = md.index("| *DreamMimic* | DAgger+RL (PCG) | *paper* | *92.2 / 184.18 / 5.4 / 8.8* | – | "
                  "*41.2 / 120.29 / 8.1 / 14.8* | *72.7 / 289.53 / 10.2 / 13.3* | *63.6 / 268.42 / 13.2 / 15.1* | – | – "
-                 "| paper |")  # MISSION.md Tables I and II
+                 "| paper |")  # DreamMimic Tables I and II
     assert md[i + 1].startswith("| DreamMimic | DAgger+RL (PCG) | dm | 92.2 / 184.18 / 5.4 / 8.8 |")
     rows = list(csv.DictReader(io.StringIO(t.to_csv())))
     assert [r["run"] for r in rows] == ["paper", "dm"]

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Distillation (REFERENCE.md E.1): beta schedule, batched teachers with their own normalisers, a student
+"""Distillation (docs/training.md#generalist-distillation): beta schedule, batched teachers with their own normalisers, a student
 matching two specialist teachers on the point-mass toy env, and the InterMimic loss phases."""
 
 import sys

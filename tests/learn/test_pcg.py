@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Performance-Conditioned Guidance (REFERENCE.md G.4, STUDENT.md 6.3) against hand calculations: the EMAs, the
+"""Performance-Conditioned Guidance (docs/student.md#pcg) against hand calculations: the EMAs, the
 ratio update, the gating on both groups, role redraws, the annealing and fixed baselines, persistence."""
 
 from __future__ import annotations

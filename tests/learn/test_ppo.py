@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""PPO pieces (REFERENCE.md D.7): config values, actor-critic, bounds loss, clipping, timeout bootstrap."""
+"""PPO pieces (docs/training.md#ppo): config values, actor-critic, bounds loss, clipping, timeout bootstrap."""
 
 import math
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The runner hands an algorithm's ``psi_eligible`` mask to ``env.step`` (STUDENT.md 6.7): the roles of the running
+"""The runner hands an algorithm's ``psi_eligible`` mask to ``env.step`` (docs/student.md#reference-buffer-curriculum): the roles of the running
 episodes, read after ``act``; envs whose ``step`` takes no such keyword, and algorithms without the mask, are stepped
 as before."""
 

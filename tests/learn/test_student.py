@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The student learner (STUDENT.md 6.2-6.6): the role-masked loss against a hand calculation, the latent distillation
+"""The student learner (docs/student.md#env-loop to #world-model-in-the-loop): the role-masked loss against a hand calculation, the latent distillation
 over non-first rows, no privileged input reaching the actor, an exact PPO ratio of 1 despite dropout, no host sync
 per step, non-finite terminal observations, and the runner end to end (finite losses, exact resume, falling action
 error) on a fake env with a tiny world model and a linear teacher."""

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The direct visual students (STUDENT.md 6.8 (a)) through the real HoiEnv on the CPU (tiny sizes, the shared tiny
+"""The direct visual students (docs/student.md#direct-visual-students) through the real HoiEnv on the CPU (tiny sizes, the shared tiny
 teacher): ``train-student --features resnet18 --signal dagger+rl`` end to end (config.json, a checkpoint that loads
 without a world model, ``dreamwarp eval`` of it), and one training iteration of every (encoder x signal), plus the
 world-model student's two other signals, on one shared env."""

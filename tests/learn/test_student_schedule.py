@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The c_RL ramp (REFERENCE.md G.4): 0 up to iteration 5000, then linear over 2000 iterations to 0.10."""
+"""The c_RL ramp (docs/student.md#losses-and-schedule): 0 up to iteration 5000, then linear over 2000 iterations to 0.10."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The student's training signals and the direct students' feature source (STUDENT.md 6.8 (a)) on the fake env:
+"""The student's training signals and the direct students' feature source (docs/student.md#direct-visual-students) on the fake env:
 RL only reads no teacher action (perturbing the teacher's means leaves the update unchanged; it does change a
 DAgger + RL update) and drives every env itself; DAgger only has no PPO term (perturbing advantages and returns
 leaves the update unchanged, its loss is the action-matching error by hand); a direct student's phi is the image,

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The world model in the student's loop (STUDENT.md 6.2, 6.6; REFERENCE.md G.3): replay records in the arrival
+"""The world model in the student's loop (docs/student.md#world-model-in-the-loop): replay records in the arrival
 convention with terminal records, non-committing peeks, the update cadence, the normaliser freeze modes, persistence."""
 
 from __future__ import annotations

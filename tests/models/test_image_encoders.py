@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The direct students' image encoders and policy (STUDENT.md 6.8 (a)): output shapes, the gradient reaching the
+"""The direct students' image encoders and policy (docs/student.md#direct-visual-students): output shapes, the gradient reaching the
 encoder through the policy's action and value, the image actually read, batch independence (no BatchNorm: the PPO
 ratio), the flat observation's layout, and the checks of bad sizes."""
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Frozen head-target normalisers (STUDENT.md 2): no update while frozen, the world model's switch, a training step
+"""Frozen head-target normalisers (docs/student.md#frozen-head-normalisers): no update while frozen, the world model's switch, a training step
 that leaves frozen statistics alone, and checkpoints that load across the flag."""
 
 from __future__ import annotations

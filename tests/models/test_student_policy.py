@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The student policy (STUDENT.md 6.1, REFERENCE.md E.2): sizes, the written-out encoder layer against PyTorch's,
+"""The student policy (docs/student.md#policy): sizes, the written-out encoder layer against PyTorch's,
 one result in every grad/eval mode, dropout only on request, which inputs reach the network (ablations, the paper's
 1189 truncation, the object-pose goal), the normaliser's scope, and the fit to a world model's features."""
 

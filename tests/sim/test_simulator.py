@@ -77,7 +77,7 @@ def test_no_self_collision_but_ground_and_object(chair_sim):
 def test_object_mass_scale_per_world(chair_sim):
     sim = chair_sim
     base = sim.object_base_mass.clone()
-    assert torch.allclose(base, torch.full((3,), sim.obj.mass), rtol=1e-4)  # density x volume (REFERENCE.md C)
+    assert torch.allclose(base, torch.full((3,), sim.obj.mass), rtol=1e-4)  # density x volume (docs/task.md#objects)
     sim.set_object_mass_scale(torch.tensor([1.0, 2.0, 5.0]))
     ob = sim.layout.object_body
     assert torch.allclose(sim._body_mass[:, ob], base * torch.tensor([1.0, 2.0, 5.0]))

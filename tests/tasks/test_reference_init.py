@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""RSI start-frame / clip / slot sampling and the PSI buffer (REFERENCE.md D.5, D.6)."""
+"""RSI start-frame / clip / slot sampling and the PSI buffer (docs/task.md#initialisation)."""
 
 import pytest
 import torch

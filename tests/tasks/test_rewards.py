@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Teacher reward factors (REFERENCE.md D.3) against hand-computed values."""
+"""Teacher reward factors (docs/task.md#reward) against hand-computed values."""
 
 import math
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Teacher observation (REFERENCE.md D.2): layout, heading invariance, hand-computed items, quirk flags."""
+"""Teacher observation (docs/task.md#teacher-observation): layout, heading invariance, hand-computed items, quirk flags."""
 
 import math
 

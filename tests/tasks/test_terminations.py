@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Terminations (REFERENCE.md D.4): each failure with its gate, timeouts kept separate, hand-contact counters."""
+"""Terminations (docs/task.md#terminations): each failure with its gate, timeouts kept separate, hand-contact counters."""
 
 import pytest
 import torch

@@ -2,7 +2,7 @@
 """``dreamwarp view`` of G1 checkpoints (issue 17): the recording, read back with Rerun's own reader, has one
 humanoid entity per G1 link drawn as the simulator's Newton model has it, the logged poses are Newton's body
 transforms at each step, the contact colours cover every link, and the reference ghost is the 20 key links at
-the clip's SMPL-X bodies REFERENCE.md H ``keyIndex`` maps them to (xy x 0.75).
+the clip's SMPL-X bodies InterMimic's ``keyIndex`` (docs/sources.md#g1) maps them to (xy x 0.75).
 
 The checkpoints are untrained (a freshly initialised teacher saved as train-teacher writes ``model_000000``; an
 untrained student and world model of a G1 teacher's sizes): viewing needs no training, only the G1 env (~50-90 s
@@ -33,7 +33,7 @@ from dreamwarp.viz.rerun_log import DEFAULT_STYLE as S
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 STEPS = 5
-KEY_INDEX = (1, 2, 3, 5, 6, 7, 9, 13, 15, 16, 17, 20, 23, 32, 34, 35, 36, 39, 42, 51)  # REFERENCE.md H keyIndex
+KEY_INDEX = (1, 2, 3, 5, 6, 7, 9, 13, 15, 16, 17, 20, 23, 32, 34, 35, 36, 39, 42, 51)  # InterMimic keyIndex (docs/sources.md#g1)
 KEY_LINKS = ("left_hip_yaw_link", "left_knee_link", "left_ankle_roll_link", "right_hip_yaw_link", "right_knee_link",
              "right_ankle_roll_link", "torso_link", "mid360_link", "left_shoulder_yaw_link", "left_elbow_link",
              "left_wrist_yaw_link", "left_hand_index_tip_link", "left_hand_middle_tip_link", "left_hand_thumb_tip_link",

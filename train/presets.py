@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Named presets of every paper row (issue 14): the DreamMimic student's ablations as overrides of a student preset.
+"""Named presets of every paper row: the DreamMimic student's ablations as overrides of a student preset.
 
 Each entry of :data:`ABLATIONS` is a :class:`Preset`: a base student preset
 (:data:`dreamwarp.learn.runners.student.STUDENT_PRESETS`), dotted :class:`StudentRunConfig` fields it changes (the
@@ -37,7 +37,7 @@ class Preset:
     row: str  # the paper's method column (the row ``dreamwarp table`` puts the run in)
     distill: str = "DAgger+RL"  # the paper's distill column
     table: str = TABLE_I  # which table the row belongs to
-    kind: str = "ablation"  # "ablation" or "baseline" (direct visual students, issue 14 §1)
+    kind: str = "ablation"  # "ablation" or "baseline" (direct visual students, docs/student.md#direct-visual-students)
 
 
 def _heads(**on: bool) -> dict[str, Any]:
@@ -114,7 +114,7 @@ ABLATIONS: dict[str, Preset] = {
 }
 
 # ---------------------------------------------------------------------------------------------------------------
-# Direct visual baselines (issue 14 §1): an image encoder in place of the world model (StudentRunConfig.features) and
+# Direct visual baselines (docs/student.md#direct-visual-students): an image encoder in place of the world model (StudentRunConfig.features) and
 # the training signal (algorithm.signal). The single-stage Dreamer is its own run (dreamwarp train-dreamer, its presets
 # in dreamwarp.learn.runners.dreamer); ``dreamwarp table`` places its runs in the 'Dreamer (single-stage)' row.
 def _direct(features: str, signal: str) -> dict[str, Any]:

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: MIT
 """A humanoid as a UsdPhysics articulation, authored with usd-core from its
-:class:`dreamwarp.assets.robot.RobotSpec` table (default: SMPL-X, :mod:`dreamwarp.assets.smplx`; issue 2 §4).
+:class:`dreamwarp.assets.robot.RobotSpec` table (default: SMPL-X, :mod:`dreamwarp.assets.smplx`).
 
 Layout under the humanoid prim (default ``/humanoid``)::
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The robot is data (issue 12 §1): :class:`RobotSpec` describes a humanoid for every layer.
+"""The robot is data: :class:`RobotSpec` describes a humanoid for every layer.
 
 One spec is built from a humanoid's asset (:data:`dreamwarp.assets.smplx.SMPLX` today, a G1 later) and
 passed to the simulator (its Newton build), the state shapes, the task terms' configs, the kernels

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Cross-solver evaluation (issue 17 §2): a checkpoint trained under one Newton solver, evaluated under another.
+"""Cross-solver evaluation (docs/task.md#cross-solver-evaluation): a checkpoint trained under one Newton solver, evaluated under another.
 
 The two evaluations are :func:`~dreamwarp.eval.evaluate.evaluate_checkpoint` of the same checkpoint with the same
 clips, repeats, seed, mass scale, scene and reference; only the run config's ``solver`` differs. The humanoid keeps

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Validation of USD stages before they load into Newton (issue 3 §1).
+"""Validation of USD stages before they load into Newton (docs/simulator.md#usd-scenes).
 
 :func:`check_stage` finds the humanoid articulation (all bodies of its RobotSpec: 52 for SMPL-X), the object and the
 static obstacles of a stage, and raises :class:`SceneError` naming the prim and the problem for: no

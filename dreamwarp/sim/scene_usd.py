@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Scenes in USD (issue 3 §1): author a world (humanoid + one object + ground) as a UsdPhysics
+"""Scenes in USD (docs/simulator.md#usd-scenes): author a world (humanoid + one object + ground) as a UsdPhysics
 stage, and load any such stage, checked first, into a Newton builder for one world. The simulator builds its
 worlds this way only (:func:`dreamwarp.sim.world.build_world`).
 
@@ -235,7 +235,7 @@ def author_scene(obj: ObjectAsset | str, *, cfg: SimConfig | None = None, assets
     return stage
 
 
-# Authored doubles are written with this many significant digits (issue 11 §1): a pose computed on
+# Authored doubles are written with this many significant digits (machine-independent scene files): a pose computed on
 # another machine (libm, SIMD) can differ in the 16th digit (0.9374620339243531 vs 0.937462033924353),
 # which made the written text, and so the check that scenes/*.usda are current, machine-dependent.
 # 9 digits keep ~1e-9 relative precision, far below the float32 the simulator uses.

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Solvers in a table (issue 12 §4): what the simulator needs to know about each, so that no code branches on
+"""Solvers in a table (docs/simulator.md#solvers): what the simulator needs to know about each, so that no code branches on
 a solver's name (docs/simulator.md#solvers).
 
 A :class:`SolverSpec` gives the factory (the Newton solver with :class:`dreamwarp.sim.config.SimConfig`'s

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""One world's content, built from a USD stage (issue 12 §4): the simulator's single world builder.
+"""One world's content, built from a USD stage (docs/simulator.md#model): the simulator's single world builder.
 
 :func:`build_world` takes the stage ``SimConfig.scene`` names (a stage the user authored: ``train-teacher
 --scene F.usda``, ``eval --scene``), or else the default stage of the object: the shipped

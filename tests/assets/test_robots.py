@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The robot registry (issue 17 §1): names -> RobotSpecs, clear errors for unknown names and missing assets."""
+"""The robot registry (docs/training.md#the-students-robot): names -> RobotSpecs, clear errors for unknown names and missing assets."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The G1 with hands as the env's robot (issue 17 §1): built from its URDF, stepped with PD targets, its tracked
+"""The G1 with hands as the env's robot (docs/task.md#the-g1-and-its-retargeting): built from its URDF, stepped with PD targets, its tracked
 bodies and camera where the URDF puts them, its reference the clip's SMPL-X key bodies.
 
 The forward kinematics below is this test's own (URDF joint origins and axes with numpy, nothing of

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The env from a second, made-up robot (issue 12 §1): nothing below the asset layer assumes SMPL-X.
+"""The env from a second, made-up robot (the robot is data, dreamwarp.assets.robot): nothing below the asset layer assumes SMPL-X.
 
 ``MINI`` is an 18-body humanoid authored here: legs without toes, a three-segment spine without neck
 and head, arms down to mitten hands (one sphere per wrist), its own key / contact / hand / foot sets

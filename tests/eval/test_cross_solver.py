@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Cross-solver evaluation (issue 17 §2): ``dreamwarp eval CKPT --solver NAME``.
+"""Cross-solver evaluation (docs/task.md#cross-solver-evaluation): ``dreamwarp eval CKPT --solver NAME``.
 
 The slow tests evaluate the session's tiny teacher (1 PPO iteration, mujoco_warp) on two of its embedded clips
 under mujoco_warp and mujoco_cpu (one world: the runs go one after another) and check the written differences

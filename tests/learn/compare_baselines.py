@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""CPU comparison of the DreamMimic student with the direct visual baselines (issue 14 §4; BENCHMARKS.md), not a test.
+"""CPU comparison of the DreamMimic student with the direct visual baselines (BENCHMARKS.md, "Direct visual baselines"), not a test.
 
     python tests/learn/compare_baselines.py --teacher TEACHER_RUN --out OUT [--seeds 0 1] [--methods wm:dagger+rl ...]
 

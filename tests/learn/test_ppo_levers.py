@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""PPO update levers (issue 16 section 2) on the CPU: the fused Adam equals the default one, the bfloat16 autocast
+"""PPO update levers (docs/training.md#ppo) on the CPU: the fused Adam equals the default one, the bfloat16 autocast
 forward stays within a stated tolerance of float32, and a whole iteration (normaliser updates included) makes no
 host synchronisation."""
 

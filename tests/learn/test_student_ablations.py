@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The student's ablation presets (train/presets.py, issue 14 §2): each builds on both bases and resolves to the
+"""The student's ablation presets (train/presets.py): each builds on both bases and resolves to the
 setting it names (heads, image channels, latent distillation, schedule, curriculum, world-model mode), and (slow)
 each runs one training iteration of the tiny sizes through the real HoiEnv, the switch visible in its metrics."""
 

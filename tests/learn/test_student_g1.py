@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The G1 as the student's robot (issue 17 §1): the student follows its teachers' robot (refusing teachers of two
+"""The G1 as the student's robot (docs/training.md#the-students-robot): the student follows its teachers' robot (refusing teachers of two
 robots and a ``--robot`` other than theirs), its env is the G1's with the camera on ``d435_link``, and the policy's
 and the world model's sizes are the G1's; a tiny G1 student trains from a tiny G1 teacher run, evaluates, views, and
 the teacher's recordings carry the G1's sizes.

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The student's reference (issue 13 §0; dreamwarp.learn.runners.reference): with ``reference="retarget"`` a run
+"""The student's reference (docs/student.md#reference; dreamwarp.learn.runners.reference): with ``reference="retarget"`` a run
 without a retargeted folder makes one from its teacher into RUN/reference/ (the retarget library's clips exactly),
 records it in config.json, keeps it on --resume, trains on those clips, and eval scores its checkpoints against
 them unless ``--reference mocap`` (or ``--data``) says otherwise."""

@@ -8,7 +8,7 @@ step / mean episode length / mean episode return), trained vs zero actions vs un
 
 * seed 0, this project's 2-core VM: 0.177 / 30.0 / 5.32 vs 0.076 / 30.0 / 2.29 vs 0.076 / 30.0 / 2.28
 * seed 1, same VM: 0.169 / 29.4 / 4.96 vs 0.076 / 30.0 / 2.29 vs 0.076 / 30.0 / 2.27
-* seed 0, a fresh 2-core machine (issue 11; other float rounding, so another trajectory):
+* seed 0, a fresh 2-core machine (other float rounding, so another trajectory):
   0.237 / 22.5 / - vs 0.076 / 30.0 / -
 
 Every zero-action episode ends by the key-body termination (the reference walks more than 0.5 m

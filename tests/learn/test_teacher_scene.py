@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""Training in a USD stage the user authored (issue 12 §4): a box moved and made heavier in the stage is the
+"""Training in a USD stage the user authored (docs/simulator.md#usd-scenes): a box moved and made heavier in the stage is the
 box the simulator builds, one PPO iteration trains in it, and the run config keeps the stage's absolute path."""
 
 from __future__ import annotations

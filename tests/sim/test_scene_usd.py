@@ -32,7 +32,7 @@ _NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?(?!
 def assert_same_usda(fresh: str, committed: str, what: str, rtol: float = 1e-6, atol: float = 1e-9) -> None:
     """The two texts are the same stage: identical apart from the numbers, which agree to ``rtol``/``atol``.
 
-    Not byte for byte (issue 11 §1): a pose computed on another machine can differ in its last digit.
+    Not byte for byte: a pose computed on another machine can differ in its last digit.
     """
     skel_f, skel_c = _NUMBER.sub("#", fresh).splitlines(), _NUMBER.sub("#", committed).splitlines()
     for i, (a, b) in enumerate(zip(skel_f, skel_c)):

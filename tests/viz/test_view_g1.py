@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""``dreamwarp view`` of G1 checkpoints (issue 17): the recording, read back with Rerun's own reader, has one
+"""``dreamwarp view`` of G1 checkpoints: the recording, read back with Rerun's own reader, has one
 humanoid entity per G1 link drawn as the simulator's Newton model has it, the logged poses are Newton's body
 transforms at each step, the contact colours cover every link, and the reference ghost is the 20 key links at
 the clip's SMPL-X bodies InterMimic's ``keyIndex`` (docs/sources.md#g1) maps them to (xy x 0.75).

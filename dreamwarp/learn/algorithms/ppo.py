@@ -50,7 +50,7 @@ class PPOConfig:
     bootstrap_truncated: bool = True
     actor_group: str = "teacher"  # observation group the actor (and by default the critic) reads
     critic_group: str | None = None  # None = the actor's group
-    # update levers (issue 16 section 2), off by default: the defaults are the reference's numbers exactly.
+    # update levers (docs/training.md#ppo), off by default: the defaults are the reference's numbers exactly.
     # fused_optimizer: torch.optim.Adam(fused=True), one kernel for every parameter's step where the device has the
     # fused kernel (CUDA; CPU since torch 2.4), else the default implementation; equal to it up to float rounding
     fused_optimizer: bool = False

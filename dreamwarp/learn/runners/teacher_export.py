@@ -3,7 +3,7 @@
 
 A training checkpoint ``model_<it>.pt`` carries the optimiser's moments, the env's state (PSI buffer, simulator
 snapshot, RNG) and the critic besides the policy; with the default [1024, 1024, 512] networks it is well over
-100 MiB. The exported file holds what acting needs (issue 16 section 3):
+100 MiB. The exported file holds what acting needs (docs/training.md#runner):
 
 * ``policy``: the actor MLP, its log-std and the actor's observation normaliser (mean, var, count) - every
   ``ActorCritic`` state-dict entry except the critic's (``critic.*``, ``critic_normalizer.*``);
@@ -34,7 +34,7 @@ from dreamwarp.config_io import ConfigError, config_to_dict
 from dreamwarp.learn.runners.checkpoint import CheckpointError, _atomic_write
 
 EXPORT_FORMAT = "dreamwarp-teacher/1"
-MAX_EXPORT_BYTES = 16 * 2**20  # issue 16 section 3: an exported teacher is at most 16 MiB
+MAX_EXPORT_BYTES = 16 * 2**20  # docs/training.md#runner: an exported teacher is at most 16 MiB
 WEIGHT_DTYPES = ("auto", "float32", "float16")
 _DROPPED = ("critic.", "critic_normalizer.")  # state-dict prefixes the export leaves out
 _HALF_OK = ("actor.",)  # entries that may be stored as float16 (MLP weights and biases)

@@ -67,6 +67,7 @@ def _file_problems(path: Path) -> list[tuple[str, str]]:
 def check(path: str | None, seed: int = 0) -> dict:
     """Validation report of a file, folder or (``path=None``) the embedded clips; see :func:`run_check`."""
     invalid: list[tuple[str, str]] = []
+    repaired: list[str] = []
     if path is None:
         source = f"embedded default clips (seed {seed})"
         clips = []
@@ -82,7 +83,7 @@ def check(path: str | None, seed: int = 0) -> dict:
         quiet.setLevel(logging.ERROR)  # the skipped files are listed in the report instead
         try:
             cs = load_clips(path, skip_invalid=True)
-            clips, invalid = cs.clips, list(cs.skipped)
+            clips, invalid, repaired = cs.clips, list(cs.skipped), cs.repair_lines()
         except ClipError as e:  # nothing valid: missing path, empty folder, every file bad
             clips, invalid = [], _file_problems(Path(path)) or [(str(path), str(e))]
         finally:
@@ -96,6 +97,7 @@ def check(path: str | None, seed: int = 0) -> dict:
         "objects": {k: _stats(v) for k, v in sorted(groups.items())},
         "total": _stats(clips) if clips else {"clips": 0, "frames": 0, "duration_s": 0.0, "subjects": []},
         "invalid": [{"path": p, "problem": r} for p, r in invalid],
+        "repaired": repaired,  # one line per distinct repair (dreamwarp.data.clip_repair)
     }
 
 
@@ -118,6 +120,8 @@ def run_check(args: argparse.Namespace) -> int:
         emit(json.dumps(report, indent=2))
         return 0 if report["valid"] else 1
     emit(f"source: {report['source']}")
+    for line in report["repaired"]:
+        emit(line)
     if report["valid"] or args.skip_invalid:
         if report["objects"]:
             emit(_table(report))

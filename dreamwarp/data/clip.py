@@ -31,6 +31,7 @@ from pathlib import Path
 import torch
 
 from dreamwarp.assets.smplx import SMPLX
+from dreamwarp.data.clip_repair import repair_raw
 
 CLIP_ROBOT = SMPLX  # the clip format's 591 columns are the SMPL-X body set
 NUM_BODIES = CLIP_ROBOT.num_bodies  # 52 bodies per frame
@@ -106,6 +107,10 @@ class HoiClip:
     contact: torch.Tensor  # [T, 52] in {-1, 0, 1}
     fps: float = FPS
     source: str | None = field(default=None, compare=False)  # path it was read from
+    # the frame of the named source clip (the file, and the MoCap clip of the same name) that frame 0 holds:
+    # 1 for InterMimic's OMOMO_retarget files (their blank frame 0 dropped, dreamwarp.data.clip_repair), a segment's start
+    source_frame: int = 0
+    repairs: tuple[str, ...] = field(default=(), compare=False)  # what loading repaired (clip_repair), in words
 
     @property
     def num_frames(self) -> int:
@@ -268,7 +273,8 @@ def clip_from_raw(raw: torch.Tensor, name: str, *, device: str | torch.device = 
 
 
 def load_clip(path: str | Path, device: str | torch.device = "cpu") -> HoiClip:
-    """Read and validate one ``.pt`` clip; raises ClipError naming the file on any problem."""
+    """Read and validate one ``.pt`` clip; raises ClipError naming the file on any problem. Known defects of
+    published files (:mod:`dreamwarp.data.clip_repair`) are repaired first and listed in ``HoiClip.repairs``."""
     path = Path(path)
     if not path.is_file():
         raise ClipError(f"{path}: no such file")
@@ -278,7 +284,10 @@ def load_clip(path: str | Path, device: str | torch.device = "cpu") -> HoiClip:
         raise ClipError(f"{path}: unreadable or truncated file ({_reason(e)})") from e
     except Exception as e:  # unpickling errors of arbitrary kinds
         raise ClipError(f"{path}: unreadable file ({_reason(e)})") from e
-    return clip_from_raw(raw, path.stem, device=device, source=str(path))
+    raw, repairs, first = repair_raw(raw)
+    where = f"{path} (file frame 0 dropped: frames below count from file frame 1)" if first else str(path)
+    clip = clip_from_raw(raw, path.stem, device=device, source=where)
+    return replace(clip, source=str(path), source_frame=first, repairs=repairs)
 
 
 def _reason(e: BaseException) -> str:

@@ -23,6 +23,14 @@ class ClipSet:
     skipped: list[tuple[str, str]] = field(default_factory=list)
     source: str = ""
 
+    def repair_lines(self) -> list[str]:
+        """One line per distinct repair made on load (:mod:`dreamwarp.data.clip_repair`): how many files, and what."""
+        counts: dict[tuple[str, ...], int] = defaultdict(int)
+        for c in self.clips:
+            if c.repairs:
+                counts[c.repairs] += 1
+        return [f"repaired {n} of {len(self.clips)} file(s) on load: {'; '.join(r)}" for r, n in counts.items()]
+
     def by_object(self) -> dict[str, list[HoiClip]]:
         """Clips grouped by object name, sorted by name within each group."""
         groups: dict[str, list[HoiClip]] = defaultdict(list)
@@ -97,4 +105,7 @@ def load_clips(path: str | Path | None = None, device: str | torch.device = "cpu
         clips.append(clip)
     if not clips:
         raise ClipError(f"{path}: no valid clip ({len(skipped)} skipped)")
-    return ClipSet(clips, skipped, str(path))
+    out = ClipSet(clips, skipped, str(path))
+    for line in out.repair_lines():  # one line per set, not per file
+        log.info("%s: %s", path, line)
+    return out

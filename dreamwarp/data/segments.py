@@ -36,7 +36,7 @@ def clip_segment(clip: HoiClip, start: int, end: int) -> HoiClip:
         raise ClipError(f"{clip.name}: segment [{start}, {end}) has {end - start} frames, at least {MIN_SEGMENT_FRAMES} are needed")
     sliced = {f.name: getattr(clip, f.name)[start:end] for f in fields(clip)
               if isinstance(getattr(clip, f.name), torch.Tensor) and getattr(clip, f.name).shape[:1] == (t,)}
-    return replace(clip, name=f"{clip.name}@{start}-{end}", **sliced)
+    return replace(clip, name=f"{clip.name}@{start}-{end}", source_frame=clip.source_frame + start, **sliced)
 
 
 def root_speed(clip: HoiClip) -> torch.Tensor:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 from collections import defaultdict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import torch
@@ -65,6 +65,30 @@ def clips_of_object(clips: list[HoiClip], name: str | None, where: str = "the cl
     if not chosen:
         raise ClipError(f"no clip of object {name!r} in {where} (objects: {objects})")
     return name, chosen
+
+
+def aligned_clips(tracked: list[HoiClip], sources: list[HoiClip], where: str = "the MoCap clips") -> list[HoiClip]:
+    """For each ``tracked`` clip (a retargeted clip or a segment of one), the frames of the ``sources`` clip of the
+    same name that it holds: clip ``n[@a-b]`` of ``source_frame`` s and T frames -> frames [s, s + T) of source ``n``
+    (offset by the source's own ``source_frame``), named as the tracked clip, so that two motion libraries built
+    from the two lists agree in clip index and frame. ClipError naming the clip when a source is missing or short."""
+    by_name = {c.name: c for c in sources}
+    out = []
+    for c in tracked:
+        base = c.name.split("@", 1)[0]
+        src = by_name.get(base)
+        if src is None:
+            raise ClipError(f"{where} hold no clip {base!r} (the tracked clip {c.name!r}'s source): give the MoCap "
+                            "data the retargeted clips were made from")
+        start = c.source_frame - src.source_frame
+        if start < 0 or start + c.num_frames > src.num_frames:
+            raise ClipError(f"{c.name}: frames {c.source_frame}..{c.source_frame + c.num_frames - 1} of {base!r} are "
+                            f"outside its {src.num_frames} frames in {where}")
+        sl = slice(start, start + c.num_frames)
+        sliced = {f.name: getattr(src, f.name)[sl] for f in fields(src)
+                  if isinstance(getattr(src, f.name), torch.Tensor) and getattr(src, f.name).shape[:1] == (src.num_frames,)}
+        out.append(replace(src, name=c.name, source_frame=c.source_frame, **sliced))
+    return out
 
 
 def load_clips(path: str | Path | None = None, device: str | torch.device = "cpu", *, skip_invalid: bool = False) -> ClipSet:

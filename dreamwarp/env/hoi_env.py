@@ -31,7 +31,7 @@ import torch
 from dreamwarp.assets.objects import get_object
 from dreamwarp.assets.robot import RobotSpec, default_robot, for_robot
 from dreamwarp.data.clip import HoiClip
-from dreamwarp.data.dataset import clips_of_object
+from dreamwarp.data.dataset import aligned_clips, clips_of_object
 from dreamwarp.data.motion_library import MotionLibrary
 from dreamwarp.env.actions import ACTION_MODES, ActionConfig, ActionTerm
 from dreamwarp.kernels.contact_features import ContactFeatures
@@ -118,7 +118,7 @@ class HoiEnv:
     fuse_observation: bool = True
 
     def __init__(self, cfg: HoiEnvConfig, clips: Sequence[HoiClip], *, assets_dir: str | Path | None = None,
-                 robot: RobotSpec | None = None) -> None:
+                 robot: RobotSpec | None = None, teacher_clips: Sequence[HoiClip] | None = None) -> None:
         self.cfg = cfg
         self.robot = robot = robot or default_robot()
         self.num_actions = robot.num_dofs
@@ -129,6 +129,11 @@ class HoiEnv:
         self.device = torch.device(cfg.device)
         n = self.num_envs = cfg.num_envs
         self.motion = MotionLibrary(clips, self.device, assets_dir=assets_dir, robot=robot)
+        # the teacher group's reference: the MoCap clips the teachers were trained on, aligned with the tracked
+        # (retargeted) clips by name and frame; everything else (the student's groups, reward, terminations, resets,
+        # PSI) reads self.motion. Without teacher_clips both are one library
+        self.teacher_motion = self.motion if teacher_clips is None else MotionLibrary(
+            aligned_clips(clips, list(teacher_clips)), self.device, assets_dir=assets_dir, robot=robot)
         self.asset = get_object(name, assets_dir)
         offsets = None
         if cfg.skeleton == "fitted":
@@ -193,11 +198,11 @@ class HoiEnv:
             contact=self.contacts.body_contact_any, obj_contact=self.contacts.object_contact[:, 0], ig=ig_world,
         )
 
-    def reference(self, offsets: Sequence[int], clip: torch.Tensor | None = None, progress: torch.Tensor | None = None
-                  ) -> BodyState:
-        """Reference frames progress + offset for every env (default: the env's own clip and progress [N]), batch
-        [N, K], with their IG."""
-        r = self.motion.reference(self.clip if clip is None else clip, self.progress if progress is None else progress, offsets)
+    def reference(self, offsets: Sequence[int], clip: torch.Tensor | None = None, progress: torch.Tensor | None = None,
+                  motion: MotionLibrary | None = None) -> BodyState:
+        """Reference frames progress + offset for every env (default: the env's own clip and progress [N]) of
+        ``motion`` (default: the tracked clips' library), batch [N, K], with their IG."""
+        r = (motion or self.motion).reference(self.clip if clip is None else clip, self.progress if progress is None else progress, offsets)
         igs = []
         for k in range(len(offsets)):
             ig, _ = self.ig_ref.nearest(r.body_pos[:, k], r.root_quat[:, k], r.obj_pos[:, k], r.obj_quat[:, k])
@@ -215,7 +220,8 @@ class HoiEnv:
         progress = self.progress if progress is None else progress
         obs: dict[str, torch.Tensor] = {}
         if "teacher" in groups:
-            obs["teacher"] = self._teacher_obs(sim, self.reference(self.teacher_cfg.offsets, clip, progress), self.teacher_cfg)
+            ref = self.reference(self.teacher_cfg.offsets, clip, progress, self.teacher_motion)
+            obs["teacher"] = self._teacher_obs(sim, ref, self.teacher_cfg)
         if "proprio" in groups:
             obs["proprio"] = self._proprio_obs(sim)
         if "goal" in groups:

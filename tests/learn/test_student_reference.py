@@ -119,3 +119,51 @@ def test_retarget_reference_is_made_trained_on_and_evaluated_against(tiny_teache
     summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
     assert (summary["meta"]["reference"], summary["meta"]["clips"]) == ("mocap", str(mocap))
     capsys.readouterr()
+
+
+def _intermimic_like(folder: Path, shift: tuple[float, float, float] = (0.03, -0.02, -0.04)) -> Path:
+    """The embedded box clips as an InterMimic-style retargeted set: every position moved by ``shift`` (a
+    "correction" an independent check can see), frame 0 blank but for the contact labels."""
+    from dreamwarp.data.clip import BODY_POS, CONTACT, OBJ_POS, ROOT_POS
+
+    folder.mkdir()
+    d = torch.tensor(shift)
+    for clip in (c for c in load_clips(None).clips if c.object_name == "box"):
+        raw = clip.to_tensor().clone()
+        raw[:, ROOT_POS] += d
+        raw[:, OBJ_POS] += d
+        raw[:, BODY_POS] = (raw[:, BODY_POS].reshape(-1, 52, 3) + d).reshape(raw.shape[0], -1)
+        labels = raw[0, CONTACT].clone()
+        raw[0] = 0.0
+        raw[0, CONTACT] = labels
+        torch.save(raw, str(folder / f"{clip.name}.pt"))
+    return folder
+
+
+def test_teacher_reads_mocap_while_the_student_reads_the_retarget(tiny_teacher_config, tmp_path):
+    """--reference retarget: the teacher group is the one a MoCap-reference env computes at the aligned frame (the
+    retargeted clip's frame k = the MoCap clip's frame k + 1 for InterMimic's layout), while the student's goal group
+    and the tracked reference (reward, terminations, resets) are the retargeted clips'."""
+    teacher = tiny_teacher_config("box")
+    ref = _intermimic_like(tmp_path / "ref")
+    base = dict(teachers=[], num_envs=2, iterations=1, episode_length=12)
+    mocap_cfg = sr.resolve_config(StudentRunConfig.from_preset("tiny", **base), [teacher])
+    retarget_cfg = sr.resolve_config(StudentRunConfig.from_preset("tiny", **base, reference="retarget",
+                                                                  reference_data=str(ref)), [teacher])
+    env_m, env_r = sr.make_train_env(mocap_cfg, [teacher]), sr.make_train_env(retarget_cfg, [teacher])
+    assert env_m.teacher_motion is env_m.motion and env_r.teacher_motion is not env_r.motion
+    assert env_r.motion.names == env_r.teacher_motion.names
+    ids_r = torch.tensor([0, env_r.motion.num_clips - 1])
+    ids_m = torch.tensor([env_m.motion.names.index(env_r.motion.names[int(i)]) for i in ids_r])
+    frames = torch.tensor([3, 7])
+    env_r.set_clips(ids_r, frames)
+    sim = env_r.sim_state()
+    obs_r = env_r._observe(sim, ["teacher", "goal"], ids_r, frames)
+    obs_m = env_m._observe(sim, ["teacher", "goal"], ids_m, frames + 1)  # the same state, the aligned MoCap frame
+    torch.testing.assert_close(obs_r["teacher"], obs_m["teacher"], rtol=0, atol=1e-5)
+    assert (obs_r["goal"] - obs_m["goal"]).abs().max() > 1e-2  # the student's goal reads the moved clips
+    # the tracked reference (reward, terminations, resets) is the retargeted clip: positions moved by the shift
+    r = env_r.motion.reference(ids_r, frames).root_pos[:, 0]
+    m = env_m.motion.reference(ids_m, frames + 1).root_pos[:, 0]
+    torch.testing.assert_close(r - m, torch.tensor([[0.03, -0.02, -0.04]] * 2), rtol=0, atol=1e-5)
+    torch.testing.assert_close(sim.root_pos, r, rtol=0, atol=1e-4)  # set_clips reset onto the retargeted frame

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from dreamwarp.data.clip import HoiClip
 from dreamwarp.errors import UserError
 
 REFERENCES = ("mocap", "retarget")
@@ -80,6 +81,19 @@ def ensure_reference(cfg: Any, run_dir: str | Path, *, make: bool = True) -> Any
         make_reference(cfg.teachers, target, data=cfg.data, assets=cfg.assets, object_name=cfg.object_name,
                        device=cfg.device)
     return dataclasses.replace(cfg, reference_data=str(target))
+
+
+def mocap_clips(cfg: Any, teacher: Any = None) -> list[HoiClip] | None:
+    """The MoCap clips a StudentRunConfig's teacher group reads (None with the MoCap reference: the tracked clips
+    are those): ``data``'s whole clips of the teacher's object and subjects, which the env aligns with the retargeted
+    clips by name and frame (:func:`dreamwarp.data.dataset.aligned_clips`). InterMimic's student does the same: its
+    teachers observe OMOMO, its own observation, reward and termination use OMOMO_retarget (docs/reference.md)."""
+    if cfg.reference != "retarget":
+        return None
+    from dreamwarp.learn.runners.teacher import select_clips
+
+    task = cfg.task_config(teacher)
+    return select_clips(dataclasses.replace(task, data=cfg.data, segments="whole"))
 
 
 def clip_source(cfg: Any) -> str | None:

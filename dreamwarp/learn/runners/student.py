@@ -82,6 +82,7 @@ from dreamwarp.learn.runners.reference import (
     ensure_reference,
 )
 from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - RESUMABLE re-exported (train-student)
+    mocap_clips,
     RESUMABLE,
     RUN_FLAGS,
     config_beside,
@@ -467,7 +468,7 @@ def make_train_env(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig],
     for k, (t, n) in enumerate(zip(teachers, split_envs(cfg.num_envs, len(teachers)))):
         env_cfg = cfg.env_config(t, num_envs=n, seed_offset=k)
         clips = shard(select_clips(cfg, t), ctx, f"clips of teacher {k}")
-        envs.append(HoiEnv(env_cfg, clips, assets_dir=cfg.assets, robot=robot))
+        envs.append(HoiEnv(env_cfg, clips, assets_dir=cfg.assets, robot=robot, teacher_clips=mocap_clips(cfg, t)))
     return envs[0] if len(envs) == 1 else MultiObjectEnv(envs)
 
 

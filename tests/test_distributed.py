@@ -5,7 +5,6 @@ weights and see different data, yet end identical, and the normaliser pools both
 from __future__ import annotations
 
 import os
-import socket
 import sys
 from pathlib import Path
 
@@ -18,7 +17,9 @@ sys.path.insert(0, str(Path(__file__).parent / "learn"))  # the toy env lives in
 
 
 def _worker(rank: int, world: int, port: int, out: str) -> None:
-    os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    from ranks import rank_env
+
+    os.environ.update(rank_env(rank, world, port))
     torch.set_num_threads(1)
     from point_mass_env import PointMassEnv
 
@@ -54,16 +55,13 @@ def _worker(rank: int, world: int, port: int, out: str) -> None:
     cleanup()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.slow
 def test_two_ranks_stay_identical_and_pool_statistics(tmp_path):
     out = tmp_path / "dist.pt"
-    mp.spawn(_worker, args=(2, _free_port(), str(out)), nprocs=2, join=True)
+    from ranks import rendezvous
+
+    with rendezvous() as port:  # a store this process hosts: no free port to race for under pytest-xdist
+        mp.spawn(_worker, args=(2, port, str(out)), nprocs=2, join=True)
     res = torch.load(out)
     a, b = res["params"]
     assert torch.equal(a, b)  # same update on every rank although their rollouts differ

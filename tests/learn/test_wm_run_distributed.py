@@ -122,12 +122,12 @@ def test_torchrun_with_the_c10d_rendezvous_runs_the_entry_point(rollouts, tmp_pa
     import shutil
     import subprocess
 
-    from ranks import free_port
-
     torchrun = shutil.which("torchrun") or str(Path(sys.executable).with_name("torchrun"))
     out = tmp_path / "run"
+    # port 0: the agent's c10d store binds a port the OS picks and hands it to the workers (as --standalone does),
+    # instead of a number found free beforehand that another test could take in between (pytest-xdist)
     cmd = [torchrun, "--nnodes", "1", "--nproc-per-node", "2", "--rdzv-backend", "c10d", "--rdzv-endpoint",
-           f"127.0.0.1:{free_port()}", "--rdzv-id", "test", str(Path(__file__).parents[2] / "train" / "world_model.py"),
+           "127.0.0.1:0", "--rdzv-conf", "is_host=1", "--rdzv-id", "test", str(Path(__file__).parents[2] / "train" / "world_model.py"),
            "--rollouts", str(rollouts), "--preset", "tiny", "--steps", "2", "--log-every", "1", "--threads", "1",
            "--out", str(out)]
     proc = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=600, env={**os.environ, "OMP_NUM_THREADS": "1"})

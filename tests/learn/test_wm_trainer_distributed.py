@@ -6,7 +6,6 @@ a batch skipped on one rank skipped on all), and the pooled statistics equal tho
 from __future__ import annotations
 
 import os
-import socket
 
 import pytest
 import torch
@@ -15,7 +14,9 @@ import torch.multiprocessing as mp
 
 
 def _worker(rank: int, world: int, port: int, out: str) -> None:
-    os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    from ranks import rank_env
+
+    os.environ.update(rank_env(rank, world, port))
     torch.set_num_threads(1)
     from dreamwarp.distributed import broadcast_module, cleanup, setup
     from dreamwarp.learn.rollouts.synthetic import synthetic_sequences
@@ -53,16 +54,13 @@ def _worker(rank: int, world: int, port: int, out: str) -> None:
     cleanup()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.slow
 def test_two_ranks_train_one_world_model(tmp_path):
     out = tmp_path / "ranks.pt"
-    mp.spawn(_worker, args=(2, _free_port(), str(out)), nprocs=2, join=True)
+    from ranks import rendezvous
+
+    with rendezvous() as port:  # a store this process hosts: no free port to race for under pytest-xdist
+        mp.spawn(_worker, args=(2, port, str(out)), nprocs=2, join=True)
     res = torch.load(out)["gathered"]
     p0, p1 = res["params"]
     assert torch.equal(p0, p1), "ranks ended with different world-model weights"

@@ -8,8 +8,8 @@
   ``prev_action`` [N, A], ``is_first`` [N] bool, ``deter`` [N, Dh] and ``stoch`` [N, S, K] (the recurrent state
   z_{t-1} = (h_{t-1}, s_{t-1})), and with a sampled posterior ``noise`` [N, S, K] uniform in (0, 1) -> ``action``
   [N, A], ``deter_out``, ``stoch_out`` (z_t). It is the step of :class:`~dreamwarp.eval.policy_adapter.StudentAdapter`:
-  the world model's filter step (rows with ``is_first`` restart from the learned initial state with a zero previous
-  action), phi_t = [h_t or s_t | head predictions], then the student's deterministic mean mu_S of
+  the world model's filter step on [proprio | the goal the student reads] (rows with ``is_first`` restart from the
+  learned initial state with a zero previous action), phi_t = [h_t or s_t | head predictions], then the student's deterministic mean mu_S of
   [proprio | goal | phi]. The posterior draw is its mode (argmax) or, where the run's filter samples (G.3, the eval
   path's default), the Gumbel-max draw of :func:`~dreamwarp.models.distributions.sample_onehot` with the caller's
   uniforms: the same function of the same numbers, so a caller that feeds torch's draws reproduces torch exactly.
@@ -87,13 +87,15 @@ class StudentStep(nn.Module):
                 is_first: torch.Tensor, deter: torch.Tensor, stoch: torch.Tensor,
                 noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         m, rssm = self.model, self.model.rssm
-        prev_action = prev_action.clamp(-self.clip, self.clip)
-        prop = torch.cat([proprio, goal], dim=-1)
-        embed = m.embed(prop, image if self.use_image else None, prev_action)
-        init = rssm.initial(1)
         first = is_first.reshape(-1, 1)
+        # an episode's first step has no previous action (WorldModelFilter.step, RSSM.obs_step): 0
+        prev_action = torch.where(first, torch.zeros_like(prev_action), prev_action.clamp(-self.clip, self.clip))
+        # the world model's goal: the student's goal columns (StudentPolicy.world_model_goal, all but for goal_mode
+        # "object_pose")
+        wm_goal = self.policy.world_model_goal(goal) if hasattr(self.policy, "world_model_goal") else goal
+        embed = m.embed(torch.cat([proprio, wm_goal], dim=-1), image if self.use_image else None, prev_action)
+        init = rssm.initial(1)
         prev = RSSMState(torch.where(first, init.deter, deter), torch.where(first[..., None], init.stoch, stoch), stoch)
-        prev_action = torch.where(first, torch.zeros_like(prev_action), prev_action)
         deter_t = rssm.transition(prev, prev_action)
         probs = rssm.posterior_probs(deter_t, embed)
         state = RSSMState(deter_t, self._draw(probs, noise if self.sample else None), probs)

@@ -3,7 +3,9 @@
 
 The slow tests evaluate the session's tiny teacher (1 PPO iteration, mujoco_warp) on two of its embedded clips
 under mujoco_warp and mujoco_cpu (one world: the runs go one after another) and check the written differences
-against the two per-clip CSVs, summarised here independently of dreamwarp.eval.metrics."""
+against the two per-clip CSVs, summarised here independently of dreamwarp.eval.metrics; that the second table
+comes from a second simulation is checked on the solver objects the envs held (class, MuJoCo C or Warp, steps
+taken), not on the config's label."""
 
 from __future__ import annotations
 
@@ -23,6 +25,8 @@ from dreamwarp.eval.cross_solver import DELTA_FIELDS, check_same_physics, row_de
 from dreamwarp.eval.evaluate import eval_worlds, evaluate_checkpoint
 from dreamwarp.eval.metrics import SummaryRow
 from dreamwarp.eval.tables import format_delta_table
+
+DIFFERENT_ENGINES_CM = 1e-3  # the same solver, one world at a time vs batched, agrees within this (below)
 
 
 def run_cli(capsys, *args: str) -> subprocess.CompletedProcess:
@@ -121,12 +125,57 @@ def two_clips(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def cross_eval(tiny_teacher_run, two_clips, tmp_path_factory) -> dict:
+    """The CLI's cross-solver eval, with what really simulated recorded on the way (not the config's label): for
+    every evaluated env, in order, its solver object's class, whether it is MuJoCo C (``use_mujoco_cpu``) and how
+    many steps that solver object took."""
+    import newton
+
+    import dreamwarp.eval.evaluate as evaluate_mod
+
     out = tmp_path_factory.mktemp("cross") / "ev"
     ckpt = tiny_teacher_run / "model_000001.pt"
     printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):  # the command's document (emit writes to sys.stdout)
+    steps: dict[int, int] = {}
+    built: list[dict] = []
+    real_step, real_settings = newton.solvers.SolverMuJoCo.step, evaluate_mod.physics_settings
+
+    def counting_step(self, *args, **kw):
+        steps[id(self)] = steps.get(id(self), 0) + 1
+        return real_step(self, *args, **kw)
+
+    def recording_settings(env):  # called once per evaluation, on the env it simulated
+        solver = env.sim.solver
+        built.append({"class": type(solver).__name__, "cpu": bool(getattr(solver, "use_mujoco_cpu", False)),
+                      "steps": steps.get(id(solver), 0), "worlds": env.sim.num_worlds})
+        return real_settings(env)
+
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):  # emit writes to sys.stdout
+        mp.setattr(newton.solvers.SolverMuJoCo, "step", counting_step)
+        mp.setattr(evaluate_mod, "physics_settings", recording_settings)
         code = main(["eval", str(ckpt), "--data", str(two_clips), "--solver", "mujoco_cpu", "--out", str(out)])
-    return {"code": code, "out": out, "ckpt": ckpt, "data": two_clips, "text": printed.getvalue()}
+    return {"code": code, "out": out, "ckpt": ckpt, "data": two_clips, "text": printed.getvalue(), "built": built}
+
+
+@pytest.mark.slow
+def test_cross_solver_eval_really_simulates_under_both_solvers(cross_eval):
+    """The other solver's table comes from a second simulation: its env held MuJoCo C's solver object, which
+    stepped, and its per-clip trajectories are not the trained solver's."""
+    assert cross_eval["code"] == 0
+    warp, cpu = cross_eval["built"]
+    assert warp["class"] == cpu["class"] == "SolverMuJoCo"
+    assert not warp["cpu"] and cpu["cpu"] and (warp["worlds"], cpu["worlds"]) == (2, 1)
+    out = cross_eval["out"]
+    rows = {s: list(csv.DictReader((out / f"clips_{s}.csv").open())) for s in ("mujoco_warp", "mujoco_cpu")}
+    # every control step is `substeps` solver steps; MuJoCo C ran the two clips one after another in its one world
+    substeps = json.loads((out / "summary.json").read_text())["meta"]["physics"]["mujoco_cpu"]["substeps"]
+    for side, s in (("mujoco_warp", warp), ("mujoco_cpu", cpu)):
+        longest = max(int(r["steps"]) for r in rows[side])
+        total = sum(int(r["steps"]) for r in rows[side])
+        assert (longest if side == "mujoco_warp" else total) * substeps <= s["steps"], (side, s)
+    # two engines' float paths: the same clips, visibly different errors (a copied table would be identical)
+    diff = [abs(float(a[k]) - float(b[k])) for a, b in zip(rows["mujoco_warp"], rows["mujoco_cpu"])
+            for k in ("human_error_cm", "object_error_cm") if not math.isnan(float(a[k]) + float(b[k]))]
+    assert diff and max(diff) > DIFFERENT_ENGINES_CM, diff
 
 
 def _summary_from_csv(path: Path) -> dict[str, dict[str, float]]:

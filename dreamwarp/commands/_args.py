@@ -14,6 +14,7 @@ import contextlib
 import os
 import shutil
 import sys
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TextIO
@@ -99,12 +100,18 @@ def _nearest_existing(path: Path) -> Path:
 
 
 def _check_writable_parent(path: Path, what: str) -> None:
-    """The nearest existing folder of ``path`` (itself when it is an existing folder) must be writable."""
+    """The nearest existing folder of ``path`` (itself when it is an existing folder) must take a new file: checked
+    by creating (and removing) a probe file there, since ``os.access`` is always true for root and knows nothing
+    of read-only or virtual file systems (``/proc``). The error names the user's ``path`` and option ``what``."""
     base = path if path.is_dir() else _nearest_existing(path.parent)
     if not base.is_dir():
         raise UserError(f"{what} {path}: {base} is a file, not a folder")
-    if not os.access(base, os.W_OK | os.X_OK):
-        raise UserError(f"{what} {path}: {base} is not writable")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".dreamwarp-probe-", dir=base)
+    except OSError as e:
+        raise UserError(f"{what} {path}: {base} is not writable ({e.strerror or type(e).__name__})") from e
+    os.close(fd)
+    os.unlink(probe)
 
 
 def check_out_dir(path: str | Path, what: str = "--out") -> Path:
@@ -143,11 +150,16 @@ def check_in_path(path: str | Path, what: str, *, kind: str = "any") -> Path:
 def atomic_output(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it is renamed to ``path``, on error removed."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     tmp = p.with_name(f".{p.stem}.partial{p.suffix}")
     try:
-        yield tmp
-        os.replace(tmp, p)
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            yield tmp
+            os.replace(tmp, p)
+        except OSError as e:  # one line naming the user's path, not the temporary name
+            if e.filename is None or str(e.filename) not in (str(tmp), *map(str, (p, *p.parents))):
+                raise
+            raise UserError(f"{p}: cannot write it ({e.strerror or type(e).__name__})") from e
     finally:
         if tmp.is_dir():
             shutil.rmtree(tmp, ignore_errors=True)

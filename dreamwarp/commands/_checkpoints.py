@@ -6,14 +6,16 @@ a malformed ``config.json``."""
 from __future__ import annotations
 
 import json
+import re
 import zipfile
 from pathlib import Path
 from typing import Any
 
-from dreamwarp.errors import UserError
+from dreamwarp.errors import UserError, one_line
 from dreamwarp.learn.runners.checkpoint import latest_checkpoint
 
 CONFIG_NAME = "config.json"
+_CHECKPOINT_NAME = re.compile(r"^model_\d+\.pt$")
 
 
 def read_run_config(path: Path) -> dict[str, Any]:
@@ -68,11 +70,14 @@ def resolve_policy_checkpoint(path: str | Path, what: str = "checkpoint", kinds:
             raise UserError(f"{what} {p}: folder holds no model_<iteration>.pt checkpoint")
         p = found
     if kind is None:
+        if _CHECKPOINT_NAME.match(p.name) and zipfile.is_zipfile(p):  # a training checkpoint taken out of its run
+            raise UserError(f"{what} {p}: a training checkpoint needs its run's {CONFIG_NAME} beside it ({cfg_file} is "
+                            "missing): pass it inside its run folder, or a teacher written by `dreamwarp export`")
         try:  # a zip file without config.json beside it: say why it is not an exported teacher either
             read_exported_teacher(p)
             reason = ""
-        except (ValueError, OSError) as e:
-            reason = f": {e}" if zipfile.is_zipfile(p) else ""
+        except (ValueError, OSError) as e:  # its damage (truncated, CRC), not torch's unpickling prose
+            reason = f": {one_line(e)}" if zipfile.is_zipfile(p) and "not a teacher exported" not in str(e) else ""
         raise UserError(f"{what} {p}: neither a teacher exported by `dreamwarp export` nor a checkpoint with its run's "
                         f"{CONFIG_NAME} beside it{reason}")
     if kind in ("student", "dreamer") and kind not in kinds:

@@ -53,9 +53,12 @@ def run(args: argparse.Namespace) -> int:
     from dreamwarp.learn.runners.generalist import train_generalist
     from dreamwarp.learn.runners.teacher import TeacherRunConfig
 
+    from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
+
+    teachers = [str(resolve_policy_checkpoint(t, "--teacher")) for t in args.teachers]  # a world-model run: named as one
     given = overrides_from_args(args, TeacherRunConfig)
     dist = overrides_from_args(args, DistillationConfig)  # schedule, beta_start, beta_decay (their defaults: E.1's)
-    return exit_status(lambda: train_generalist(args.teachers, args.out, iterations=given["iterations"],
+    return exit_status(lambda: train_generalist(teachers, args.out, iterations=given["iterations"],
                                                 device=given["device"], num_envs=given.get("num_envs"),
                                                 save_interval=given["save_interval"],
                                                 learning_rate=given.get("ppo.learning_rate"), overwrite=args.overwrite,

@@ -7,12 +7,15 @@ The run directory gets ``config.json`` (the resolved config: the preset with the
 written ``checkpoint.pt`` (every --save-every steps and at the end), ``metrics.jsonl``, TensorBoard events and,
 with --holdout-envs K, ``eval.json`` (object-position error of the last K envs, never trained on). --resume
 continues a run exactly (same batches, same result as an uninterrupted run) up to --steps; --overwrite moves an
-old run aside. The loop is :func:`dreamwarp.learn.world_model.run.train_world_model`.
+old run aside. SIGINT / SIGTERM (Ctrl-C) stop it after the current step with checkpoint.pt saved (exit status
+128 + the signal number; --resume continues it). The loop is :func:`dreamwarp.learn.world_model.run.train_world_model`.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
+import sys
 
 from dreamwarp.commands._args import positive_int
 from dreamwarp.commands._config_flags import add_overwrite_flag, defer_flags
@@ -61,5 +64,9 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     check_in_path(args.rollouts, "--rollouts", kind="dir")
     cfg = WorldModelRunConfig(**overrides_from_args(args, WorldModelRunConfig))
-    train_world_model(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
+    result = train_world_model(cfg, args.out, resume=args.resume, overwrite=args.overwrite)
+    if result.interrupted is not None:
+        print(f"{result.interrupted}: stopped after step {result.step}; saved {result.checkpoint}; continue with --resume",
+              file=sys.stderr)
+        return 128 + int(signal.Signals[result.interrupted])
     return 0

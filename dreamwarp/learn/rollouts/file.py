@@ -29,11 +29,14 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from dreamwarp.errors import one_line
 from dreamwarp.models.wm_batch import FIELD_ORDER, FieldSpec, check_fields, step_fields
 
 FORMAT = "dreamwarp-rollouts"
@@ -101,7 +104,8 @@ class RolloutWriter:
             raise ValueError(f"RolloutWriter: chunk_steps and num_envs must be >= 1 (got {chunk_steps}, {num_envs})")
         self.dir = Path(directory)
         if (self.dir / "header.json").exists() and not overwrite:
-            raise RolloutFormatError(f"{self.dir}: already holds a rollout (header.json); pass overwrite=True to replace it")
+            raise RolloutFormatError(f"{self.dir}: already holds a rollout (header.json): replace it with --overwrite "
+                                     "(overwrite=True), or choose another --out")
         self.dir.mkdir(parents=True, exist_ok=True)
         for old in self.dir.glob("chunk_*.pt"):
             old.unlink()
@@ -213,7 +217,11 @@ class RolloutReader:
         path = self.dir / info["file"]
         if not path.is_file():
             raise RolloutFormatError(f"{path}: chunk file listed in header.json is missing")
-        data = torch.load(path, map_location="cpu", weights_only=True)
+        try:
+            data = torch.load(path, map_location="cpu", weights_only=True)
+        except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError, zipfile.BadZipFile) as e:
+            raise RolloutFormatError(f"{path}: truncated or unreadable chunk ({path.stat().st_size} bytes; "
+                                     f"{type(e).__name__}: {one_line(e, 160)})") from e
         if not isinstance(data, dict):
             raise RolloutFormatError(f"{path}: expected a dict of tensors, got {type(data).__name__}")
         try:

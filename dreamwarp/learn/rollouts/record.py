@@ -292,7 +292,8 @@ def record_teacher_rollouts(checkpoint: str | Path | None, out_dir: str | Path, 
     if steps < 1:
         raise ValueError(f"record_teacher_rollouts: steps must be >= 1, got {steps}")
     if (Path(out_dir) / "header.json").exists() and not overwrite:  # before the (slow) env build
-        raise RolloutFormatError(f"{out_dir}: already holds a rollout (header.json); pass overwrite=True to replace it")
+        raise RolloutFormatError(f"{out_dir}: already holds a rollout (header.json): replace it with --overwrite, "
+                                 "or choose another --out")
     noise = DEFAULT_NOISE if action_noise is None else float(action_noise)
     policy, cfg = recording_run_config(checkpoint, num_envs=num_envs, device=device, data=data, object_name=object_name,
                                        seed=seed, assets=assets)

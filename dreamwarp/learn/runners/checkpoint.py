@@ -150,8 +150,9 @@ def load_latest_good(folder: str | Path, map_location: str | torch.device | None
 
 
 def _one_line(e: BaseException) -> str:
-    text = str(e).strip()
-    return text.splitlines()[0][:200] if text else type(e).__name__
+    from dreamwarp.errors import one_line
+
+    return one_line(e)
 
 
 def save_config(folder: str | Path, config: Any, name: str = "config.json") -> Path:
@@ -213,7 +214,9 @@ def prepare_run_folder(out: str | Path, *, resume: bool = False, overwrite: bool
 
     * ``resume``: the folder must hold a checkpoint (:class:`NoCheckpointError` otherwise): a ``model_*.pt``,
       or the file ``checkpoint_name`` of a run that keeps one checkpoint (a world model's ``checkpoint.pt``);
-    * neither: a folder that already holds a run is refused (:class:`RunExistsError`);
+    * neither: a folder that already holds a run is refused (:class:`RunExistsError`); a folder whose run files
+      hold no checkpoint (config.json, metrics of a run stopped before its first save) is not a run: a fresh start
+      removes those files;
     * ``overwrite``: such a folder is renamed to a sibling ``<name>.old-<UTC time>`` first (logged).
 
     Stale ``.tmp`` files of an interrupted save are removed. ``write=False`` only checks (ranks > 0).
@@ -223,16 +226,25 @@ def prepare_run_folder(out: str | Path, *, resume: bool = False, overwrite: bool
         raise ValueError("--resume continues the run in the folder, --overwrite moves it aside: pass one of them")
     if out.exists() and not out.is_dir():
         raise RunExistsError(f"{out}: exists and is a file, not a run folder")
+    has_checkpoint = (out / checkpoint_name).is_file() if checkpoint_name is not None else bool(checkpoints(out))
     if resume:
-        found = (out / checkpoint_name).is_file() if checkpoint_name is not None else bool(checkpoints(out))
-        if not found:
-            why = "no such folder" if not out.exists() else f"it holds {', '.join(run_files(out)) or 'no run files'}"
+        if not has_checkpoint:
+            held = run_files(out)
+            why = ("no such folder" if not out.exists() else f"it holds {', '.join(held)}: a run that never saved; start it "
+                   "again without --resume" if held else "it holds no run files")
             what = checkpoint_name if checkpoint_name is not None else "model_*.pt checkpoint"
             raise NoCheckpointError(f"--resume: {out} has no {what} to resume from ({why})")
         if write:
             clean_stale_tmp(out)
         return None
     found = run_files(out)
+    if found and not has_checkpoint and not any(_NAME.match(n) or n == WM_CHECKPOINT for n in found):
+        # a run that never saved (stopped before its first checkpoint: bad settings, a kill): nothing to keep
+        if write:
+            for name in found:
+                (out / name).unlink()
+            log.warning("%s held %s of a run that never saved a checkpoint: starting afresh", out, ", ".join(found))
+        found = []
     moved = None
     if found:
         if not overwrite:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
@@ -78,6 +79,30 @@ class MetricsSink:
         if self._writer is not None:
             for k, v in values.items():
                 self._writer.add_scalar(k, v, int(step))
+
+    def drop_after(self, step: int) -> int:
+        """A resume from ``step``: remove the metrics.jsonl lines of later steps (logged after the checkpoint it
+        continues from: a fallback past a corrupt checkpoint, a kill between a log and a save), so the resumed run
+        does not repeat them; the file is replaced atomically. Returns how many lines went."""
+        if not self.jsonl or not self.path.is_file():
+            return 0
+        self.close()
+        lines = [ln for ln in self.path.read_text().splitlines() if ln.strip()]
+        keep = []
+        for ln in lines:
+            try:
+                if int(json.loads(ln).get(self.step_key, step)) > step:
+                    continue
+            except (ValueError, TypeError, AttributeError):  # a torn last line of a killed run
+                continue
+            keep.append(ln)
+        if len(keep) < len(lines):
+            tmp = self.path.with_name(self.path.name + ".tmp")
+            tmp.write_text("".join(ln + "\n" for ln in keep))
+            os.replace(tmp, self.path)
+            log.info("%s: dropped %d line(s) after %s %d, the step this resume continues from", self.path,
+                     len(lines) - len(keep), self.step_key, step)
+        return len(lines) - len(keep)
 
     def flush(self) -> None:
         if self._file is not None:

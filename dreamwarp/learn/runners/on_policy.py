@@ -366,8 +366,10 @@ class OnPolicyRunner:
         try:
             self.alg.load_state_dict(state["algorithm"])
         except (KeyError, RuntimeError, ValueError) as e:
+            from dreamwarp.errors import one_line
+
             raise CheckpointError(f"{path}: does not fit this run's algorithm and network ({type(e).__name__}: "
-                                  f"{str(e).strip().splitlines()[0][:300]})") from e
+                                  f"{one_line(e)})") from e
         runner = state["runner"]
         if restore_env and state["env"] is not None and hasattr(self.env, "load_state_dict"):
             set_rng_state(state["rng"])
@@ -380,6 +382,8 @@ class OnPolicyRunner:
                 log.warning("checkpoint %s has no env state this env can load; episodes restart from reset()", path)
                 set_rng_state(state["rng"])
             self.obs = None
+        if self._sink is not None:  # metrics logged after this checkpoint are logged again by the resumed run
+            self._sink.drop_after(int(state["iteration"]))
         return state
 
     def resume(self, path: str | Path) -> Path:

@@ -124,7 +124,35 @@ def resume_run(saved: C, cfg: Any, out: str | Path, device: str | torch.device |
     :func:`resumed_config`; (path, state) of the checkpoint it continues from, :func:`resume_checkpoint`, loaded onto
     ``device``, default the resumed config's)."""
     cfg = resumed_config(saved, cfg, out)
-    return cfg, resume_checkpoint(out, cfg.device if device is None else device, move_corrupt=move_corrupt)
+    found = resume_checkpoint(out, cfg.device if device is None else device, move_corrupt=move_corrupt)
+    check_resume_target(found[1].get("iteration"), cfg.iterations, out, "--iterations")
+    return cfg, found
+
+
+def check_resume_target(current: int | None, target: int, out: str | Path, flag: str = "--iterations") -> None:
+    """A resume whose target ``target`` lies below the run's ``current`` iteration (step) trains nothing: a
+    :class:`~dreamwarp.errors.UserError` "already at iteration N", raised before anything (config.json) is written."""
+    from dreamwarp.errors import UserError
+
+    if current is not None and target < int(current):
+        what = "step" if flag == "--steps" else "iteration"
+        raise UserError(f"--resume: {out} is already at {what} {int(current)}, past {flag} {target}: nothing to train "
+                        f"(pass {flag} above {int(current)} to continue it; the run is left as it is)")
+
+
+def check_minibatch(num_envs: int, horizon: int, minibatch: int, flag: str = "--num-envs") -> None:
+    """Before any env is built: PPO's ``minibatch`` must divide one rollout's ``horizon x num_envs`` samples
+    (:meth:`~dreamwarp.learn.algorithms.rollout_storage.RolloutStorage.minibatches`); a
+    :class:`~dreamwarp.errors.UserError` naming ``flag`` and the values that would fit otherwise."""
+    from dreamwarp.errors import UserError
+
+    total = horizon * num_envs
+    if minibatch <= total and total % minibatch == 0:
+        return
+    fits = [n for n in range(1, 4 * max(num_envs, minibatch) + 1) if (horizon * n) % minibatch == 0][:3]
+    hint = f"; use one of {', '.join(map(str, fits))}, ..." if fits else ""
+    raise UserError(f"{flag} {num_envs}: the preset's PPO minibatch of {minibatch} samples must divide one rollout of "
+                    f"{horizon} steps x {num_envs} envs = {total} samples{hint}")
 
 
 def runner_config(cfg: Any, *, main: bool = True) -> RunnerConfig:
@@ -144,8 +172,9 @@ def weights_of(path: str | Path, what: str, errors: tuple[type[Exception], ...] 
     try:
         yield
     except errors as e:
-        first = (str(e).strip().splitlines() or [""])[0][:300]
-        raise CheckpointError(f"{path}: {what} ({type(e).__name__}: {first})") from e
+        from dreamwarp.errors import one_line
+
+        raise CheckpointError(f"{path}: {what} ({type(e).__name__}: {one_line(e)})") from e
 
 
 def _config_json(path: str | Path, kind: str) -> tuple[Path, dict[str, Any]]:
@@ -154,9 +183,13 @@ def _config_json(path: str | Path, kind: str) -> tuple[Path, dict[str, Any]]:
     if not cfg_file.is_file():
         raise FileNotFoundError(f"{cfg_file}: a {kind} checkpoint needs the run's config.json beside it")
     try:
-        return cfg_file, json.loads(cfg_file.read_text())
+        saved = json.loads(cfg_file.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ConfigError(f"{cfg_file}: malformed JSON ({e})") from e
+    if isinstance(saved, dict) and ("rssm" in saved or "encoder" in saved) and "ppo" not in saved and "algorithm" not in saved:
+        raise CheckpointError(f"{path}: is a world-model run (train-wm; {cfg_file}); a {kind} checkpoint model_<iteration>.pt "
+                              "is expected")
+    return cfg_file, saved
 
 
 def config_beside(path: str | Path, cls: type[C], kind: str) -> C:

@@ -43,6 +43,7 @@ from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - ResumeConflic
     PATH_FIELDS,
     RESUMABLE,
     RUN_FLAGS,
+    check_minibatch,
     ResumeConflictError,
     config_differences,
     load_run_checkpoint,
@@ -225,6 +226,8 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
     :data:`RESUMABLE` fields, which it sets (:class:`ResumeConflictError` otherwise)."""
     out = Path(out)
     ctx = setup(cfg.device)  # torchrun: one simulator per rank on cuda:LOCAL_RANK, gradients averaged
+    if not resume:  # (a resume keeps the saved run's sizes)
+        check_minibatch(cfg.num_envs, cfg.ppo.horizon, cfg.ppo.minibatch_size)  # before the folder and the env
     prepare_run_folder(out, resume=resume, overwrite=overwrite, write=ctx.is_main)  # checked on every rank alike
     if ctx.world_size > 1:
         torch.distributed.barrier()  # every rank checked the folder before any rank writes a run file into it
@@ -268,18 +271,3 @@ def load_teacher(path: str | Path, device: str = "cpu") -> tuple[ActorCritic, Te
         policy.load_state_dict(state["algorithm"]["policy"])
     policy.eval()
     return policy, cfg
-
-
-def rollout_returns(env: HoiEnv, policy: ActorCritic | None, steps: int, *, seed: int = 0) -> dict[str, float]:
-    """Mean per-step reward, mean episode length and mean episode return of ``policy`` (deterministic
-    mean; None = zero actions) over ``steps`` control steps from a reset; episodes still running count
-    with their length and return so far.
-
-    Every call starts from the same states: the env's generator is reseeded with ``seed`` and its
-    physical-state buffer (which rollouts update, changing later start states) is restored afterwards,
-    so calls with different policies on one env compare them on identical episode starts
-    (:func:`dreamwarp.eval.policy_adapter.policy_returns` with the teacher's adapter).
-    """
-    from dreamwarp.eval.policy_adapter import TeacherAdapter, policy_returns
-
-    return policy_returns(env, TeacherAdapter(policy), steps, seed=seed)

@@ -58,7 +58,8 @@ from dreamwarp.learn.runners.checkpoint import (
     set_rng_state,
 )
 from dreamwarp.learn.runners.metrics_sink import MetricsSink
-from dreamwarp.learn.runners.run_settings import weights_of
+from dreamwarp.learn.runners.run_settings import check_resume_target, weights_of
+from dreamwarp.learn.runners.stop_signals import StopSignals
 from dreamwarp.learn.world_model.replay import SequenceReplay
 from dreamwarp.learn.world_model.trainer import WMTrainer
 from dreamwarp.models.wm_batch import fields_for
@@ -97,6 +98,8 @@ class WorldModelRunResult:
     config: WorldModelConfig
     step: int
     eval: dict[str, Any] | None  # eval.json's content (holdout_envs > 0 and an object-state head), else None
+    interrupted: str | None = None  # the signal (SIGINT / SIGTERM) that stopped the run after saving, if one did
+    checkpoint: Path | None = None  # the checkpoint the run saved last
 
 
 def resolve_config(name: str, reader: RolloutReader, compile_: bool, lr: float | None) -> WorldModelConfig:
@@ -188,8 +191,10 @@ def _train(cfg: WorldModelRunConfig, out: Path, ctx: DistContext, resume: bool, 
         if ckpt["run"] != run_info:
             raise UserError(f"--resume needs the run's --seed, --holdout-envs and number of torchrun processes: saved "
                             f"{ckpt['run']}, given {run_info}")
+        check_resume_target(ckpt["step"], cfg.steps, out, "--steps")
     share = env_share(N - holdout, ctx)
-    barrier()  # torchrun: every rank checked the folder (above) before rank 0 writes into it
+    data = reader.load("cpu", share)  # every chunk read and checked (a truncated one named) before anything is written
+    barrier()  # torchrun: every rank checked the folder and its inputs (above) before rank 0 writes into it
     if ctx.is_main:
         prepare_run_folder(out, resume=resume, overwrite=overwrite, checkpoint_name=CHECKPOINT_NAME)
         if not resume:
@@ -199,7 +204,6 @@ def _train(cfg: WorldModelRunConfig, out: Path, ctx: DistContext, resume: bool, 
     barrier()  # the folder is ready before any rank goes on
 
     torch.manual_seed(cfg.seed)
-    data = reader.load("cpu", share)
     replay = SequenceReplay.from_sequences(data, fields_for(wm_cfg), device, wm_cfg.replay.image_dtype,
                                            seed=cfg.seed + ctx.rank)
     del data
@@ -231,10 +235,18 @@ def _train(cfg: WorldModelRunConfig, out: Path, ctx: DistContext, resume: bool, 
                  wm_cfg.preset, sum(p.numel() for p in model.parameters()), N - holdout, reader.steps, B, L, device,
                  ctx.world_size)
     t0, s0 = time.perf_counter(), step
-    with MetricsSink(out, step_key="step") if ctx.is_main else contextlib.nullcontext() as sink:
+    stop, interrupted = StopSignals(), None
+    with MetricsSink(out, step_key="step") if ctx.is_main else contextlib.nullcontext() as sink, stop:
+        if sink is not None and ckpt is not None:
+            sink.drop_after(step)  # lines logged after the checkpoint (a kill between a log and a save)
         while step < cfg.steps:
             trainer.train_step(replay.sample(B, L))
             step += 1
+            # a stop signal: every rank stops at the same step (torchrun: checked at the log steps), then saves
+            if (not is_distributed() or step % cfg.log_every == 0) and stop.received(device) and step < cfg.steps:
+                interrupted = stop.name
+                log.warning("%s: stopped after step %d; saving %s", interrupted, step, ckpt_path)
+                break
             if step % cfg.log_every == 0 or step == cfg.steps:
                 m = all_reduce_mean(trainer.pop_metrics(), device)  # the same keys on every rank (skips are global)
                 dt = time.perf_counter() - t0
@@ -248,9 +260,10 @@ def _train(cfg: WorldModelRunConfig, out: Path, ctx: DistContext, resume: bool, 
             if step % cfg.save_every == 0:
                 save()
     save()
-    result = WorldModelRunResult(model=model, config=wm_cfg, step=step, eval=None)
-    if holdout > 0 and wm_cfg.heads.obj_state and ctx.is_main:
-        from dreamwarp.eval.wm_quality import evaluate_world_model
+    result = WorldModelRunResult(model=model, config=wm_cfg, step=step, eval=None, interrupted=interrupted,
+                                 checkpoint=ckpt_path)
+    if interrupted is None and holdout > 0 and wm_cfg.heads.obj_state and ctx.is_main:
+        from dreamwarp.learn.world_model.quality import evaluate_world_model
 
         q = evaluate_world_model(model, reader.load("cpu", slice(N - holdout, N)))
         result.eval = q.to_dict() | {"envs": [N - holdout, N], "step": step}

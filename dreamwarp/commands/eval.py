@@ -27,6 +27,7 @@ from dreamwarp.commands._args import (
     positive_int,
 )
 from dreamwarp.commands._checkpoints import resolve_policy_checkpoint
+from dreamwarp.errors import UserError
 
 if TYPE_CHECKING:
     from dreamwarp.eval.cross_solver import CrossSolverReport
@@ -43,8 +44,11 @@ def solver_name(text: str) -> str:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a teacher or student checkpoint: success, time, E_r, E_o (paper layout)")
-    p.add_argument("checkpoint", help="model_<iteration>.pt of a train-teacher / train-generalist / train-student run "
+    p.add_argument("checkpoint", nargs="?", help="model_<iteration>.pt of a train-teacher / train-generalist / train-student run "
                                       "(config.json beside it), or the run folder (its newest)")
+    p.add_argument("--policy", default=None, metavar="POLICY.onnx",
+                   help="evaluate an exported ONNX policy instead (dreamwarp export --format onnx): onnxruntime in the "
+                        "loop, the env from the run config it carries (docs/deployment.md)")
     p.add_argument("--data", default=None, help="clips to evaluate on (default: the run's data)")
     p.add_argument("--assets", default=None)
     p.add_argument("--object", dest="object_name", default=None)
@@ -76,7 +80,14 @@ def run(args: argparse.Namespace) -> int:
     from dreamwarp.eval.evaluate import evaluate_checkpoint
     from dreamwarp.eval.tables import format_table, write_clip_csv, write_json
 
-    ckpt = resolve_policy_checkpoint(args.checkpoint, kinds=("policy", "student", "dreamer"))
+    if (args.checkpoint is None) == (args.policy is None):
+        raise UserError("eval takes a checkpoint or --policy POLICY.onnx (one of them)")
+    if args.policy is not None:
+        ckpt = check_in_path(args.policy, "--policy", kind="file")
+        if ckpt.suffix != ".onnx":
+            raise UserError(f"--policy {ckpt}: expected an .onnx file of dreamwarp export --format onnx")
+    else:
+        ckpt = resolve_policy_checkpoint(args.checkpoint, kinds=("policy", "student", "dreamer"))
     default = f"eval_{ckpt.stem}_mass{args.mass_scale:g}" if args.solver is None else \
         f"cross_solver_{ckpt.stem}_{args.solver}_mass{args.mass_scale:g}"  # not eval_*: `dreamwarp table` reads those
     out = Path(args.out) if args.out else ckpt.parent / default

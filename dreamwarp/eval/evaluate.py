@@ -51,10 +51,7 @@ from dreamwarp.sim.solvers import solver_spec
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import TerminationConfig
 
-EVAL_ROLLOUT_LENGTH = 1000  # InterMimic test configs use rolloutLength / episodeLength 1000 (docs/task.md#evaluation)
-# control steps between the host checks "has every run ended?": one sync per 16 steps is free beside the steps,
-# and a failing policy's evaluation stops within 16 steps of its last failure instead of 64
-STOP_CHECK_EVERY = 16
+from dreamwarp.tasks.clip_metrics import EVAL_ROLLOUT_LENGTH, STOP_CHECK_EVERY  # noqa: E402, F401 - re-exported
 
 
 @dataclass
@@ -140,28 +137,34 @@ def evaluate_policy(
     tracker = EvalTracker(k, env.motion.lengths, dev, metrics)
     steps = 0
     limit = min(max_steps, int(env.motion.lengths.max()))
-    # one batch when the solver simulates every run at once; else one env for all batches, each set_clips putting it
-    # back into a fresh env's state (HoiEnv.restore_fresh_state)
-    for first in range(0, n, k):
-        real = min(k, n - first)
-        live = torch.arange(k, device=dev) < real  # the last batch may leave worlds idle (clip 0, not tracked)
-        clip_ids = torch.cat([runs[first:first + real], torch.zeros(k - real, dtype=torch.long, device=dev)])
-        # the camera jitter these runs' worlds have in the batched env (idle worlds: the env's own draw)
-        batch_jitter = (jitter[0][first:first + real], jitter[1][first:first + real]) if jitter is not None else None
-        adapter.reset(k, env.num_actions, dev)  # every env starts its episode (a student's filter restarts)
-        obs = env.set_clips(clip_ids, camera_jitter=batch_jitter)
-        tracker.begin(live, clip_ids)
-        alive = live.clone()
-        for t in range(limit):
-            obs, _, terminated, trunc, info = env.step(adapter.act(obs), auto_reset=False)
-            steps += real
-            tracker.record(torch.where(alive, info["progress"], torch.zeros_like(info["progress"])), info["key_body_error"], info["object_error"])
-            done = (terminated | trunc) & alive
-            tracker.end(done)
-            alive = alive & ~done
-            if (t + 1) % STOP_CHECK_EVERY == 0 and not bool(alive.any()):  # an occasional host check to stop early
-                break
-        tracker.end(alive)  # clips still running at the step limit
+    # a policy that draws random numbers (a student's sampling filter, G.3) draws them from torch's global generator
+    # seeded with the run's seed here, so an evaluation does not depend on what ran before it in the process (loading
+    # a checkpoint builds networks, which draws) and the checkpoint and its ONNX export (dreamwarp.deploy.onnx_policy)
+    # see the same numbers; the caller's generator state is restored afterwards
+    with torch.random.fork_rng(devices=[dev] if dev.type == "cuda" else []):
+        torch.manual_seed(cfg.seed)
+        # one batch when the solver simulates every run at once; else one env for all batches, each set_clips putting
+        # it back into a fresh env's state (HoiEnv.restore_fresh_state)
+        for first in range(0, n, k):
+            real = min(k, n - first)
+            live = torch.arange(k, device=dev) < real  # the last batch may leave worlds idle (clip 0, not tracked)
+            clip_ids = torch.cat([runs[first:first + real], torch.zeros(k - real, dtype=torch.long, device=dev)])
+            # the camera jitter these runs' worlds have in the batched env (idle worlds: the env's own draw)
+            batch_jitter = (jitter[0][first:first + real], jitter[1][first:first + real]) if jitter is not None else None
+            adapter.reset(k, env.num_actions, dev)  # every env starts its episode (a student's filter restarts)
+            obs = env.set_clips(clip_ids, camera_jitter=batch_jitter)
+            tracker.begin(live, clip_ids)
+            alive = live.clone()
+            for t in range(limit):
+                obs, _, terminated, trunc, info = env.step(adapter.act(obs), auto_reset=False)
+                steps += real
+                tracker.record(torch.where(alive, info["progress"], torch.zeros_like(info["progress"])), info["key_body_error"], info["object_error"])
+                done = (terminated | trunc) & alive
+                tracker.end(done)
+                alive = alive & ~done
+                if (t + 1) % STOP_CHECK_EVERY == 0 and not bool(alive.any()):  # an occasional host check to stop early
+                    break
+            tracker.end(alive)  # clips still running at the step limit
     results = tracker.results(env.motion.names, [env.object_name] * m)
     return EvalReport(results, summarize(results), steps, physics=physics_settings(env))
 
@@ -171,8 +174,9 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
                         compile: bool = False, segments: str | None = None, scene: str | None = None,
                         reference: str | None = None, reference_data: str | None = None, solver: str | None = None,
                         worlds: int | None = None) -> EvalReport:
-    """Load a teacher, student or Dreamer checkpoint (the kind from its run's config.json) and evaluate it on ``data``
-    (default: the data it was trained on).
+    """Load a teacher, student or Dreamer checkpoint (the kind from its run's config.json), or an ONNX policy of
+    ``dreamwarp export --format onnx`` (run by onnxruntime, its env from the run config it carries), and evaluate it on
+    ``data`` (default: the data it was trained on).
     ``segments``: "whole" or "still" clips (default: as the run was trained).
     ``scene``: the USD stage of one world (default: the run's, ``TeacherRunConfig.scene``).
     ``compile``: torch.compile the env's task terms (off: an evaluation is too short to repay the compile).
@@ -186,8 +190,15 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
 
     from dreamwarp.learn.runners.teacher_export import is_exported_teacher
 
-    kind = "policy" if is_exported_teacher(path) else run_kind(read_run_config(Path(path).parent / "config.json"))
     policy: ActorCritic | PolicyAdapter
+    onnx = None  # an exported ONNX policy (dreamwarp.deploy): its onnxruntime adapter and the run config it carries
+    if Path(path).suffix == ".onnx":
+        from dreamwarp.deploy.onnx_policy import load_onnx_policy
+
+        adapter, onnx_cfg, kind = load_onnx_policy(path, device)
+        onnx = (adapter, onnx_cfg)
+    else:
+        kind = "policy" if is_exported_teacher(path) else run_kind(read_run_config(Path(path).parent / "config.json"))
     if reference_data is not None and reference is None:
         reference = "retarget"
     if reference is not None:
@@ -196,8 +207,11 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
         raise UserError(f"--data {data} names MoCap clips: with --reference retarget give the retargeted ones with "
                         "--reference-data (dreamwarp retarget TEACHER --data D --out DIR)")
     if kind == "student":
-        student, model, cfg = load_student(path, device)
-        policy = StudentAdapter(student, model)
+        if onnx is not None:
+            policy, cfg = onnx
+        else:
+            student, model, cfg = load_student(path, device)
+            policy = StudentAdapter(student, model)
         if reference is None and data is not None:
             reference = "mocap"  # explicit clips are the reference
         if reference is not None:
@@ -212,7 +226,7 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
                 raise UserError("--reference retarget for a Dreamer run needs --reference-data DIR")
             data = reference_data
     else:
-        policy, cfg = load_teacher(path, device)
+        policy, cfg = onnx if onnx is not None else load_teacher(path, device)
         if reference == "retarget":
             if reference_data is None:
                 raise UserError("--reference retarget for a teacher needs --reference-data DIR (a teacher's own retarget "

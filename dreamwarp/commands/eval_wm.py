@@ -14,7 +14,7 @@ import torch
 
 from dreamwarp.commands._args import check_in_path, device, emit, nonneg_int
 from dreamwarp.errors import UserError
-from dreamwarp.eval.wm_quality import evaluate_world_model
+from dreamwarp.learn.world_model.quality import evaluate_world_model
 from dreamwarp.learn.rollouts.file import RolloutReader
 from dreamwarp.learn.world_model.run import load_world_model
 from dreamwarp.models.wm_batch import fields_for

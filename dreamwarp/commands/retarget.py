@@ -56,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dreamwarp.eval.retarget import REPORT_NAME, retarget_checkpoint, write_retarget
+    from dreamwarp.learn.runners.retarget import REPORT_NAME, retarget_checkpoint, write_retarget
 
     ckpt = resolve_policy_checkpoint(args.checkpoint)
     out = check_out_dir(args.out)

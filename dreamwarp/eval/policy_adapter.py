@@ -207,3 +207,16 @@ def policy_returns(env: Any, adapter: PolicyAdapter, steps: int, *, seed: int = 
     n = count + env.num_envs
     return {"reward_per_step": float(total / steps), "episode_length": float((lengths + env.episode_length.float().sum()) / n),
             "episode_return": float((returns + env.episode_return.sum()) / n)}
+
+
+def rollout_returns(env: Any, policy: ActorCritic | None, steps: int, *, seed: int = 0) -> dict[str, float]:
+    """Mean per-step reward, mean episode length and mean episode return of ``policy`` (deterministic
+    mean; None = zero actions) over ``steps`` control steps from a reset; episodes still running count
+    with their length and return so far.
+
+    Every call starts from the same states: the env's generator is reseeded with ``seed`` and its
+    physical-state buffer (which rollouts update, changing later start states) is restored afterwards,
+    so calls with different policies on one env compare them on identical episode starts
+    (:func:`policy_returns` with the teacher's adapter).
+    """
+    return policy_returns(env, TeacherAdapter(policy), steps, seed=seed)

@@ -19,7 +19,7 @@ from dreamwarp.eval.metrics import (
     MetricsConfig,
     clip_completed,
 )
-from dreamwarp.eval.retarget import FAILURES, _keep_or_drop
+from dreamwarp.learn.runners.retarget import FAILURES, _keep_or_drop
 
 L = 10  # frames of the hand-made clip
 

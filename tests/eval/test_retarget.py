@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""The teacher-corrected reference (dreamwarp.eval.retarget, ``dreamwarp retarget``) against an independent
+"""The teacher-corrected reference (dreamwarp.learn.runners.retarget, ``dreamwarp retarget``) against an independent
 evaluation rollout of the same checkpoint: the written clips load and validate, their frames are the simulator's
 states, their labels follow the contact rule, and only completed (or long enough, with ``min_fraction``) clips
 are kept. The tiny teacher (one PPO iteration) fails near frame 30 of the embedded box clips, so short cuts of
@@ -23,7 +23,7 @@ from dreamwarp.assets import kinematics as K
 from dreamwarp.cli import main
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.data.motion_library import MotionLibrary
-from dreamwarp.eval.retarget import (
+from dreamwarp.learn.runners.retarget import (
     REPORT_NAME,
     RolloutRecorder,
     retarget_checkpoint,
@@ -242,7 +242,7 @@ def test_retargeted_clips_feed_the_motion_library(retargeted, reference_rollout)
 @pytest.mark.slow
 def test_command_writes_the_folder_atomically(retargeted, tmp_path, monkeypatch, capsys):
     """The command (library call replaced by the computed result): files and summary line; a non-empty --out is refused."""
-    import dreamwarp.eval.retarget as rt
+    import dreamwarp.learn.runners.retarget as rt
 
     ckpt, result, _ = retargeted
     seen = {}

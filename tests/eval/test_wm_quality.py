@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from dreamwarp.eval.wm_quality import (
+from dreamwarp.learn.world_model.quality import (
     evaluate_predictions,
     evaluate_world_model,
     position_error_cm,

@@ -18,7 +18,7 @@ from dreamwarp.cli import build_parser, main
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.errors import UserError
 from dreamwarp.eval.evaluate import evaluate_checkpoint
-from dreamwarp.eval.retarget import REPORT_NAME, retarget_checkpoint
+from dreamwarp.learn.runners.retarget import REPORT_NAME, retarget_checkpoint
 from dreamwarp.learn.runners import student as sr
 from dreamwarp.learn.runners.checkpoint import latest_checkpoint
 from dreamwarp.learn.runners.reference import REFERENCE_DIR, clip_source

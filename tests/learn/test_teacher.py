@@ -102,7 +102,8 @@ def test_still_segments_train_and_evaluate(tmp_path, monkeypatch, tiny_teacher_c
 def test_rollout_returns_compares_policies_on_the_same_starts(tiny_teacher_config):
     """Two calls with the same policy give the same numbers although the first one's episodes
     updated the PSI buffer; the episode return is the per-episode sum of the step rewards."""
-    from dreamwarp.learn.runners.teacher import make_env, rollout_returns
+    from dreamwarp.eval.policy_adapter import rollout_returns
+    from dreamwarp.learn.runners.teacher import make_env
 
     env = make_env(tiny_teacher_config(), num_envs=3)
     psi = env.psi.state_dict()

@@ -92,7 +92,7 @@ def test_default_network_fits_16_mib_in_float16(tmp_path):
 def test_eval_retarget_record_and_student_accept_it(exported, tmp_path, monkeypatch):
     ckpt, out = exported
     import dreamwarp.eval.evaluate as ev
-    import dreamwarp.eval.retarget as rt
+    import dreamwarp.learn.runners.retarget as rt
     from dreamwarp.commands.train_student import run_config
     from dreamwarp.learn.rollouts.file import RolloutReader
     from dreamwarp.learn.rollouts.record import record_teacher_rollouts

@@ -26,11 +26,11 @@ import dataclasses
 import pytest
 import torch
 
+from dreamwarp.eval.policy_adapter import rollout_returns
 from dreamwarp.learn.runners.teacher import (
     TeacherRunConfig,
     make_env,
     make_policy,
-    rollout_returns,
     train_teacher,
 )
 

@@ -38,7 +38,7 @@ def make_reference(teachers: Sequence[str], out: str | Path, *, data: str | None
                    object_name: str | None, device: str) -> Path:
     """Retarget every teacher checkpoint on its clips of ``data`` (None: each teacher's own data; ``object_name``
     only with one teacher) and write all kept clips with one ``retarget.json`` into the folder ``out``."""
-    from dreamwarp.eval.retarget import (
+    from dreamwarp.learn.runners.retarget import (
         RetargetResult,
         retarget_checkpoint,
         write_retarget,

@@ -14,7 +14,7 @@ clip's frame 0, so it equals the source's state up to the fitted skeleton's FK).
   where the body touches the object in the simulation and 0 where it does not; the object flag is 1 where
   the humanoid touches the object (docs/task.md#contacts). Frame 0 keeps the source's labels.
 
-Clips the teacher completes (its run reaches the last frame, L - 1: :func:`dreamwarp.eval.metrics.clip_completed`,
+Clips the teacher completes (its run reaches the last frame, L - 1: :func:`dreamwarp.tasks.clip_metrics.clip_completed`,
 the rule of evaluation's Succ, so a failure termination or NaN-guard repair at frame L - 1 itself still completes the
 clip, whose last frame is then that step's state) are kept whole; with ``min_fraction`` < 1 a failed clip is kept truncated before the failing step
 (frames 0 .. p - 1 for a failure at progress p) when those are at least ``min_fraction`` of the clip. Every
@@ -45,8 +45,6 @@ import torch
 
 from dreamwarp.assets.kinematics import rotvec_from_hinges
 from dreamwarp.data.clip import FPS, NUM_BODIES, ClipError, HoiClip, clip_from_raw
-from dreamwarp.eval.evaluate import EVAL_ROLLOUT_LENGTH, STOP_CHECK_EVERY
-from dreamwarp.eval.metrics import ClipResult, EvalTracker, clip_completed
 from dreamwarp.learn.runners.teacher import (
     TeacherRunConfig,
     load_teacher,
@@ -54,6 +52,13 @@ from dreamwarp.learn.runners.teacher import (
     select_clips,
 )
 from dreamwarp.models.actor_critic import ActorCritic
+from dreamwarp.tasks.clip_metrics import (
+    EVAL_ROLLOUT_LENGTH,
+    STOP_CHECK_EVERY,
+    ClipResult,
+    EvalTracker,
+    clip_completed,
+)
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 from dreamwarp.tasks.terminations import FAILURE_REASONS, TerminationConfig
 
@@ -74,7 +79,7 @@ class ClipRecord:
     name: str
     source_frames: int  # L
     steps: int  # execution steps, as dreamwarp eval counts them
-    success: bool  # completed: reached frame L - 1 (dreamwarp.eval.metrics.clip_completed, as eval's Succ)
+    success: bool  # completed: reached frame L - 1 (dreamwarp.tasks.clip_metrics.clip_completed, as eval's Succ)
     failure: str | None  # first failure reason (FAILURE_REASONS or "nan_repaired"), None if none; a completed clip
     # has one only when it failed at its last frame, L - 1
     failed_at: int | None  # progress of the failing step

@@ -162,7 +162,8 @@ BASE_DESCRIPTIONS: dict[tuple[str, str], str] = {
     ("dreamer", "tiny"): "CPU single-stage Dreamer (train-dreamer) on the embedded clips: 2 envs, the tiny world model",
     ("dreamer", "gpu-1k"): "single-stage Dreamer at 1024 envs: the student's world model, DreamerV3 v1 actor-critic in "
                            "imagination - Table I 'Dreamer (single-stage), RL'",
-    ("student", "gpu-1k"): "DreamMimic student (E.2): 1024 envs, horizon 16, minibatch 4096, c_RL 5000/2000 - Tables "
+    ("student", "gpu-1k"): "DreamMimic student (E.2): 1024 envs, horizon 16, minibatch 4096, c_RL 5000/2000, the "
+                           "teachers' retarget as reference - Tables "
                            "I/II 'DreamMimic'",
 }
 

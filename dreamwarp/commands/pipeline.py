@@ -77,6 +77,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baselines", type=_baselines, default=("untrained",), metavar="LIST",
                    help="extra policies to evaluate, comma-separated: untrained (the student's networks untrained), "
                         "zero (zero actions); 'none' for none (default untrained)")
+    p.add_argument("--reference", choices=("mocap", "retarget"), default=None,
+                   help="the clips the student tracks and is scored against: retarget (the teacher's corrected "
+                        "rollouts, made into RUN/student/reference/; the gpu-1k default) or mocap (the tiny default: a "
+                        "teacher of minutes completes no clip); docs/reference.md")
+    p.add_argument("--reference-data", default=None, metavar="DIR",
+                   help="retargeted clips to track instead of the teacher's own: a dreamwarp retarget folder or "
+                        "InterMimic's OMOMO_retarget set (implies --reference retarget)")
     add_run_flags(p)
     p.set_defaults(func=run)
 
@@ -117,16 +124,22 @@ def run_and_report(cfg, out: str, args: argparse.Namespace, preset=None) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dreamwarp.errors import UserError
     from dreamwarp.pipeline import PipelineConfig
 
     check_out_dir(args.out)
     if args.data is not None:
         check_in_path(args.data, "--data")
+    if args.reference_data is not None:
+        check_in_path(args.reference_data, "--reference-data")
+        if args.reference == "mocap":
+            raise UserError("--reference-data names retargeted clips: it goes with --reference retarget, not mocap")
     if not args.resume:  # the object is checked before any stage runs (a resume checks the run's own settings)
         from dreamwarp.data.dataset import clips_of_object, load_clips
 
         clips_of_object(load_clips(args.data).clips, args.object_name, args.data or "the embedded clips")
     cfg = PipelineConfig(preset=args.preset, data=absolute(args.data), assets=assets_near(args.assets, args.data),
                          object_name=args.object_name, device=args.device, seed=args.seed, budget_minutes=args.budget_minutes,
-                         stage_minutes=dict(args.stage_budget), baselines=args.baselines)
+                         stage_minutes=dict(args.stage_budget), baselines=args.baselines, reference=args.reference,
+                         reference_data=absolute(args.reference_data))
     return run_and_report(cfg, args.out, args)

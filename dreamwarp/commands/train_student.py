@@ -55,11 +55,12 @@ def _flags() -> list:
         Flag("algorithm.signal", choices=SIGNALS, help="training signal: dagger+rl (default), dagger (action matching "
                                                        "only, no PPO), rl (PPO on the task reward only, no teacher)"),
         Flag("reference", choices=REFERENCES, help="the clips the student tracks and is scored against: mocap (the "
-                                                    "data's, default) or retarget (the teachers' corrected states, "
-                                                    "dreamwarp retarget; made into RUN/reference/ unless "
-                                                    "--reference-data names them)"),
-        Flag("reference_data", type=absolute, help="folder of retargeted clips (dreamwarp retarget --out) for "
-                                                   "--reference retarget"),
+                                                    "data's; the tiny default) or retarget (the teachers' corrected "
+                                                    "states, dreamwarp retarget; the gpu-1k default; made into "
+                                                    "RUN/reference/ unless --reference-data names them; the teachers "
+                                                    "still observe the MoCap clips, docs/reference.md)"),
+        Flag("reference_data", type=absolute, help="retargeted clips for --reference retarget: a dreamwarp retarget "
+                                                   "--out folder or InterMimic's OMOMO_retarget set (detected)"),
         *task_flags(),
         Flag("robot", choices=ROBOT_NAMES, help="the humanoid: the teachers' (default); given, it must be theirs"),
         Flag("preset", type=student_preset_name, help=f"size and recipe: {', '.join(STUDENT_PRESETS)} or an ablation / "

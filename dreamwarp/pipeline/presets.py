@@ -40,6 +40,9 @@ class PipelinePreset:
     teacher_ppo: PPOConfig | None = None  # replaces the teacher preset's PPO settings (small test runs)
     student_ppo: PPOConfig | None = None  # replaces the student preset's PPO settings
     student_episode_length: int | None = None
+    # the clips the student tracks (StudentRunConfig.reference): "retarget", the teacher's corrected rollouts as the
+    # paper's student (docs/reference.md), made into RUN/student/reference/ from the pipeline's teacher
+    student_reference: str = "retarget"
     wm_save_every: int = 50  # the world model saves (and the budget is checked) every K steps
     wm_holdout_envs: int = 0  # rollout envs held out of world-model training and evaluated on (eval.json)
     default_budget_minutes: float | None = None  # budget when --budget-minutes is not given (None: no limit)
@@ -65,7 +68,9 @@ PRESETS: dict[str, PipelinePreset] = {
     "tiny": PipelinePreset(name="tiny", teacher_preset="tiny", teacher_envs=16, teacher_iterations=8,
                            record_envs=16, record_steps=100, wm_preset="tiny", wm_steps=200, student_preset="tiny",
                            student_envs=4, student_iterations=8, eval_repeats=1, eval_max_steps=300, view_steps=150,
-                           default_budget_minutes=11.0),
+                           default_budget_minutes=11.0,
+                           # a teacher of minutes completes none of the embedded clips: there is no retarget to track
+                           student_reference="mocap"),
     # DreamMimic at 1024 envs: the gpu-1k teacher and student (20,000 iterations each), 1024 envs x 1000 recorded
     # rows, the DreamMimic world model trained offline for 20,000 steps, 8 evaluation runs per clip
     "gpu-1k": PipelinePreset(name="gpu-1k", teacher_preset="gpu-1k", teacher_envs=None, teacher_iterations=None,

@@ -49,6 +49,8 @@ class PipelineConfig:
     budget_minutes: float | None = None  # whole-run budget split over the training stages by the preset's shares
     stage_minutes: dict[str, float] = field(default_factory=dict)  # per-stage budgets (minutes), overriding the split
     baselines: tuple[str, ...] = ("untrained",)  # extra policies evaluated (dreamwarp.pipeline.presets.BASELINES)
+    reference: str | None = None  # the student's reference, mocap or retarget (None: the preset's student_reference)
+    reference_data: str | None = None  # retargeted clips (ours or InterMimic's) instead of the teacher's retarget
 
 
 RESUMABLE = ("device", "budget_minutes", "stage_minutes")
@@ -159,7 +161,9 @@ def _student_config(ctx: PipelineContext, budget_s: float | None):
     cfg = StudentRunConfig.from_preset(p.student_preset, teachers=[ctx.records["teacher"].checkpoint],
                                        world_model=ctx.records["world_model"].checkpoint, device=c.device,
                                        num_envs=p.student_envs, iterations=p.student_iterations, seed=c.seed,
-                                       time_limit_s=budget_s, episode_length=p.student_episode_length)
+                                       time_limit_s=budget_s, episode_length=p.student_episode_length,
+                                       reference=c.reference or ("retarget" if c.reference_data else p.student_reference),
+                                       reference_data=c.reference_data)
     if p.student_ppo is not None:
         cfg = dataclasses.replace(cfg, algorithm=dataclasses.replace(cfg.algorithm, ppo=p.student_ppo))
     return cfg

@@ -167,3 +167,37 @@ def test_teacher_reads_mocap_while_the_student_reads_the_retarget(tiny_teacher_c
     m = env_m.motion.reference(ids_m, frames + 1).root_pos[:, 0]
     torch.testing.assert_close(r - m, torch.tensor([[0.03, -0.02, -0.04]] * 2), rtol=0, atol=1e-5)
     torch.testing.assert_close(sim.root_pos, r, rtol=0, atol=1e-4)  # set_clips reset onto the retargeted frame
+
+
+def test_reference_data_kind_is_detected(tmp_path):
+    """--reference-data: our own retarget folder (retarget.json), InterMimic's layout (blank frame 0), or a clear error
+    for MoCap clips given as the reference."""
+    from dreamwarp.learn.runners.reference import reference_kind
+
+    ours = _cut_clips(tmp_path / "ours")
+    (ours / REPORT_NAME).write_text("{}\n")
+    assert reference_kind(ours) == "dreamwarp"
+    theirs = _intermimic_like(tmp_path / "theirs")
+    assert reference_kind(theirs) == "intermimic"
+    assert reference_kind(next(theirs.glob("*.pt"))) == "intermimic"  # one file of that layout
+    with pytest.raises(UserError, match="neither a dreamwarp retarget folder"):
+        reference_kind(_cut_clips(tmp_path / "mocap"))
+    with pytest.raises(UserError, match="no such file"):
+        reference_kind(tmp_path / "missing")
+    cfg = StudentRunConfig(reference="retarget", reference_data=str(tmp_path / "mocap"))
+    with pytest.raises(UserError, match="neither"):
+        sr.ensure_reference(cfg, tmp_path / "run", make=False)
+    assert sr.ensure_reference(dataclasses.replace(cfg, reference_data=str(theirs)), tmp_path / "run").reference_data == str(theirs)
+
+
+def test_gpu_presets_and_the_pipeline_default_to_the_retarget():
+    from dreamwarp.pipeline.presets import PRESETS
+    from dreamwarp.pipeline.stages import PipelineConfig
+
+    assert StudentRunConfig.from_preset("gpu-1k").reference == "retarget"
+    assert StudentRunConfig.from_preset("tiny").reference == "mocap"
+    assert PRESETS["gpu-1k"].student_reference == "retarget"
+    assert PRESETS["tiny"].student_reference == "mocap"  # a teacher of minutes completes no clip to retarget
+    assert PipelineConfig().reference is None  # None: the preset's
+    args = build_parser().parse_args(["pipeline", "--out", "o", "--reference-data", "r"])
+    assert args.reference is None and args.reference_data == "r"

@@ -13,6 +13,7 @@ name and renamed, so a folder of that name is always complete) and records its a
 from __future__ import annotations
 
 import dataclasses
+import logging
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,8 +22,39 @@ from typing import Any
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.errors import UserError
 
+log = logging.getLogger(__name__)
+
 REFERENCES = ("mocap", "retarget")
 REFERENCE_DIR = "reference"  # RUN/reference/: the retarget a run made of its teachers
+REPORT_NAME = "retarget.json"  # what dreamwarp retarget writes beside its clips (dreamwarp.learn.runners.retarget)
+# what --reference-data holds: our own retarget (a dreamwarp retarget folder) or InterMimic's published set
+REFERENCE_KINDS = {"dreamwarp": "a dreamwarp retarget folder (retarget.json beside the clips)",
+                   "intermimic": "InterMimic's teacher-corrected set (OMOMO_retarget layout: frame 0 blank, dropped)"}
+
+
+def reference_kind(path: str | Path) -> str:
+    """Which retargeted clips ``path`` holds (a key of :data:`REFERENCE_KINDS`): a folder with ``retarget.json`` is our
+    own ``dreamwarp retarget`` output; files in InterMimic's OMOMO_retarget layout (blank frame 0,
+    :func:`dreamwarp.data.clip_repair.blank_first_frame`, read from the first file) are InterMimic's. UserError naming
+    the path for anything else (e.g. MoCap clips given as the reference)."""
+    import torch
+
+    from dreamwarp.data.clip_repair import blank_first_frame
+
+    p = Path(path)
+    if p.is_dir() and (p / REPORT_NAME).is_file():
+        return "dreamwarp"
+    files = sorted(p.rglob("*.pt")) if p.is_dir() else [p] if p.is_file() else []
+    if not files:
+        raise UserError(f"--reference-data {p}: no such file or folder of .pt clips")
+    try:
+        raw = torch.load(str(files[0]), map_location="cpu", weights_only=True)
+    except Exception as e:  # unreadable: the clip loader names the problem
+        raise UserError(f"--reference-data {files[0]}: unreadable clip file ({type(e).__name__})") from e
+    if isinstance(raw, torch.Tensor) and raw.is_floating_point() and blank_first_frame(raw.detach()):
+        return "intermimic"
+    raise UserError(f"--reference-data {p}: neither {REFERENCE_KINDS['dreamwarp']} nor {REFERENCE_KINDS['intermimic']}; "
+                    "MoCap clips are --data (with --reference mocap)")
 
 
 def check_reference(reference: str, reference_data: str | None) -> None:
@@ -72,6 +104,9 @@ def ensure_reference(cfg: Any, run_dir: str | Path, *, make: bool = True) -> Any
     """``cfg`` (a StudentRunConfig) with ``reference_data`` set when its reference is ``retarget``: the given folder,
     else ``run_dir/reference/`` (made from the run's teachers on its data when absent and ``make``)."""
     check_reference(cfg.reference, cfg.reference_data)
+    if cfg.reference == "retarget" and cfg.reference_data is not None:
+        kind = reference_kind(cfg.reference_data)
+        log.info("reference %s: %s", cfg.reference_data, REFERENCE_KINDS[kind])
     if cfg.reference != "retarget" or cfg.reference_data is not None:
         return cfg
     target = (Path(run_dir) / REFERENCE_DIR).absolute()

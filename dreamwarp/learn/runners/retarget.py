@@ -45,6 +45,7 @@ import torch
 
 from dreamwarp.assets.kinematics import rotvec_from_hinges
 from dreamwarp.data.clip import FPS, NUM_BODIES, ClipError, HoiClip, clip_from_raw
+from dreamwarp.learn.runners.reference import REPORT_NAME  # noqa: F401 - the folder's report (re-exported)
 from dreamwarp.learn.runners.teacher import (
     TeacherRunConfig,
     load_teacher,
@@ -64,7 +65,6 @@ from dreamwarp.tasks.terminations import FAILURE_REASONS, TerminationConfig
 
 log = logging.getLogger(__name__)
 
-REPORT_NAME = "retarget.json"
 NAN_REPAIRED = "nan_repaired"  # a world the simulator's NaN guard put back: a failure for the retarget
 FAILURES = FAILURE_REASONS + (NAN_REPAIRED,)
 # per-frame quantities recorded from the simulator: name -> trailing shape

@@ -80,9 +80,9 @@ from dreamwarp.learn.runners.reference import (
     check_reference,
     clip_source,
     ensure_reference,
+    mocap_clips,
 )
 from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - RESUMABLE re-exported (train-student)
-    mocap_clips,
     RESUMABLE,
     RUN_FLAGS,
     config_beside,
@@ -245,7 +245,8 @@ def _gpu_1k() -> dict[str, Any]:
     # (StudentDistillationConfig's defaults), the DreamMimic world model (G.1). Iterations and save cadence ours (as
     # the gpu-1k teacher: 20,000 iterations, a checkpoint every 500 and every 10 minutes).
     return {"num_envs": 1024, "iterations": 20_000, "save_interval": 500, "save_every_s": 600.0, "compile": True,
-            "wm_preset": "default", "policy": StudentPolicyConfig(), "algorithm": StudentDistillationConfig()}
+            "wm_preset": "default", "policy": StudentPolicyConfig(), "algorithm": StudentDistillationConfig(),
+            "reference": "retarget"}  # the teacher-corrected reference (docs/reference.md)
 
 
 STUDENT_PRESETS = {"tiny": _tiny, "gpu-1k": _gpu_1k}

@@ -2,7 +2,8 @@
 """Running the pipeline: every stage in order, its status in RUN/pipeline.json, resumable.
 
 :func:`run_pipeline` refuses a folder that already holds a pipeline run unless ``resume`` (continue it: finished
-stages are skipped, the stage that stopped continues with its own resume, at the iteration it saved) or
+stages are skipped unless their output is gone (then they run again, with the stages after them:
+:func:`redo_lost_outputs`), the stage that stopped continues with its own resume, at the iteration it saved) or
 ``overwrite`` (move it aside to ``RUN.old-<UTC time>``). A resume must be asked for with the run's own settings;
 only :data:`~dreamwarp.pipeline.stages.RESUMABLE` ones (device, budgets) may change.
 
@@ -65,9 +66,64 @@ def check_resume(saved: dict[str, Any], given: dict[str, Any], where: Path) -> N
                         f"those options, or start a new run (another --out, or --overwrite)")
 
 
+def resumed_config(out: str | Path, given: dict[str, Any]) -> st.PipelineConfig:
+    """The config a ``--resume`` of the pipeline run in ``out`` continues with: the one its pipeline.json holds, with
+    the settings the caller ``given`` (PipelineConfig field -> value; the options passed, None = not passed) in place,
+    so options left out take the saved values. A given setting that differs from the saved one and is not
+    :data:`~dreamwarp.pipeline.stages.RESUMABLE` is refused later by :func:`check_resume`."""
+    from dreamwarp.config_io import config_from_dict
+
+    path = Path(out).expanduser().absolute()
+    saved = PipelineState.load(path).settings.get("config", {})
+    given = json.loads(json.dumps(config_to_dict({k: v for k, v in given.items() if v is not None})))
+    return config_from_dict(st.PipelineConfig, saved | given, where=path / STATE_NAME)
+
+
 def _one_line(e: BaseException) -> str:
     text = str(e).strip().splitlines()
     return f"{type(e).__name__}: {text[0][:500] if text else ''}"
+
+
+# each stage's folder (or file) in the run folder, and what in it shows the stage's output is there
+STAGE_OUTPUTS = {"teacher": (st.TEACHER_DIR, None), "rollouts": (st.ROLLOUTS_DIR, "header.json"),
+                 "world_model": (st.WM_DIR, "checkpoint.pt"), "student": (st.STUDENT_DIR, None),
+                 "eval": (st.EVAL_DIR, None), "table": (st.TABLE_NAME, None)}
+
+
+def lost_output(stage: str, rec: Any, run: Path) -> Path | None:
+    """The output of a finished stage that is gone from ``run`` (its checkpoint file, its folder, or the file in it
+    that makes it usable), or None when it is there."""
+    if rec.status != "done":
+        return None
+    name, inside = STAGE_OUTPUTS[stage]
+    for p in (Path(rec.checkpoint) if rec.checkpoint else None, run / name, run / name / inside if inside else None):
+        if p is not None and not p.exists():
+            return p
+    return None
+
+
+def redo_lost_outputs(state: PipelineState, run: Path) -> str | None:
+    """A resume: the first finished stage whose output is gone runs again, and so does every stage after it (they
+    were made from it). Their records start afresh and what is left of their folders is moved aside to
+    ``<name>.old-<UTC time>`` (nothing is deleted); said on stderr. Returns that stage, or None."""
+    for i, stage in enumerate(STAGES):
+        lost = lost_output(stage, state.stages[stage], run)
+        if lost is None:
+            continue
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        moved = []
+        for later in STAGES[i:]:
+            path = run / STAGE_OUTPUTS[later][0]
+            if path.exists():
+                aside = path.with_name(f"{path.name}.old-{stamp}")
+                shutil.move(str(path), str(aside))
+                moved.append(aside.name)
+            state.stages[later] = type(state.stages[later])()
+        tqdm.write(f"--resume: stage {stage} finished but its output {lost} is gone: running it again"
+                   + (f" and the {len(STAGES) - i - 1} stage(s) after it" if i < len(STAGES) - 1 else "")
+                   + (f" (moved aside: {', '.join(moved)})" if moved else ""), file=sys.stderr)
+        return stage
+    return None
 
 
 def run_pipeline(cfg: st.PipelineConfig, out: str | Path, *, resume: bool = False, overwrite: bool = False,
@@ -88,6 +144,7 @@ def run_pipeline(cfg: st.PipelineConfig, out: str | Path, *, resume: bool = Fals
         state = PipelineState.load(out)
         check_resume(state.settings, settings, out)
         state.settings = settings  # the resumable settings as given now
+        redo_lost_outputs(state, out)
     else:
         if state_file.exists() or (out.is_dir() and any(out.iterdir())):
             if not overwrite:

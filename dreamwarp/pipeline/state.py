@@ -4,7 +4,8 @@ metrics, rewritten atomically after every change so that a killed job leaves a r
 
 Per stage: ``status`` pending | running | done | failed | interrupted; ``attempts``; ``wall_s`` (summed over
 attempts); ``env_steps`` (simulated control steps x envs; world model: sequence-steps trained on); ``checkpoint``
-(the stage's output: a checkpoint file or folder); ``metrics``; ``budget_s`` and ``hit_budget`` (the stage
+(the stage's output: a checkpoint file or folder, stored relative to the run folder, so a copied folder resumes
+from its own files); ``metrics``; ``budget_s`` and ``hit_budget`` (the stage
 stopped at its time limit); ``error`` (the last failure, one line).
 """
 
@@ -77,10 +78,24 @@ class PipelineState:
             raise UserError(f"{path}: malformed JSON ({e})") from e
         if not isinstance(d, dict) or d.get("version") != VERSION or set(d.get("stages", {})) != set(STAGES):
             raise UserError(f"{path}: not a version-{VERSION} pipeline record with the stages {', '.join(STAGES)}")
-        return cls(path, d["settings"], {s: StageRecord.from_dict(d["stages"][s], f"{path} stage {s}") for s in STAGES})
+        stages = {s: StageRecord.from_dict(d["stages"][s], f"{path} stage {s}") for s in STAGES}
+        for r in stages.values():  # relative to the run folder (an older record's absolute path is read as it is)
+            if r.checkpoint is not None and not Path(r.checkpoint).is_absolute():
+                r.checkpoint = str(run.absolute() / r.checkpoint)
+        return cls(path, d["settings"], stages)
+
+    def _stored(self, r: StageRecord) -> dict[str, Any]:
+        """A stage record as pipeline.json holds it: its output path relative to the run folder when inside it, so a
+        copied or moved run folder resumes from its own files, never from the original's."""
+        d = r.to_dict()
+        if r.checkpoint is not None:
+            run, p = self.path.parent.absolute(), Path(r.checkpoint).absolute()
+            if p == run or run in p.parents:
+                d["checkpoint"] = p.relative_to(run).as_posix() or "."
+        return d
 
     def save(self) -> None:
-        payload = {"version": VERSION, "settings": self.settings, "stages": {s: r.to_dict() for s, r in self.stages.items()}}
+        payload = {"version": VERSION, "settings": self.settings, "stages": {s: self._stored(r) for s, r in self.stages.items()}}
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(self.path.name + ".tmp")
         with open(tmp, "w") as f:

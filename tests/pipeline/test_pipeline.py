@@ -27,6 +27,7 @@ from dreamwarp.pipeline import (
     stage_budgets,
 )
 from dreamwarp.pipeline import stages as st
+from dreamwarp.pipeline.run import STAGE_OUTPUTS
 from dreamwarp.pipeline.table import run_table
 
 
@@ -61,8 +62,14 @@ def fake_stages(monkeypatch):
             if fail["stage"] == name:
                 fail["stage"] = None
                 raise RuntimeError(f"{name} exploded\nsecond line")
-            (ctx.run / f"{name}.done").write_text("x")
-            return st.StageOutcome(str(ctx.run / name), 10 * (STAGES.index(name) + 1), {"stage": name},
+            folder, inside = STAGE_OUTPUTS[name]  # the stage's output, as the real stage leaves it
+            if name == "table":
+                (ctx.run / folder).write_text("x")
+            else:
+                (ctx.run / folder).mkdir(exist_ok=True)
+                if inside is not None:
+                    (ctx.run / folder / inside).write_text("x")
+            return st.StageOutcome(str(ctx.run / folder), 10 * (STAGES.index(name) + 1), {"stage": name},
                                    hit_budget=name == "teacher")
         return fn
 
@@ -140,6 +147,80 @@ def test_a_stage_budget_left_over_after_a_failure_is_what_remains(fake_stages, t
     assert calls[0] == ("teacher", True, pytest.approx(15.0))
 
 
+# ------------------------------------------------------------------ resumes through the command line (fake stages)
+def _pipeline(*args: str, capsys) -> tuple[int, str]:
+    capsys.readouterr()
+    code = main(["pipeline", *args])
+    return code, capsys.readouterr().err
+
+
+def test_resume_reruns_a_finished_stage_whose_output_is_gone_and_the_stages_after_it(fake_stages, tmp_path, capsys):
+    calls, _ = fake_stages
+    out = tmp_path / "run"
+    assert _pipeline("--out", str(out), "--object", "box", capsys=capsys)[0] == 0
+    (out / "student" / "mine.txt").write_text("kept")
+    import shutil
+
+    shutil.rmtree(out / "world_model")  # a finished stage's output, gone
+    calls.clear()
+    code, err = _pipeline("--out", str(out), "--resume", capsys=capsys)
+    assert code == 0, err
+    assert [c[0] for c in calls] == ["world_model", "student", "eval", "table"]  # not the teacher, not the rollouts
+    assert not any(resume for _, resume, _ in calls)  # started afresh, not resumed from what is gone
+    line = next(ln for ln in err.splitlines() if ln.startswith("--resume: stage world_model"))
+    assert f"its output {out / 'world_model'} is gone: running it again and the 3 stage(s) after it" in line
+    aside = list(tmp_path.glob("run/student.old-*"))
+    assert len(aside) == 1 and (aside[0] / "mine.txt").read_text() == "kept"  # moved aside, not deleted
+    state = PipelineState.load(out)
+    assert all(r.status == "done" for r in state.stages.values()) and state.stages["world_model"].attempts == 1
+    calls.clear()
+    assert _pipeline("--out", str(out), "--resume", capsys=capsys)[0] == 0 and calls == []  # nothing left to do
+
+
+def test_pipeline_json_paths_are_relative_so_a_copied_run_resumes_from_its_own_files(fake_stages, tmp_path, capsys):
+    calls, fail = fake_stages
+    out, copy = tmp_path / "run", tmp_path / "copy"
+    fail["stage"] = "student"
+    assert _pipeline("--out", str(out), "--object", "box", capsys=capsys)[0] == 1
+    saved = json.loads((out / "pipeline.json").read_text())
+    assert saved["stages"]["teacher"]["checkpoint"] == "teacher" and saved["stages"]["world_model"]["checkpoint"] == "world_model"
+    import shutil
+
+    shutil.copytree(out, copy)
+    seen = []
+    student = st.STAGE_FUNCTIONS["student"]
+
+    def records(ctx, resume, budget):
+        seen.append((ctx.records["teacher"].checkpoint, ctx.records["world_model"].checkpoint))
+        return student(ctx, resume, budget)
+
+    st.STAGE_FUNCTIONS["student"] = records
+    assert _pipeline("--out", str(copy), "--resume", capsys=capsys)[0] == 0
+    assert seen == [(str(copy / "teacher"), str(copy / "world_model"))]  # the copy's, not the original's
+    # a record written before relative paths (absolute ones) still loads as it was
+    saved["stages"]["teacher"]["checkpoint"] = str(out / "teacher")
+    (out / "pipeline.json").write_text(json.dumps(saved))
+    assert PipelineState.load(out).stages["teacher"].checkpoint == str(out / "teacher")
+
+
+def test_resume_without_the_original_flags_takes_the_saved_ones(fake_stages, tmp_path, capsys):
+    calls, fail = fake_stages
+    out = tmp_path / "run"
+    fail["stage"] = "eval"
+    first = ["--out", str(out), "--object", "box", "--seed", "3", "--baselines", "zero", "--budget-minutes", "5"]
+    assert _pipeline(*first, capsys=capsys)[0] == 1
+    calls.clear()
+    code, err = _pipeline("--out", str(out), "--resume", capsys=capsys)  # no --object, --seed, --baselines
+    assert code == 0, err
+    assert [c[0] for c in calls] == ["eval", "table"]
+    cfg = json.loads((out / "pipeline.json").read_text())["settings"]["config"]
+    assert (cfg["object_name"], cfg["seed"], cfg["baselines"], cfg["budget_minutes"]) == ("box", 3, ["zero"], 5.0)
+    code, err = _pipeline("--out", str(out), "--resume", "--seed", "4", capsys=capsys)  # a given one must agree
+    assert code == 2 and err.strip().splitlines()[-1].startswith("error: --resume continues") and "seed: 4" in err
+    code, err = _pipeline("--out", str(tmp_path / "none"), "--resume", capsys=capsys)
+    assert code == 2 and "pipeline.json: missing" in err and not (tmp_path / "none").exists()
+
+
 # ------------------------------------------------------------------ table
 def _row(clips, succ, time, er, eo):
     return SummaryRow(clips=clips, success_rate=succ, time=time, duration_s=time / 30, e_r_cm=er, e_o_cm=eo)
@@ -208,7 +289,7 @@ def test_the_whole_pipeline_interrupted_in_the_student_stage_and_resumed(tmp_pat
     table = (out / "table.md").read_text()
     assert all(label in table for label in ("teacher (privileged)", "student (vision)", "untrained student"))
     saved = json.loads((out / "pipeline.json").read_text())
-    assert set(saved["stages"]) == set(STAGES) and saved["stages"]["student"]["checkpoint"] == r["student"].checkpoint
+    assert set(saved["stages"]) == set(STAGES) and saved["stages"]["student"]["checkpoint"] == "student/model_000002.pt"
 
     # the student checkpoint in Rerun through the CLI: its world-model streams are there
     rrd = tmp_path / "s.rrd"

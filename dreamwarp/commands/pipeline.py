@@ -69,14 +69,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("pipeline", help="teacher -> rollouts -> world model -> student -> eval -> table, resumable",
                        description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True, help="run folder (pipeline.json and one folder per stage)")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="tiny", help="stage sizes (default tiny)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None, help="stage sizes (default tiny; --resume: the run's)")
     p.add_argument("--data", default=None, help="clips (default: the embedded clips)")
     p.add_argument("--assets", default=None, help="object assets folder (default: $DREAMWARP_ASSETS or one next to the data)")
     p.add_argument("--object", dest="object_name", default=None, help="the object to learn (required when the data holds several)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--baselines", type=_baselines, default=("untrained",), metavar="LIST",
+    p.add_argument("--seed", type=int, default=None, help="(default 0; --resume: the run's)")
+    p.add_argument("--baselines", type=_baselines, default=None, metavar="LIST",
                    help="extra policies to evaluate, comma-separated: untrained (the student's networks untrained), "
-                        "zero (zero actions); 'none' for none (default untrained)")
+                        "zero (zero actions); 'none' for none (default untrained; --resume: the run's)")
     p.add_argument("--reference", choices=("mocap", "retarget"), default=None,
                    help="the clips the student tracks and is scored against: retarget (the teacher's corrected "
                         "rollouts, made into RUN/student/reference/; the gpu-1k default) or mocap (the tiny default: a "
@@ -138,8 +138,14 @@ def run(args: argparse.Namespace) -> int:
         from dreamwarp.data.dataset import clips_of_object, load_clips
 
         clips_of_object(load_clips(args.data).clips, args.object_name, args.data or "the embedded clips")
-    cfg = PipelineConfig(preset=args.preset, data=absolute(args.data), assets=assets_near(args.assets, args.data),
-                         object_name=args.object_name, device=args.device, seed=args.seed, budget_minutes=args.budget_minutes,
-                         stage_minutes=dict(args.stage_budget), baselines=args.baselines, reference=args.reference,
-                         reference_data=absolute(args.reference_data))
+    given = {"preset": args.preset, "data": absolute(args.data), "object_name": args.object_name, "seed": args.seed,
+             "baselines": args.baselines, "reference": args.reference, "reference_data": absolute(args.reference_data),
+             "device": args.device, "budget_minutes": args.budget_minutes, "stage_minutes": dict(args.stage_budget) or None}
+    if args.resume:  # the options left out take the run's saved values (pipeline.json)
+        from dreamwarp.pipeline.run import resumed_config
+
+        given["assets"] = assets_near(args.assets, args.data) if args.assets or args.data else None
+        return run_and_report(resumed_config(args.out, given), args.out, args)
+    given["assets"] = assets_near(args.assets, args.data)
+    cfg = PipelineConfig(**{"preset": "tiny", "seed": 0} | {k: v for k, v in given.items() if v is not None})
     return run_and_report(cfg, args.out, args)

@@ -25,6 +25,16 @@ def _need(path: Path) -> Path:
     return path
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache(tmp_path_factory) -> Path:
+    """``DREAMWARP_CACHE`` (hulls, CoACD pieces, retargeted motions) points at a fresh folder for the run (one per
+    pytest-xdist worker): the tests run the cold path, and never read or write ``~/.cache/dreamwarp``."""
+    root = tmp_path_factory.mktemp("dreamwarp_cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DREAMWARP_CACHE", str(root))
+        yield root
+
+
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
     return _need(SHARED)
@@ -43,6 +53,52 @@ def assets_dir() -> Path:
 @pytest.fixture(scope="session")
 def smplx_xml() -> Path:
     return _need(SHARED / "assets" / "smplx" / "omomo.xml")
+
+
+# --------------------------------------------------------------------------- the mini G1 (no ../shared needed)
+MINI_G1_URDF = ROOT / "tests" / "assets" / "fixtures" / "mini_g1.urdf"
+# its collision meshes, made here: file -> (icosphere subdivisions, ellipsoid semi-axes in m); 642 and 162 vertices,
+# all on the hull, so the 64-vertex hull simplification has work to do
+MINI_G1_MESHES: dict[str, tuple[int, tuple[float, float, float]]] = {"foot.STL": (3, (0.09, 0.04, 0.025)),
+                                                                     "hand.STL": (2, (0.05, 0.03, 0.02))}
+
+
+def write_mini_g1_assets(root: Path) -> Path:
+    """An assets folder with the mini G1 (tests/assets/fixtures/mini_g1.urdf) where the G1's URDF goes
+    (``g1/with_hand/g1_29dof_with_hand.urdf``, so ``get_robot("g1", root)`` builds it) and its generated meshes
+    (:data:`MINI_G1_MESHES`, binary STL) in ``meshes/`` beside it; returns ``root``."""
+    import shutil
+
+    import numpy as np
+    import trimesh
+
+    from dreamwarp.assets.g1 import G1_URDF
+
+    urdf = root / G1_URDF
+    (urdf.parent / "meshes").mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(MINI_G1_URDF, urdf)
+    for name, (subdivisions, axes) in MINI_G1_MESHES.items():
+        m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+        m.vertices = m.vertices * np.asarray(axes)
+        m.export(urdf.parent / "meshes" / name)
+    return root
+
+
+@pytest.fixture(scope="session")
+def mini_g1_assets(tmp_path_factory) -> Path:
+    """The :func:`write_mini_g1_assets` folder, made once per session (read it; copy it before changing it)."""
+    return write_mini_g1_assets(tmp_path_factory.mktemp("mini_g1_assets"))
+
+
+@pytest.fixture(scope="session", params=["mini-g1", "g1"])
+def g1_assets(request) -> Path:
+    """An assets folder holding ``g1/with_hand/``: the mini G1 (everywhere), then the real G1 of ../shared (skips
+    where it is absent). For the tests of the G1 code paths (parse, spec, TreeFK, IK, hulls, Newton build)."""
+    if request.param == "mini-g1":
+        return request.getfixturevalue("mini_g1_assets")
+    from dreamwarp.assets.g1 import G1_URDF
+
+    return _need(SHARED / "assets" / G1_URDF).parents[2]
 
 
 @pytest.fixture(scope="session")

@@ -2,11 +2,13 @@
 """Simplified collision hulls: inside the exact hull, within their stated error of every exact-hull vertex (checked
 with scipy's Qhull and a non-negative least-squares distance to the simplified vertices' hull, nothing of the
 module's own geometry), at most K vertices, cached by file bytes and K (a hit runs no simplification), and what
-the G1 hands to Newton. The G1 cases skip without ../shared (the asset is not in git)."""
+the G1 hands to Newton. The G1 cases run on the mini G1's generated meshes (tests/conftest.py) everywhere and on the
+real G1's where ../shared is (the asset is not in git)."""
 
 from __future__ import annotations
 
 import logging
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -45,9 +47,12 @@ def _exact_hull_vertices(mesh_file) -> np.ndarray:
     return v[ConvexHull(v).vertices]
 
 
-@pytest.mark.parametrize("link", ["left_hip_roll_link", "left_hand_thumb_2_link", "left_ankle_roll_link", "left_hand_thumb_0_link"])
-def test_g1_hull_is_inside_the_exact_hull_and_within_its_error(assets_dir, link):
-    f = assets_dir / G1_MESHES / f"{link}.STL"
+@pytest.mark.parametrize(("robot", "mesh"), [("mini-g1", "foot"), ("mini-g1", "hand"),
+                                           *(("g1", link) for link in ("left_hip_roll_link", "left_hand_thumb_2_link",
+                                                                       "left_ankle_roll_link", "left_hand_thumb_0_link"))])
+def test_g1_hull_is_inside_the_exact_hull_and_within_its_error(robot, mesh, request):
+    root = request.getfixturevalue("mini_g1_assets" if robot == "mini-g1" else "assets_dir")
+    f = root / G1_MESHES / f"{mesh}.STL"
     params = HullParams()
     h = simplify_hull(trimesh.load(f, force="mesh").vertices, params, source=str(f))
     exact = _exact_hull_vertices(f)
@@ -149,7 +154,7 @@ def test_bad_input_is_named(tmp_path):
         simplified_hull(f, HullParams(max_vertices=8, max_error=1e-3), cache_dir=tmp_path / "cache")
 
 
-def test_the_g1_reaches_newton_with_bounded_certified_hulls(assets_dir):
+def test_the_g1_reaches_newton_with_bounded_certified_hulls(g1_assets):
     """Every G1 mesh collision shape is a CONVEX_MESH of <= 64 vertices (so Newton's finalize builds no support
     table, which it does from 256) and passes Newton's own hull check (its exact hulls: 4 of 40 did not)."""
     import newton
@@ -163,9 +168,11 @@ def test_the_g1_reaches_newton_with_bounded_certified_hulls(assets_dir):
     except ImportError:  # pragma: no cover - Newton moved its private hull check
         _convex_hull_adjacency = None
     b = newton.ModelBuilder()
-    add_urdf_robot(b, get_robot("g1", assets_dir), SimConfig())
+    robot = get_robot("g1", g1_assets)
+    add_urdf_robot(b, robot, SimConfig())
     hulls = [s for s in range(b.shape_count) if b.shape_type[s] == newton.GeoType.CONVEX_MESH]
-    assert len(hulls) == 40
+    meshes = ET.parse(robot.urdf).getroot().findall("link/collision/geometry/mesh")
+    assert len(hulls) == len(meshes) > 0  # one hull per mesh collision of the file (the real G1: 40, the mini: 4)
     for s in hulls:
         mesh = b.shape_source[s]
         assert 4 <= len(mesh.vertices) <= HullParams().max_vertices, b.shape_label[s]

@@ -1,11 +1,13 @@
 # SPDX-License-Identifier: MIT
 """Retargeting a clip onto the G1 (dreamwarp.assets.motion_ik): the torch FK against the numpy URDF FK and
 Newton's, the key-body targets' bone lengths and directions, the IK recovering a motion made by the FK, and a real
-OMOMO pushing clip."""
+OMOMO pushing clip. Each runs on the mini G1 (tests/assets/fixtures; with a synthetic human clip) everywhere and on
+the real G1 (with the OMOMO clip) where ../shared is."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -31,8 +33,8 @@ from dreamwarp.rotations import quat_from_rotvec
 
 
 @pytest.fixture(scope="module")
-def g1(assets_dir):
-    return g1_spec(assets_dir / G1_URDF)
+def g1(g1_assets):
+    return g1_spec(g1_assets / G1_URDF)
 
 
 def _random_pose(spec, t: int, seed: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -44,9 +46,15 @@ def _random_pose(spec, t: int, seed: int) -> tuple[torch.Tensor, torch.Tensor, t
     return root, quat, q
 
 
-@pytest.mark.parametrize("which", ["g1", "g1-nohands"])
-def test_tree_fk_matches_the_numpy_urdf_fk(assets_dir, which):
-    spec = g1_spec(assets_dir / G1_URDF) if which == "g1" else g1_nohands_spec(assets_dir / G1_NOHANDS_MJCF)
+def test_tree_fk_matches_the_numpy_urdf_fk(g1):
+    _check_fk(g1)
+
+
+def test_tree_fk_of_the_mjcf_matches_the_numpy_fk(assets_dir):
+    _check_fk(g1_nohands_spec(assets_dir / G1_NOHANDS_MJCF))
+
+
+def _check_fk(spec) -> None:
     fk = TreeFK(spec, dtype=torch.float64)
     root, quat, q = _random_pose(spec, 4, seed=1)
     pos, rot = fk(root.double(), quat.double(), q.double())
@@ -93,11 +101,35 @@ def _short(clip, frames: int):
                                         if isinstance(getattr(clip, f.name), torch.Tensor)})
 
 
+def synthetic_human_clip(t: int = 40, seed: int = 0):
+    """A T-frame SMPL-X clip from the generic skeleton's FK: the root walks and turns, every hinge swings smoothly
+    (sines of 0.25 rad at 0.3-1 Hz about the zero pose); no object contact."""
+    from dreamwarp.assets.kinematics import forward_kinematics, local_quat_from_hinges, rotvec_from_local_quat
+    from dreamwarp.assets.smplx import generic_offsets
+    from dreamwarp.data.clip import HoiClip
+    from dreamwarp.rotations import quat_from_axis_angle
+
+    g = torch.Generator().manual_seed(seed)
+    time = torch.arange(t, dtype=torch.float32)[:, None] / 30.0
+    freq, phase = 0.3 + 0.7 * torch.rand(153, generator=g), 2.0 * math.pi * torch.rand(153, generator=g)
+    local = local_quat_from_hinges(0.25 * torch.sin(2.0 * math.pi * freq * time + phase))
+    root_pos = torch.cat([0.4 * time, 0.1 + 0.05 * time, 0.9 + 0.02 * torch.sin(6.0 * time)], -1)
+    root_quat = quat_from_axis_angle(torch.tensor([0.0, 0.0, 1.0]).expand(t, 3), 0.3 + 0.5 * time[:, 0])
+    body_pos, body_quat = forward_kinematics(root_pos, root_quat, local, generic_offsets())
+    obj_pos, obj_quat = torch.tensor([[0.8, 0.2, 0.4]]).repeat(t, 1), torch.tensor([[0.0, 0.0, 0.0, 1.0]]).repeat(t, 1)
+    return HoiClip("sub1_box_000", "sub1", "box", root_pos, root_quat, rotvec_from_local_quat(local), body_pos,
+                   body_quat, obj_pos, obj_quat, torch.zeros(t), torch.zeros(t, 52))
+
+
 @pytest.fixture(scope="module")
-def pushing_clip(omomo_dir):
+def pushing_clip(g1_assets, mini_g1_assets, request):
+    """40 frames of a human clip: for the mini G1 :func:`synthetic_human_clip`, for the real G1 the OMOMO clip
+    sub2_largetable_000 (pushing a table)."""
     from dreamwarp.data.dataset import load_clips
 
-    return _short(load_clips(omomo_dir / "sub2_largetable_000.pt").clips[0], 40)
+    if g1_assets == mini_g1_assets:
+        return synthetic_human_clip(40)
+    return _short(load_clips(request.getfixturevalue("omomo_dir") / "sub2_largetable_000.pt").clips[0], 40)
 
 
 def test_limb_targets_keep_the_human_direction_and_the_robot_length(g1, pushing_clip):

@@ -20,14 +20,14 @@ def test_missing_g1_asset_names_where_it_looked(tmp_path):
         get_robot("g1", tmp_path)
 
 
-def test_g1_overrides_reach_the_term_configs(assets_dir):
+def test_g1_overrides_reach_the_term_configs(g1_assets):
     from dreamwarp.kernels.depth_camera import DepthCameraConfig
 
     from dreamwarp.assets.robot import for_robot
     from dreamwarp.tasks.rewards import RewardConfig
     from dreamwarp.tasks.terminations import TerminationConfig
 
-    g1 = get_robot("g1", assets_dir)
+    g1 = get_robot("g1", g1_assets)  # the mini G1 everywhere, the real one where ../shared is
     assert TerminationConfig().for_robot(g1).termination_height == 0.15
     assert TerminationConfig(termination_height=0.4).for_robot(g1).termination_height == 0.4  # chosen on purpose: kept
     assert TerminationConfig().for_robot(SMPLX).termination_height == TerminationConfig().termination_height

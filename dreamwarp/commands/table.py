@@ -1,7 +1,9 @@
 # SPDX-License-Identifier: MIT
 """``dreamwarp table RUN... [--out F.md] [--csv F.csv] [--only-given] [--paper]``: the evaluations of any runs in the paper's
 layout (Succ / Time / E_r / E_o per dataset and object mass), rows missing or trained with less than the paper's
-budget marked (:func:`dreamwarp.eval.paper_table.paper_table`).
+budget marked (:func:`dreamwarp.eval.paper_table.paper_table`). A run scored against another reference than the
+paper scores its kind against (students: the teachers' retarget; teachers: the MoCap) is a row of its own, its run
+label marked ``[vs MoCap]`` or ``[vs retarget]`` (docs/reference.md#the-table).
 
 RUN is a run folder (its ``eval_*/summary.json``: ``dreamwarp eval RUN --mass-scale K`` writes them there), an
 ``eval --out`` folder, a pipeline's run folder (``eval/*.json``) or an evaluation JSON file. The Markdown goes to

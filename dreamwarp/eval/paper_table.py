@@ -11,6 +11,14 @@ themselves) into one table in the paper's layout: a row per method (and run), a 
 * ``under budget``: the evaluated checkpoint was trained with fewer env-steps than the paper's recipe
   (:class:`PaperBudget`): its iteration x num_envs x horizon from the run's config.json against the recipe's.
 
+Each evaluation is scored against a reference (``meta.reference`` of its summary: ``mocap`` or ``retarget``,
+docs/reference.md#the-table). The paper scores its students and the Dreamer baseline against the teachers'
+retargeted reference (E_r "relative to the retargeted reference") and its InterMimic teacher against the MoCap clips,
+so a cell means the paper's measurement when its reference is :data:`PAPER_REFERENCE`'s for the run kind. Those rows
+carry no mark; an evaluation of a run against the other reference is a row of its own, its run label suffixed
+``[vs MoCap]`` or ``[vs retarget]`` (:data:`REFERENCE_MARKS`), in the same dataset columns (both references hold the
+same clips, by name and frame).
+
 A run is placed in a row by the preset in its config.json (``rows``: preset -> (method, distill), by default the
 registry of ``train/presets.py`` through :func:`dreamwarp.commands.presets.preset_rows`); a run of an unknown
 preset gets a row of its own, named by its folder.
@@ -32,6 +40,10 @@ from dreamwarp.errors import UserError
 from dreamwarp.eval.metrics import SummaryRow
 from dreamwarp.eval.tables import paper_cell
 
+# the reference the paper scores each run kind against (docs/reference.md#the-table): students and the single-stage
+# Dreamer "relative to the retargeted reference" (DreamMimic IV, Metrics), the InterMimic teacher against the MoCap
+PAPER_REFERENCE = {"student": "retarget", "dreamer": "retarget", "policy": "mocap"}
+REFERENCE_MARKS = {"mocap": "[vs MoCap]", "retarget": "[vs retarget]"}  # run-label suffix of an off-paper reference
 MASSES = (1.0, 2.0, 5.0)  # the paper's columns: normal mass, x2 (BEHAVE), x5 (OMOMO)
 DATASET_ORDER = ("OMOMO", "BEHAVE")
 STATUS_OK, STATUS_MISSING, STATUS_UNDER, STATUS_UNKNOWN = "ok", "missing", "under budget", "budget unknown"
@@ -118,6 +130,7 @@ class Evaluation:
     summary: SummaryRow
     run: Path | None = None  # the run folder (config.json), when known
     kind: str | None = None  # "policy" (teacher / generalist) or "student"; None: unknown
+    reference: str | None = None  # the clips it was scored against (eval's meta.reference; None: the summary says not)
     preset: str | None = None
     iteration: int | None = None  # of the evaluated checkpoint
     env_steps: int | None = None  # training env-steps of the evaluated checkpoint
@@ -135,6 +148,7 @@ class TableRow:
     cells: dict[tuple[str, float], SummaryRow] = field(default_factory=dict)
     env_steps: int | None = None
     budget: int | None = None
+    reference: str | None = None  # the clips its cells were scored against (None: no evaluation)
 
 
 @dataclass
@@ -162,7 +176,9 @@ class PaperTable:
                      for c in self.columns]
             lines.append(_line([f"{r.method}{mark}", r.distill, r.run or "–", *cells, _steps(r.env_steps), _status(r)]))
         lines += ["", ("Cells: Succ (%) / Time (steps) / E_r (cm) / E_o (cm) of each dataset's clips; – not evaluated. "
-                       "† trained with fewer env-steps than the paper's recipe; ∅ missing (no run or no evaluation).")]
+                       "† trained with fewer env-steps than the paper's recipe; ∅ missing (no run or no evaluation). "
+                       "Scored against the paper's reference (students: the teachers' retarget; teachers: the MoCap) "
+                       "unless the run is marked [vs MoCap] / [vs retarget] (docs/reference.md#the-table).")]
         return "\n".join(lines) + "\n"
 
     def _paper_line(self, r: TableRow) -> str | None:
@@ -179,7 +195,7 @@ class PaperTable:
         ``paper``."""
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        head = ["section", "method", "distill", "run", "status", "env_steps", "paper_env_steps"]
+        head = ["section", "method", "distill", "run", "status", "env_steps", "paper_env_steps", "reference"]
         for name in self.column_names():
             head += [f"{name} {k}" for k in ("clips", "succ", "time", "e_r_cm", "e_o_cm")]
         w.writerow(head)
@@ -187,13 +203,14 @@ class PaperTable:
         for r in self.rows:
             paper = PAPER_RESULTS.get((r.method, r.distill)) if self.with_paper else None
             if paper and (r.method, r.distill) not in shown:  # the paper's numbers, as in the Markdown
-                line = [r.section, r.method, r.distill, "paper", "paper", "", ""]
+                line = [r.section, r.method, r.distill, "paper", "paper", "", "", ""]
                 for c in self.columns:
                     vals = paper[c].split(" / ") if c in paper else [""] * 4
                     line += [""] + ["" if v in ("-", "") else float(v) for v in vals]
                 w.writerow(line)
             shown.add((r.method, r.distill))
-            line: list[Any] = [r.section, r.method, r.distill, r.run, r.status, _blank(r.env_steps), _blank(r.budget)]
+            line: list[Any] = [r.section, r.method, r.distill, r.run, r.status, _blank(r.env_steps), _blank(r.budget),
+                               r.reference or ""]
             for c in self.columns:
                 s = r.cells.get(c)
                 line += ([s.clips] + [_num(v) for v in (s.success_rate, s.time, s.e_r_cm, s.e_o_cm)] if s is not None
@@ -226,19 +243,21 @@ def paper_table(sources: Sequence[str | Path], *, rows: Mapping[str, tuple[str, 
         from dreamwarp.commands.presets import preset_rows
 
         rows = preset_rows()
-    groups = [g for src in sources for g in _gather(Path(src))]
+    groups = [g for src in sources for g in _by_reference(_gather(Path(src)))]
     by_key: dict[tuple[str, str, str], TableRow] = {}
     order: list[tuple[str, str, str]] = []
     for label, evals, cfg in groups:
         kind = evals[0].kind if evals else (_kind(cfg) if cfg is not None else None)
         preset = evals[0].preset if evals else (cfg.get("preset") if cfg is not None else None)
         method, distill = _row_of(kind, preset, label, rows)
+        label = reference_label(label, kind, evals[0].reference if evals else None)
         key = (method, distill, label)
         if key not in by_key:
             by_key[key] = TableRow(_section(method, distill), method, distill, label, STATUS_MISSING,
                                    budget=budget.for_kind(kind or ""))
             order.append(key)
         row, newest = by_key[key], {}
+        row.reference = evals[0].reference if evals else row.reference
         for e in evals:  # several evaluations of one (dataset, mass): the newest checkpoint's
             c = (e.dataset, e.mass)
             if c not in newest or (e.iteration or -1) >= (newest[c].iteration or -1):
@@ -306,10 +325,12 @@ def read_evaluation(path: str | Path, run: str | Path | None = None) -> Evaluati
         data = meta["clips"]
     else:
         data = cfg.get("data") if cfg else None
-    dataset = dataset_name(data)
-    if meta.get("reference") == "retarget":  # scored against retargeted clips: not the paper's measurement
-        dataset += " (retarget ref.)"
-    ev = Evaluation(path, dataset, mass, total, run_dir)
+    if data is None and isinstance(meta.get("clips"), str):  # no run config: the retargeted clips name the dataset
+        data = meta["clips"]
+    reference = meta.get("reference")
+    if reference is not None and reference not in REFERENCE_MARKS:
+        raise UserError(f"{path}: meta.reference {reference!r} is neither of {sorted(REFERENCE_MARKS)}")
+    ev = Evaluation(path, dataset_name(data), mass, total, run_dir, reference=reference)
     if cfg is not None:
         ev.kind, ev.preset = _kind(cfg), cfg.get("preset")
         ev.iteration = _iteration(ckpt, run_dir)
@@ -338,6 +359,25 @@ def _gather(src: Path) -> list[tuple[str, list[Evaluation], Mapping[str, Any] | 
     if not files:
         raise UserError(f"{src}: neither a run folder (config.json) nor an evaluation (summary.json)")
     return [_single(read_evaluation(f)) for f in files]
+
+
+def reference_label(label: str, kind: str | None, reference: str | None) -> str:
+    """A row's run label: ``label`` when scored against the paper's reference for ``kind`` (:data:`PAPER_REFERENCE`;
+    an unknown kind's paper reference is taken as MoCap), else suffixed with the reference it was scored against."""
+    if reference is None or reference == PAPER_REFERENCE.get(kind or "", "mocap"):
+        return label
+    return f"{label} {REFERENCE_MARKS[reference]}"
+
+
+def _by_reference(groups: list[tuple[str, list[Evaluation], Mapping[str, Any] | None]]
+                  ) -> list[tuple[str, list[Evaluation], Mapping[str, Any] | None]]:
+    """Each run's evaluations split by the reference they were scored against (one row each, paper reference first)."""
+    out = []
+    for label, evals, cfg in groups:
+        paper = PAPER_REFERENCE.get(evals[0].kind or "", "mocap") if evals else None
+        refs = sorted({e.reference for e in evals}, key=lambda r: (r is not None and r != paper, r or ""))
+        out += [(label, [e for e in evals if e.reference == r], cfg) for r in refs] or [(label, evals, cfg)]
+    return out
 
 
 def _single(ev: Evaluation) -> tuple[str, list[Evaluation], Mapping[str, Any] | None]:

@@ -229,7 +229,7 @@ def eval_stage(ctx: PipelineContext, resume: bool, budget_s: float | None) -> St
             report = evaluate_named(ctx, name)
             write_clip_csv(report.results, out / f"{name}.csv")
             write_json(report.rows, report.results, path, meta={"policy": name, "env_steps": report.env_steps,
-                                                                "repeats": ctx.preset.eval_repeats})
+                                                                "repeats": ctx.preset.eval_repeats, **report.reference})
         doc = read_eval(path)
         metrics[name] = doc["summary"].get("all", {})
         steps += int(doc["meta"].get("env_steps", 0))

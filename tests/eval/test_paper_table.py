@@ -134,7 +134,8 @@ def test_only_given_rows_budget_and_datasets(runs, tmp_path):
     for name in ("teacher", "zero"):
         doc = {"meta": {"policy": name, "env_steps": 10}, "summary": {"all": _summary(50.0, 10.0, 1.0, 2.0)}}
         (pipe / "eval" / f"{name}.json").write_text(json.dumps(doc))
-    # eval's meta names the clips scored against; scores against retargeted clips get columns of their own
+    # eval's meta names the clips scored against; a student scored against the MoCap (not the paper's retargeted
+    # reference) is a row of its own, marked, in the same dataset columns
     rt = tmp_path / "rt"
     (rt / "config.json").parent.mkdir()
     (rt / "config.json").write_text((runs["nl"] / "config.json").read_text())
@@ -143,7 +144,9 @@ def test_only_given_rows_budget_and_datasets(runs, tmp_path):
     _eval(rt / "eval_b", rt / "model_000016.pt", 1.0, _summary(1.0, 2.0, 3.0, 4.0), reference="retarget",
           clips="/r/ret")
     t = paper_table([rt], rows=ROWS, paper_rows=False, masses=(1.0,))
-    assert t.column_names() == ["BEHAVE", "OMOMO (retarget ref.)"]
+    assert t.column_names() == ["OMOMO", "BEHAVE"]  # the paper's dataset order
+    assert [(r.run, r.reference, sorted(r.cells)) for r in t.rows] == [("rt", "retarget", [("OMOMO", 1.0)]),
+                                                                      ("rt [vs MoCap]", "mocap", [("BEHAVE", 1.0)])]
     t = paper_table([pipe], rows=ROWS, paper_rows=False)
     assert [(r.method, r.run, r.status) for r in t.rows] == [("InterMimic teacher", "pipe/teacher", "budget unknown"),
                                                              ("pipe/zero", "pipe/zero", "budget unknown")]
@@ -192,3 +195,38 @@ def test_a_dreamer_run_is_placed_in_the_single_stage_dreamer_row():
     assert pt._kind(cfg) == "dreamer"
     assert pt._row_of("dreamer", "tiny", "run", {}) == ("Dreamer (single-stage)", "RL")
     assert pt._env_steps_per_iteration(cfg, "dreamer") == cfg["num_envs"] * cfg["algorithm"]["horizon"]
+
+
+def test_rows_scored_against_another_reference_than_the_papers_are_marked(tmp_path):
+    """The paper scores students against the teachers' retarget and its teacher against the MoCap: those cells are
+    unmarked; a student scored against the MoCap or a teacher against a retarget gets its own, marked row (Markdown
+    and CSV), in the same OMOMO column; a summary without meta.reference is left unmarked."""
+    from dreamwarp.eval.paper_table import reference_label
+
+    st = _student(tmp_path, "st", "gpu-1k", 1024)
+    _eval(st / "eval_ret", st / "model_100000.pt", 1.0, _summary(90.0, 180.0, 5.0, 9.0), reference="retarget",
+          clips="/x/omomo_retarget")
+    _eval(st / "eval_moc", st / "model_100000.pt", 1.0, _summary(80.0, 170.0, 7.0, 10.0), reference="mocap",
+          clips=OMOMO)
+    te = tmp_path / "te"
+    te.mkdir()
+    (te / "config.json").write_text(json.dumps({"preset": "gpu", "ppo": {"horizon": 32}, "num_envs": 4096, "data": OMOMO}))
+    _eval(te / "eval_ret", te / "model_100000.pt", 1.0, _summary(99.0, 190.0, 1.0, 2.0), reference="retarget",
+          clips="/x/omomo_retarget")
+    _eval(te / "eval_moc", te / "model_100000.pt", 1.0, _summary(100.0, 190.0, 9.4, 6.8), reference="mocap", clips=OMOMO)
+    t = paper_table([st, te], rows=ROWS, paper_rows=False, masses=(1.0,))
+    got = {r.run: (r.method, r.reference, r.cells[("OMOMO", 1.0)].success_rate) for r in t.rows}
+    assert got == {"st": ("DreamMimic", "retarget", 90.0), "st [vs MoCap]": ("DreamMimic", "mocap", 80.0),
+                   "te": ("InterMimic teacher", "mocap", 100.0), "te [vs retarget]": ("InterMimic teacher", "retarget", 99.0)}
+    assert [r.run for r in t.rows] == ["st", "st [vs MoCap]", "te", "te [vs retarget]"]  # the paper's reference first
+    assert t.column_names() == ["OMOMO"]
+    md = t.to_markdown()
+    assert "| DreamMimic | DAgger+RL (PCG) | st [vs MoCap] | 80.0 / 170.00 / 7.0 / 10.0 |" in md
+    rows = {r["run"]: r for r in csv.DictReader(io.StringIO(t.to_csv()))}
+    assert rows["st"]["reference"] == "retarget" and rows["te [vs retarget]"]["reference"] == "retarget"
+    assert reference_label("x", "student", None) == "x" and reference_label("x", None, "retarget") == "x [vs retarget]"
+    (te / "eval_bad").mkdir()
+    (te / "eval_bad" / "summary.json").write_text(json.dumps({"meta": {"reference": "teacher"},
+                                                               "summary": {"all": _summary(1.0, 1.0, 1.0, 1.0)}}))
+    with pytest.raises(UserError, match="neither of"):
+        paper_table([te], rows=ROWS)

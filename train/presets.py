@@ -38,6 +38,7 @@ class Preset:
     distill: str = "DAgger+RL"  # the paper's distill column
     table: str = TABLE_I  # which table the row belongs to
     kind: str = "ablation"  # "ablation" or "baseline" (direct visual students, docs/student.md#direct-visual-students)
+    compare: str = "dreammimic"  # the row this one differs from in exactly ``overrides`` (its clean reference)
 
 
 def _heads(**on: bool) -> dict[str, Any]:
@@ -55,50 +56,77 @@ def _wm(**fields: Any) -> dict[str, Any]:
     return {"wm_overrides": {k.replace("__", "."): v for k, v in fields.items()}}
 
 
+def _scratch(overrides: dict[str, Any]) -> dict[str, Any]:
+    """``overrides`` of a row whose world model a ``train-wm`` run cannot give (its heads, RSSM, image channels or
+    prop differ from what train-wm trains): it trains a new one in the loop (no --world-model needed), and is
+    compared with :data:`SCRATCH`, DreamMimic with a new world model, so that it differs in one thing."""
+    return {**overrides, "require_world_model": False}
+
+
 GPU = "gpu-1k"  # the paper's recipe (E.2)
+SCRATCH = "dreammimic-new-wm"  # DreamMimic with a world model trained from scratch in the loop
 
 ABLATIONS: dict[str, Preset] = {
-    "dreammimic": Preset(GPU, {}, "DreamMimic itself (every ablation's reference): all heads, depth + segmentation, "
-                         "latent H 3, PCG, curriculum on, online world model - Tables I/II 'DreamMimic'", "DreamMimic",
-                         "DAgger+RL (PCG)", TABLE_I),
+    "dreammimic": Preset(GPU, {}, "DreamMimic itself (every ablation's reference): warm-started from --world-model "
+                         "(a train-wm run), all heads, depth + segmentation, latent H 3, PCG, curriculum on, online "
+                         "world model - Tables I/II 'DreamMimic'", "DreamMimic", "DAgger+RL (PCG)", TABLE_I),
+    SCRATCH: Preset(GPU, {"require_world_model": False}, "DreamMimic with a new world model trained in the loop (no "
+                    "--world-model; raw head predictions) - the reference of the rows marked 'new world model' (ours)",
+                    "DreamMimic (new world model)", "DAgger+RL (PCG)", OURS),
     # world-model heads: which heads are trained and fed to the student (a cumulative ladder to all = DreamMimic)
-    "rech-only": Preset(GPU, _heads(), "world model with reconstruction only (no reward/privileged/contact/object "
-                        "heads; phi = h_t) - Table I 'RecH-only WM'", "RecH-only WM"),
-    "rech-reward": Preset(GPU, _heads(reward=True), "RecH + reward head - head ladder (ours, between Table I "
-                          "'RecH-only WM' and 'DreamMimic')", "RecH + reward", table=OURS),
-    "rech-reward-priv": Preset(GPU, _heads(reward=True, privileged=True), "RecH + reward + privileged heads - head "
-                               "ladder (ours)", "RecH + reward + privileged", table=OURS),
-    "rech-reward-priv-contact": Preset(GPU, _heads(reward=True, privileged=True, contact=True),
-                                       "RecH + reward + privileged + contact heads (all but object state) - head "
-                                       "ladder (ours)", "RecH + reward + privileged + contact", table=OURS),
-    "rech-obj": Preset(GPU, _heads(obj_state=True), "RecH + the object-state head only - Table I 'RecH + "
-                       "object-state pred.'", "RecH + object-state pred."),
+    "rech-only": Preset(GPU, _scratch(_heads()), "world model with reconstruction only (no reward/privileged/contact/"
+                        "object heads; phi = h_t; new world model) - Table I 'RecH-only WM'", "RecH-only WM",
+                        compare=SCRATCH),
+    "rech-reward": Preset(GPU, _scratch(_heads(reward=True)), "RecH + reward head (new world model) - head ladder "
+                          "(ours, between Table I 'RecH-only WM' and 'DreamMimic')", "RecH + reward", table=OURS,
+                          compare=SCRATCH),
+    "rech-reward-priv": Preset(GPU, _scratch(_heads(reward=True, privileged=True)), "RecH + reward + privileged heads "
+                               "(new world model) - head ladder (ours)", "RecH + reward + privileged", table=OURS,
+                               compare=SCRATCH),
+    "rech-reward-priv-contact": Preset(GPU, _scratch(_heads(reward=True, privileged=True, contact=True)),
+                                       "RecH + reward + privileged + contact heads (all but object state; new world "
+                                       "model) - head ladder (ours)", "RecH + reward + privileged + contact",
+                                       table=OURS, compare=SCRATCH),
+    "rech-obj": Preset(GPU, _scratch(_heads(obj_state=True)), "RecH + the object-state head only (new world model) - "
+                       "Table I 'RecH + object-state pred.'", "RecH + object-state pred.", compare=SCRATCH),
     "heads-as-losses": Preset(GPU, _wm(feature__heads=False), "heads trained but not fed to the student (phi = h_t) - "
                               "Table I 'auxiliary heads as losses only'", "auxiliary heads as losses only"),
     "stoch-only": Preset(GPU, _wm(feature__source="stoch"), "the student reads s_t instead of h_t - Table I "
                          "'stochastic latent feature only'", "stochastic latent feature only"),
-    "no-action-cond": Preset(GPU, _wm(rssm__action_conditioning=False), "RSSM without the action input (the latent "
-                             "distillation then has no signal: both prior rollouts agree) - Table I 'RSSM w/o action "
-                             "conditioning'", "RSSM w/o action conditioning"),
-    "no-recurrent": Preset(GPU, _wm(rssm__recurrent=False), "RSSM without h_{t-1} in the transition - Table I "
-                           "'RSSM w/o recurrent deter. state'", "RSSM w/o recurrent deter. state"),
-    "object-goal-only": Preset(GPU, {"policy.goal_mode": "object_pose"}, "goal = object pose per horizon only - "
-                               "Table I 'object-pose-goal-only policy'", "object-pose-goal-only policy"),
+    # without the action in the transition, both prior rollouts of the latent distillation agree whatever the
+    # action: L_latent is 0 by construction, so the row is named (and set) for both (docs/training.md#the-student)
+    "no-action-cond": Preset(GPU, _scratch({**_wm(rssm__action_conditioning=False), "algorithm.latent.coef": 0.0}),
+                             "RSSM without the action input, and hence without latent distillation (its L_latent is "
+                             "0 by construction: coefficient 0; new world model) - Table I 'RSSM w/o action "
+                             "conditioning'", "RSSM w/o action conditioning", "DAgger+RL (no latent distill.)",
+                             compare=SCRATCH),
+    "no-recurrent": Preset(GPU, _scratch(_wm(rssm__recurrent=False)), "RSSM without h_{t-1} in the transition (new "
+                           "world model) - Table I 'RSSM w/o recurrent deter. state'",
+                           "RSSM w/o recurrent deter. state", compare=SCRATCH),
+    "object-goal-only": Preset(GPU, _scratch({"policy.goal_mode": "object_pose"}), "goal = object pose per horizon "
+                               "only, for the policy's token and the world model's prop alike (new world model: "
+                               "train-wm's are trained on the full goal) - Table I 'object-pose-goal-only policy'",
+                               "object-pose-goal-only policy", compare=SCRATCH),
     # visual modality: which image channels the world model's encoder sees (and RecH reconstructs)
-    "depth-only": Preset(GPU, _wm(encoder__channels=[0]), "world model sees the depth channel only - visual-modality "
-                         "ablation 'depth only' (OMOMO 88.2 %)", "depth only", table=MODALITY),
-    "segmentation-only": Preset(GPU, _wm(encoder__channels=[1]), "world model sees the segmentation (object mask) "
-                                "channel only - visual-modality ablation 'segmentation only' (OMOMO 86.3 %)",
-                                "segmentation only", table=MODALITY),
+    "depth-only": Preset(GPU, _scratch(_wm(encoder__channels=[0])), "world model sees the depth channel only (new "
+                         "world model) - visual-modality ablation 'depth only' (OMOMO 88.2 %)", "depth only",
+                         table=MODALITY, compare=SCRATCH),
+    "segmentation-only": Preset(GPU, _scratch(_wm(encoder__channels=[1])), "world model sees the segmentation (object "
+                                "mask) channel only (new world model) - visual-modality ablation 'segmentation only' "
+                                "(OMOMO 86.3 %)", "segmentation only", table=MODALITY, compare=SCRATCH),
     # multi-step latent distillation
     "no-latent": Preset(GPU, {"algorithm.latent.coef": 0.0}, "no latent distillation (L_latent coefficient 0) - "
                         "Table I 'without multi-step latent distill.'", "without multi-step latent distill."),
     "latent-h1": Preset(GPU, {"algorithm.latent.horizon": 1}, "latent distillation over H = 1 step (DreamMimic: 3) - "
                         "ours, beside Table I 'without multi-step latent distill.'", "latent distill. H = 1",
                         table=OURS),
-    # teacher/student role schedule
-    "anneal": Preset(GPU, {"algorithm.pcg.mode": "anneal"}, "naive annealing of the teacher ratio instead of PCG - "
-                     "Table II 'DreamMimic, DAgger+RL (naive annealing)'", "DreamMimic",
+    "latent-sum": Preset(GPU, {"algorithm.latent.form": "sum", "algorithm.latent.coef": 1.0}, "the paper's latent "
+                         "loss (Eq. III-E: squared norms summed over dimensions and H steps, w_wm 1, the paper gives "
+                         "none) instead of the code's 0.1 x mean - ours", "latent distill. (paper's sum form)",
+                         table=OURS),
+    # teacher/student role schedule (both start at rho 0.8: PCG's rho_max, the annealing's cap)
+    "anneal": Preset(GPU, {"algorithm.pcg.mode": "anneal"}, "naive annealing of the teacher ratio instead of PCG "
+                     "(from PCG's start, rho 0.8) - Table II 'DreamMimic, DAgger+RL (naive annealing)'", "DreamMimic",
                      "DAgger+RL (naive annealing)", TABLE_II),
     "fixed-ratio": Preset(GPU, {"algorithm.pcg.mode": "fixed"}, "a fixed teacher ratio (rho_init 0.8) instead of "
                           "PCG - ours, beside Table II's schedules", "DreamMimic", "DAgger+RL (fixed ratio)", OURS),
@@ -158,13 +186,14 @@ BASE_DESCRIPTIONS: dict[tuple[str, str], str] = {
     ("world-model", "tiny"): "CPU test world model: 16x16 images, a few units",
     ("world-model", "default"): "DreamMimic's world model (G.1-G.3): deter 128, 32x8 latents, 32x32 images",
     ("world-model", "gpu"): "a larger world model for thousands of envs (DreamerV3 'small' widths, ours)",
-    ("student", "tiny"): "CPU student on the embedded clips: 4 envs x 16 steps, every phase within 16 iterations",
+    ("student", "tiny"): "CPU student on the embedded clips: 4 envs x 16 steps, every phase within 16 iterations, a "
+                         "new world model unless --world-model, frame 0 with p 0.5",
     ("dreamer", "tiny"): "CPU single-stage Dreamer (train-dreamer) on the embedded clips: 2 envs, the tiny world model",
     ("dreamer", "gpu-1k"): "single-stage Dreamer at 1024 envs: the student's world model, DreamerV3 v1 actor-critic in "
                            "imagination - Table I 'Dreamer (single-stage), RL'",
-    ("student", "gpu-1k"): "DreamMimic student (E.2): 1024 envs, horizon 16, minibatch 4096, c_RL 5000/2000, the "
-                           "teachers' retarget as reference - Tables "
-                           "I/II 'DreamMimic'",
+    ("student", "gpu-1k"): "DreamMimic student (E.2): needs --world-model (a train-wm run), 1024 envs, horizon 16, "
+                           "minibatch 4096, c_RL 5000/2000, frame 0 with p 0.5, the teachers' retarget as reference, model_best.pt by student episode "
+                           "return - Tables I/II 'DreamMimic'",
 }
 
 

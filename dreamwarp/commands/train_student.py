@@ -45,6 +45,9 @@ def _flags() -> list:
                                              "object or subject; each gets its own env group)"),
         Flag("world_model", type=absolute, help="train-wm run folder to warm-start the world model from (default: a new "
                                                 "one of --wm-preset, trained online)"),
+        Flag("require_world_model", help="refuse to start without --world-model (default: on for gpu-1k and its "
+                                         "rows that warm-start, the paper's recipe); --no-require-world-model "
+                                         "trains a new world model from scratch"),
         Flag("wm_preset", choices=sorted(WM_PRESETS), help="preset of a new world model (default: the preset's)"),
         Flag("wm_mode", choices=WM_MODES, help="online: the world model keeps training on the student's experience "
                                                "(default); frozen: it only filters"),

@@ -117,7 +117,8 @@ class StudentAdapter:
             self.phi = self._group(obs, self.image_group).flatten(1).to(torch.float32)
         else:
             image = self._group(obs, self.image_group) if self.model.cfg.encoder.use_image else None
-            self.phi = self.filter.step(torch.cat([proprio, goal], dim=-1), image, self.prev_action, self.is_first)
+            wm_goal = self.policy.world_model_goal(goal)  # the goal the student reads (object pose only: 14)
+            self.phi = self.filter.step(torch.cat([proprio, wm_goal], dim=-1), image, self.prev_action, self.is_first)
         mu = self.policy.mu(self.policy.pack(proprio, goal, self.phi))
         self.prev_action = mu.clamp(-self.clip, self.clip)
         self.is_first = torch.zeros_like(self.is_first)

@@ -31,8 +31,10 @@ Goal options. ``paper_prop_truncation`` reproduces DreamMimic's ``prop_dim: 1189
 1189 of the 1195 proprio+goal values, dropping the t+16 object position y, z and quaternion (E.2). It is a quirk
 (the policy loses the far object goal), so the default keeps all 1195. ``goal_mode="object_pose"`` is the ablation
 "object-pose-goal-only policy": of each horizon's 77 goal values only the object position 3 and quaternion 4 reach
-the policy (14 in all). Both only select columns of the same flat observation, so the env and the world model are
-unchanged (the world model still sees the full prop).
+the policy (14 in all), and the world model's prop is [proprio | those 14] too (:meth:`StudentPolicy.world_model_goal`;
+the run's world model is built with that prop width), so the robot cues of the cut goal reach the student through
+neither h_t nor the heads. ``paper_prop_truncation`` only selects columns of the same flat observation (the world
+model sees the full prop).
 """
 
 from __future__ import annotations
@@ -215,11 +217,26 @@ class StudentPolicy(nn.Module):
     def _prop_index(self) -> torch.Tensor | None:
         """Columns of [proprio | goal] that feed T1, or None for a plain prefix slice."""
         c = self.cfg
+        goal = self.goal_index()
+        if goal is None:
+            return None
+        return torch.cat([torch.arange(c.proprio_dim), c.proprio_dim + goal])
+
+    def goal_index(self) -> torch.Tensor | None:
+        """Columns of the goal group [goal_dim] the student reads (long [goal_horizons x 7] for ``goal_mode``
+        "object_pose": each horizon's object position and quaternion), or None for all of them. The world model's
+        prop is [proprio | these columns] too (:class:`~dreamwarp.learn.world_model.online.OnlineWorldModel`,
+        :class:`~dreamwarp.eval.policy_adapter.StudentAdapter`), so the cut goal reaches neither h_t nor the heads."""
+        c = self.cfg
         if c.goal_mode != "object_pose":
             return None
-        obj = [c.proprio_dim + h * c.goal_per_horizon + c.goal_object_start + i
-               for h in range(c.goal_horizons) for i in range(c.goal_object_dim)]
-        return torch.cat([torch.arange(c.proprio_dim), torch.tensor(obj, dtype=torch.long)])
+        return torch.tensor([h * c.goal_per_horizon + c.goal_object_start + i
+                             for h in range(c.goal_horizons) for i in range(c.goal_object_dim)], dtype=torch.long)
+
+    def world_model_goal(self, goal: torch.Tensor) -> torch.Tensor:
+        """The part of the goal group [N, goal_dim] the world model reads: [N, 14] for "object_pose", else all."""
+        index = self.goal_index()
+        return goal if index is None else goal.index_select(-1, index.to(goal.device))
 
     # ------------------------------------------------------------------ observation layout
     def pack(self, proprio: torch.Tensor, goal: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:

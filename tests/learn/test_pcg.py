@@ -79,10 +79,12 @@ def test_redraw_only_touches_ended_envs_with_probability_rho():
 
 def test_anneal_and_fixed_baselines():
     c = PCGConfig(mode="anneal")
-    assert [c.anneal_rho(i) for i in (0, 500, 3000, 5000, 5500, 20000)] == pytest.approx([1.0, 1.0, 0.5, 0.3, 0.3, 0.3])
-    assert c.anneal_rho(1500) == pytest.approx(0.8)
+    # InterMimic's 1 - (it - 500) / 5000, capped at PCG's start rho_init 0.8 (both schedules start there)
+    assert [c.anneal_rho(i) for i in (0, 500, 1500, 3000, 5000, 5500, 20000)] == pytest.approx(
+        [0.8, 0.8, 0.8, 0.5, 0.3, 0.3, 0.3])
+    assert c.anneal_rho(2000) == pytest.approx(0.7)
     p = _pcg([True, False], c)
-    assert float(p.rho) == 1.0
+    assert float(p.rho) == pytest.approx(PCGConfig().rho_init) == pytest.approx(0.8)
     p.set_iteration(3000)
     assert float(p.rho) == pytest.approx(0.5)
     p.observe(torch.tensor([1.0, 0.0]))

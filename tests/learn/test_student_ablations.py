@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 import torch
@@ -56,6 +58,8 @@ EXPECT: dict[str, Callable[[StudentRunConfig], None]] = {
     "segmentation-only": lambda c: c.wm_config.encoder.seen_channels == (1,) or pytest.fail(),
     "no-latent": lambda c: c.algorithm.latent.coef == 0.0 or pytest.fail(),
     "latent-h1": lambda c: (c.algorithm.latent.horizon, c.algorithm.latent.coef) == (1, 0.1) or pytest.fail(),
+    "latent-sum": lambda c: (c.algorithm.latent.form, c.algorithm.latent.coef) == ("sum", 1.0) or pytest.fail(),
+    "dreammimic-new-wm": lambda c: (c.world_model, c.wm_config.feature.predictions) == (None, "raw") or pytest.fail(),
     "anneal": lambda c: c.algorithm.pcg.mode == "anneal" or pytest.fail(),
     "fixed-ratio": lambda c: c.algorithm.pcg.mode == "fixed" or pytest.fail(),
     "psi-off": lambda c: (c.init.psi, c.init.student_only) == (1, True) or pytest.fail(),
@@ -63,7 +67,8 @@ EXPECT: dict[str, Callable[[StudentRunConfig], None]] = {
     "wm-frozen": lambda c: (c.wm_mode, c.algorithm.wm.train) == ("frozen", False) or pytest.fail(),
 }
 DREAMMIMIC = {"algorithm.latent.coef": 0.1, "algorithm.latent.horizon": 3, "algorithm.pcg.mode": "pcg", "init.psi": 3,
-              "init.student_only": True, "wm_mode": "online", "policy.goal_mode": "full"}
+              "init.student_only": True, "wm_mode": "online", "policy.goal_mode": "full", "algorithm.latent.form": "mean",
+              "init.hybrid_init_prob": 0.5}
 
 
 def _get(cfg, dotted: str):
@@ -72,15 +77,21 @@ def _get(cfg, dotted: str):
     return cfg
 
 
-def test_every_ablation_resolves_to_its_setting_on_both_bases():
+def test_every_ablation_resolves_to_its_setting_on_both_bases(tmp_path):
     tp = train_presets()
     assert set(tp.ABLATIONS) == set(EXPECT)  # a new ablation comes with its check here
     box = [TeacherRunConfig(object_name="box")]
+    wm_run = tmp_path / "wm"  # a train-wm run's config: the rows that warm-start need one on gpu-1k
+    wm_run.mkdir()
+    sr.new_world_model_config("default").to_json(wm_run / "config.json")
     for name in tp.ABLATIONS:
         for full, base in ((name, "gpu-1k"), (f"tiny/{name}", "tiny")):
             cfg = student_config(full, teachers=["/t/model_000001.pt"])
             ref = StudentRunConfig.from_preset(base)
             assert cfg.preset == full and cfg.num_envs == ref.num_envs  # the base's sizes: an override, not a copy
+            warm = cfg.require_world_model
+            if warm:
+                cfg = dataclasses.replace(cfg, world_model=str(wm_run))
             resolved = resolve_config(cfg, box)
             EXPECT[name](resolved)
             assert resolve_config(resolved, box) == resolved  # idempotent (a resumed run's config)
@@ -88,9 +99,10 @@ def test_every_ablation_resolves_to_its_setting_on_both_bases():
             for key, value in DREAMMIMIC.items():  # everything else stays DreamMimic's
                 if key not in changed:
                     assert _get(resolved, key) == value, (name, key)
-            if "wm_overrides" not in changed:
-                assert resolved.wm_config == resolve_config(ref.__class__.from_preset(base, teachers=["t"]),
-                                                            box).wm_config
+            if "wm_overrides" not in changed and "policy.goal_mode" not in changed:
+                plain = ref.__class__.from_preset(base, teachers=["t"], world_model=str(wm_run) if warm else None,
+                                                  require_world_model=warm)
+                assert resolved.wm_config == resolve_config(plain, box).wm_config, name
     # the command-line settings win over the preset's, and the result round-trips through config.json
     cfg = student_config("tiny/wm-frozen", teachers=["t"], wm_mode="online", num_envs=3)
     assert (cfg.wm_mode, cfg.algorithm.wm.train, cfg.num_envs) == ("online", True, 3)
@@ -123,7 +135,8 @@ def test_wm_overrides_are_required_of_a_warm_started_world_model(tmp_path):
 # ------------------------------------------------------------------ one iteration each (slow)
 @pytest.fixture(scope="module")
 def env_cache():
-    """HoiEnvs by their config: the ablations that leave the env alone share one build."""
+    """HoiEnvs by their config, each with its first observation after a reset: the ablations that leave the env
+    alone share one build, put back into a freshly built env's state before each case (any order, any subset)."""
     return {}
 
 

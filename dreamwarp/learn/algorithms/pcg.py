@@ -11,8 +11,9 @@ episode; roles are drawn m ~ Bernoulli(rho) at every episode start. Every env st
 with rho_0 = rho_max = 0.80 and rho_min = 0.30. A step with one group empty carries no comparison and changes
 nothing (the DreamMimic code does not say what happens then). R_T and R_S start at 0 and are always updated
 together, so pi is their ratio from the first step on. Baselines (``mode``): ``"anneal"``, IM-style
-rho(it) = clip(1 - max(it - it0, 0) / T, rho_min, 1) ("naive annealing", docs/student.md#pcg), and ``"fixed"``
-(rho = rho_init throughout); the EMAs are kept in every mode, for logging.
+rho(it) = clip(1 - max(it - it0, 0) / T, rho_min, rho_init) ("naive annealing", docs/student.md#pcg: InterMimic's
+beta schedule capped at PCG's start rho_init 0.8, so that both schedules start from the same teacher ratio; uncapped
+it started at 1.0), and ``"fixed"`` (rho = rho_init throughout); the EMAs are kept in every mode, for logging.
 
 Everything stays on the device: no host sync per step (``torch.where`` selects, never a Python ``if`` on a tensor).
 """
@@ -34,7 +35,7 @@ class PCGConfig:
     mode: str = "pcg"  # "pcg" | "anneal" (naive annealing, Table II) | "fixed"
     rho_max: float = 0.80  # G.4 teacher_ratio max (and 1 - student_ratio min 0.20)
     rho_min: float = 0.30  # G.4 teacher_ratio min
-    rho_init: float = 0.80  # G.4: rho starts at rho_max; the constant rho of mode "fixed"
+    rho_init: float = 0.80  # G.4: rho starts at rho_max; the constant rho of mode "fixed"; the cap of "anneal"
     reward_ema: float = 0.05  # G.4 pcg_reward_ema (alpha of R_T, R_S)
     ratio_ema: float = 0.05  # G.4 pcg_ratio_ema
     perf_target: float = 0.85  # G.4 pcg_perf_target
@@ -57,8 +58,8 @@ class PCGConfig:
             raise ValueError("PCGConfig: perf_target must be > 0 and anneal_steps >= 1")
 
     def anneal_rho(self, iteration: int) -> float:
-        """Naive annealing: clip(1 - max(it - it0, 0) / T, rho_min, 1)."""
-        return min(max(1.0 - max(iteration - self.anneal_start, 0) / self.anneal_steps, self.rho_min), 1.0)
+        """Naive annealing: clip(1 - max(it - it0, 0) / T, rho_min, rho_init) (it starts where PCG starts)."""
+        return min(max(1.0 - max(iteration - self.anneal_start, 0) / self.anneal_steps, self.rho_min), self.rho_init)
 
 
 class PerformanceGuidance:

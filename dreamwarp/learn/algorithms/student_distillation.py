@@ -146,7 +146,8 @@ class StudentDistillation(PPO):
         self.teachers = teachers.to(self.device)
         self.wm: OnlineWorldModel | ImageFeatures = (
             ImageFeatures(cfg.wm, num_envs, pc.action_dim, self.device) if world_model is None
-            else OnlineWorldModel(world_model, cfg.wm, num_envs, cfg.ppo.horizon, self.device))
+            else OnlineWorldModel(world_model, cfg.wm, num_envs, cfg.ppo.horizon, self.device,
+                                  goal_index=policy.goal_index()))
         # RL only: every env student-driven from the start (rho 0), no teacher-driven episode
         pcg = dataclasses.replace(cfg.pcg, mode="fixed", rho_init=0.0) if cfg.signal == "rl" else cfg.pcg
         self.pcg = PerformanceGuidance(pcg, num_envs, self.device)

@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: MIT
 """The vision student's run (``dreamwarp train-student``; docs/student.md), composed as the teacher run is.
 
-A run folder holds ``config.json`` (the resolved :class:`StudentRunConfig`), ``model_<it>.pt`` checkpoints (policy
+A run folder holds ``config.json`` (the resolved :class:`StudentRunConfig`), ``model_<it>.pt`` checkpoints and
+``model_best.pt`` (the best by student episode return, :mod:`~dreamwarp.learn.runners.best_checkpoint`) (policy
 with its normaliser, optimiser, PCG roles and ratio, the world model with its normalisers, optimiser, replay and
 filter state, the env, the RNGs: :meth:`StudentDistillation.state_dict` through :class:`OnPolicyRunner`) and
 ``metrics.jsonl`` / TensorBoard events. ``train_student(cfg, out)`` refuses a folder that already holds a run unless
@@ -49,7 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dreamwarp.assets.robot import RobotSpec, for_robot
+from dreamwarp.assets.robot import RobotSpec
 from dreamwarp.assets.robots import DEFAULT_ROBOT, ROBOT_NAMES, get_robot
 from dreamwarp.config_io import config_to_dict, replace_fields
 from dreamwarp.data.clip import HoiClip
@@ -65,7 +66,6 @@ from dreamwarp.distributed import (
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.env.multi_object_env import MultiObjectEnv
 from dreamwarp.errors import UserError
-from dreamwarp.kernels.depth_camera import DepthCameraConfig
 from dreamwarp.learn.algorithms.distillation import TeacherEnsemble
 from dreamwarp.learn.algorithms.ppo import PPOConfig
 from dreamwarp.learn.algorithms.rl_schedule import RLCoefSchedule
@@ -74,6 +74,16 @@ from dreamwarp.learn.algorithms.student_distillation import (
     StudentDistillationConfig,
 )
 from dreamwarp.learn.runners import run_settings
+from dreamwarp.learn.runners.best_checkpoint import BestCheckpointRunner
+from dreamwarp.learn.runners.student_sizes import (  # noqa: F401 - re-exported (the run's sizes)
+    GOAL_OBJECT_DIM,
+    OBJ_STATE_DIM,
+    check_world_model,
+    new_world_model_config,
+    observation_dims,
+    policy_sizes,
+    world_model_dims,
+)
 from dreamwarp.learn.runners.checkpoint import CheckpointError, prepare_run_folder
 from dreamwarp.learn.runners.on_policy import OnPolicyRunner, seed_everything
 from dreamwarp.learn.runners.reference import (
@@ -98,15 +108,9 @@ from dreamwarp.learn.world_model.online import OnlineWMConfig
 from dreamwarp.models.direct_student import DirectStudentPolicy, direct_policy_config
 from dreamwarp.models.image_encoders import FEATURES, ImageEncoderConfig
 from dreamwarp.models.student_policy import StudentPolicy, StudentPolicyConfig
-from dreamwarp.models.wm_config import WorldModelConfig, preset
+from dreamwarp.models.wm_config import WorldModelConfig
 from dreamwarp.models.world_model import WorldModel
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
-from dreamwarp.tasks.student_observation import (
-    StudentObsConfig,
-    goal_dim_per_horizon,
-    privileged_dim,
-    proprio_dim,
-)
 from dreamwarp.tasks.terminations import TerminationConfig
 
 log = logging.getLogger(__name__)
@@ -120,8 +124,7 @@ PATH_FIELDS = (*run_settings.PATH_FIELDS, "world_model", "reference_data")  # st
 WM_MODES = ("online", "frozen")
 TRAIN_GROUPS = ("teacher", "proprio", "goal", "privileged")  # docs/student.md#run (the image group comes with the camera)
 EVAL_GROUPS = ("proprio", "goal")  # what the student reads (+ image); no teacher or privileged group is built
-OBJ_STATE_DIM = 13  # G.2: the privileged group's object state (position 3, quaternion 4, velocities 3 + 3)
-GOAL_OBJECT_DIM = 7  # E.2: each goal horizon ends with the reference object's position 3 and quaternion 4
+STUDENT_HYBRID_PROB = 0.5  # DreamMimic / InterMimic students' hybrid_init_prob (docs/training.md#the-student)
 
 
 @dataclass
@@ -163,13 +166,19 @@ class StudentRunConfig:
     still_max_speed: float = STILL_MAX_SPEED
     still_min_frames: int = STILL_MIN_FRAMES
     episode_length: int = 300  # D.4 rolloutLength: the episode cap, and the PSI window (ReferenceInitConfig)
-    init: ReferenceInitConfig = field(default_factory=lambda: ReferenceInitConfig(student_only=True))  # 6.7
+    # 6.7 (student_only) and DreamMimic's / InterMimic's student start-frame mix: frame 0 with probability 0.5
+    # (hybrid_init_prob; the teachers' 0.1), docs/training.md#the-student
+    init: ReferenceInitConfig = field(default_factory=lambda: ReferenceInitConfig(student_only=True,
+                                                                                  hybrid_init_prob=STUDENT_HYBRID_PROB))
     policy: StudentPolicyConfig = field(default_factory=StudentPolicyConfig)  # E.2 (dims set from the world model)
     encoder: ImageEncoderConfig = field(default_factory=ImageEncoderConfig)  # a direct student's encoder (docs/student.md#direct-visual-students)
     algorithm: StudentDistillationConfig = field(default_factory=StudentDistillationConfig)  # E.2, G.3, G.4
     wm_config: WorldModelConfig | None = None  # the world model's config (resolved: the WM run's or the preset's)
     wm_overrides: dict[str, Any] = field(default_factory=dict)  # dotted WorldModelConfig fields (ablations,
     # train/presets.py: {"heads.reward": False}): set on a new world model, required of a warm-started one
+    # the run needs --world-model (a train-wm run) to warm-start from (gpu-1k: the paper's recipe); rows that train
+    # their own world model from scratch set it off (docs/training.md#the-student). Direct students have none
+    require_world_model: bool = False
 
     def __post_init__(self) -> None:
         if self.wm_mode not in WM_MODES:
@@ -246,7 +255,7 @@ def _gpu_1k() -> dict[str, Any]:
     # the gpu-1k teacher: 20,000 iterations, a checkpoint every 500 and every 10 minutes).
     return {"num_envs": 1024, "iterations": 20_000, "save_interval": 500, "save_every_s": 600.0, "compile": True,
             "wm_preset": "default", "policy": StudentPolicyConfig(), "algorithm": StudentDistillationConfig(),
-            "reference": "retarget"}  # the teacher-corrected reference (docs/reference.md)
+            "require_world_model": True, "reference": "retarget"}  # the teacher-corrected reference (docs/reference.md)
 
 
 STUDENT_PRESETS = {"tiny": _tiny, "gpu-1k": _gpu_1k}
@@ -257,61 +266,6 @@ def student_robot(cfg: StudentRunConfig | TeacherRunConfig) -> RobotSpec:
     """The RobotSpec of a run config (its ``robot``; None, as in a config.json older than the field: SMPL-X), its
     asset looked up in the run's assets folder."""
     return get_robot(cfg.robot or DEFAULT_ROBOT, cfg.assets)
-
-
-def observation_dims(robot: RobotSpec | None = None) -> dict[str, int]:
-    """The student env's group widths for ``robot`` (default SMPL-X; docs/task.md#student-observation): proprio
-    (1041), goal (2 x 77 = 154), privileged (170 = obj_state 13 | IG 3 B | contact 1), IG (156), actions (153)."""
-    from dreamwarp.assets.robot import default_robot
-
-    r = robot or default_robot()
-    horizons = len(StudentObsConfig().goal_offsets)
-    priv = privileged_dim(r)
-    return {"proprio": proprio_dim(r), "goal_horizons": horizons, "goal_per_horizon": goal_dim_per_horizon(r),
-            "goal": horizons * goal_dim_per_horizon(r), "privileged": priv, "ig": priv - OBJ_STATE_DIM - 1,
-            "action": r.num_dofs}
-
-
-def policy_sizes(robot: RobotSpec | None = None) -> dict[str, int]:
-    """The StudentPolicyConfig fields that follow the env (robot) rather than the recipe."""
-    d = observation_dims(robot)
-    return {"action_dim": d["action"], "proprio_dim": d["proprio"], "goal_horizons": d["goal_horizons"],
-            "goal_per_horizon": d["goal_per_horizon"], "goal_object_start": d["goal_per_horizon"] - GOAL_OBJECT_DIM}
-
-
-def world_model_dims(robot: RobotSpec | None = None) -> dict[str, Any]:
-    """The sizes the student env of ``robot`` (default SMPL-X) gives the world model: prop = proprio + goal, actions,
-    image [C, H, W] (the robot's camera config), IG, object state."""
-    from dreamwarp.assets.robot import default_robot
-
-    r = robot or default_robot()
-    cam = for_robot(DepthCameraConfig(), r, {"mount_body": "camera_mount_body"})
-    d = observation_dims(r)
-    return {"prop_dim": d["proprio"] + d["goal"], "action_dim": d["action"],
-            "image_shape": (2, cam.out_height, cam.out_width), "ig_dim": d["ig"], "obj_state_dim": OBJ_STATE_DIM}
-
-
-def new_world_model_config(name: str, robot: RobotSpec | None = None) -> WorldModelConfig:
-    """World-model preset ``name`` with the student env's sizes (as train-wm fits a preset to its rollouts)."""
-    cfg, d = preset(name), world_model_dims(robot)
-    c, h, w = d["image_shape"]
-    if h != w:
-        raise UserError(f"the student camera's images are {h} x {w}; the world model's encoder needs square ones")
-    enc = dataclasses.replace(cfg.encoder, use_image=True, image_channels=c, image_size=h)
-    heads = dataclasses.replace(cfg.heads, ig_dim=d["ig_dim"], obj_state_dim=d["obj_state_dim"])
-    return dataclasses.replace(cfg, prop_dim=d["prop_dim"], action_dim=d["action_dim"], encoder=enc, heads=heads)
-
-
-def check_world_model(cfg: WorldModelConfig, where: str, robot: RobotSpec | None = None) -> None:
-    """UserError naming ``where`` when a world model cannot filter the student env's observations (of ``robot``)."""
-    d = world_model_dims(robot)
-    have = {"prop_dim": cfg.prop_dim, "action_dim": cfg.action_dim, "image_shape": cfg.image_shape,
-            "ig_dim": cfg.heads.ig_dim, "obj_state_dim": cfg.heads.obj_state_dim}
-    bad = {k: (have[k], v) for k, v in d.items() if have[k] != v}
-    if bad:
-        shown = ", ".join(f"{k} {a} (the env gives {b})" for k, (a, b) in bad.items())
-        name = (robot.name if robot is not None else DEFAULT_ROBOT)
-        raise UserError(f"{where}: the world model does not fit the student env of robot {name}: {shown}")
 
 
 def _teachers_robot(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) -> str:
@@ -372,20 +326,24 @@ def resolve_config(cfg: StudentRunConfig, teachers: Sequence[TeacherRunConfig]) 
     if cfg.features != "wm":
         return dataclasses.replace(cfg, **ch, **_direct_fields(cfg, robot))
     wm = cfg.wm_config
+    goal_mode = cfg.policy.goal_mode
     if wm is None:
         if cfg.world_model is not None:
             from dreamwarp.learn.world_model.run import saved_config as saved_wm_config
 
-            wm = saved_wm_config(cfg.world_model)
+            # feature.* only choose what phi holds (not how the model trains): a warm start takes them from the run
+            wm = _with_overrides(saved_wm_config(cfg.world_model), _feature_overrides(cfg.wm_overrides))
         else:  # raw predictions: see the module docstring
+            if cfg.require_world_model:
+                raise UserError(missing_world_model(cfg))
             if cfg.wm_mode == "frozen":
                 log.warning("--wm frozen without --world-model: the student reads a world model that never trains")
-            wm = new_world_model_config(cfg.wm_preset, robot)
+            wm = new_world_model_config(cfg.wm_preset, robot, goal_mode)
             wm = dataclasses.replace(wm, feature=dataclasses.replace(wm.feature, predictions="raw"))
             wm = _with_overrides(wm, cfg.wm_overrides)
         ch["wm_config"] = wm
     _check_overrides(wm, cfg.wm_overrides, cfg.world_model or "the run's wm_config")
-    check_world_model(wm, cfg.world_model or f"world-model preset {cfg.wm_preset}", robot)
+    check_world_model(wm, cfg.world_model or f"world-model preset {cfg.wm_preset}", robot, goal_mode)
     dims = StudentPolicyConfig.for_world_model(wm)
     ch["policy"] = cfg.policy.replace(**sizes, latent_source=dims.latent_source, latent_dim=dims.latent_dim,
                                       pred_dim=dims.pred_dim)
@@ -414,6 +372,19 @@ def build_policy(cfg: StudentRunConfig) -> StudentPolicy:
     if cfg.features == "wm":
         return StudentPolicy(cfg.policy)
     return DirectStudentPolicy(cfg.policy, cfg.features, cfg.encoder)
+
+
+def _feature_overrides(overrides: dict[str, Any]) -> dict[str, Any]:
+    """The ``feature.*`` entries of ``wm_overrides`` (what phi holds; the trained weights do not depend on them)."""
+    return {k: v for k, v in overrides.items() if k.startswith("feature.")}
+
+
+def missing_world_model(cfg: StudentRunConfig) -> str:
+    """The one-line error of a run whose preset needs ``--world-model`` and got none."""
+    return (f"preset {cfg.preset}: the paper's student warm-starts its world model from a train-wm run: give "
+            "--world-model RUN (dreamwarp record-rollouts TEACHER, then dreamwarp train-wm --rollouts ...), or "
+            "--no-require-world-model to train a new one from scratch (the rows that do: dreamwarp presets, "
+            "docs/training.md#the-student)")
 
 
 def _with_overrides(wm: WorldModelConfig, overrides: dict[str, Any]) -> WorldModelConfig:
@@ -478,7 +449,7 @@ def load_warm_start(cfg: StudentRunConfig, model: WorldModel) -> None:
     from dreamwarp.learn.world_model.run import load_world_model
 
     trained, _ = load_world_model(cfg.world_model, "cpu")
-    diffs = config_differences(trained.cfg, cfg.wm_config, ignore=("compile",))
+    diffs = config_differences(trained.cfg, cfg.wm_config, ignore=("compile", "feature"))  # feature: phi's parts
     if diffs:
         shown = "; ".join(f"{k}: {b!r} (the run has {a!r})" for k, a, b in diffs[:5])
         raise UserError(f"{cfg.world_model}: its config differs from the run's world model ({shown})")
@@ -537,8 +508,8 @@ def _train_student(cfg: StudentRunConfig, out: Path, ctx: DistContext, resume: b
     env = make_train_env(cfg, teacher_cfgs, ctx)
     ensemble = TeacherEnsemble([p for p, _ in loaded])
     alg = StudentDistillation(policy, world_model, ensemble, cfg.algorithm, env.num_envs, env.device)
-    runner = OnPolicyRunner(env, alg, runner_config(cfg, main=ctx.is_main), log_dir=out if ctx.is_main else None,
-                            run_config=run_cfg)
+    runner = BestCheckpointRunner(env, alg, runner_config(cfg, main=ctx.is_main), log_dir=out if ctx.is_main else None,
+                                  run_config=run_cfg)  # model_best.pt beside model_<it>.pt
     if found is not None:
         runner.load(found[0], found[1], restore_env=ctx.is_main)  # ranks > 0: rank 0's envs were saved, not theirs
         if not ctx.is_main:

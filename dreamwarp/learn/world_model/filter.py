@@ -47,7 +47,7 @@ class WorldModelFilter:
         """One filtering step -> phi_t [N, feature_dim] (detached).
 
         Args: prop [N, P], image [N, C, H, W] (uint8 or float in [0, 1]; None without images), prev_action [N, A]
-        (the action executed before this observation; ignored where is_first), is_first [N] bool.
+        (the action executed before this observation; replaced by 0 where is_first), is_first [N] bool.
         """
         n = self.num_envs
         if prop.shape[0] != n or prev_action.shape[0] != n or is_first.shape != (n,):
@@ -56,6 +56,9 @@ class WorldModelFilter:
         if is_first.dtype != torch.bool:
             raise ValueError(f"WorldModelFilter.step: is_first must be bool, got {is_first.dtype}")
         m = self.model
+        # an episode's first step has no previous action: 0, as the replay records it (the transition zeroes it
+        # too; this also keeps the last episode's action out of an encoder that reads it, encoder.prev_action_input)
+        prev_action = torch.where(is_first[:, None], torch.zeros_like(prev_action), prev_action)
         embed = m.embed(prop, image, prev_action)
         self.state, _ = m.rssm.obs_step(self.state, prev_action, embed, is_first, self.sample)
         head_out = m.heads(m.rssm.features(self.state))

@@ -14,6 +14,10 @@ Per control step, for the observation o_t the env returned:
   (:mod:`dreamwarp.learn.world_model.replay`), unless non-finite (a ``nonfinite`` failure; counted, as
   ``record-rollouts`` does); then a_t, r_t and is_first = done are kept for the next ``observe``.
 
+The previous action at an episode's first step is 0 everywhere (one convention): the filter's input, the replay's
+record and a peek all get zeros, as DreamMimic's is_first reset implies (``arrive`` zeroes a_t of ended envs, and
+:class:`WorldModelFilter` zeroes it where is_first whatever it is given).
+
 The world model's "prop" is concat(proprio, goal) = 1195, as ``record-rollouts`` writes it
 (:func:`dreamwarp.learn.rollouts.record.wm_records`), so an offline-trained model can be warm-started; its head
 targets come from the ``privileged`` group [obj_state 13 | IG | object contact 1]. The replay holds the last
@@ -106,8 +110,10 @@ class OnlineWorldModel:
     """
 
     def __init__(self, model: WorldModel, cfg: OnlineWMConfig, num_envs: int, horizon: int,
-                 device: str | torch.device = "cpu") -> None:
+                 device: str | torch.device = "cpu", goal_index: torch.Tensor | None = None) -> None:
         self.cfg, self.num_envs, self.device = cfg, num_envs, torch.device(device)
+        # the goal columns the world model reads (the student's: StudentPolicy.goal_index; None: the whole group)
+        self.goal_index = None if goal_index is None else goal_index.to(self.device)
         self.model = model.to(self.device)
         mc = model.cfg
         self.filter = WorldModelFilter(self.model, num_envs)
@@ -142,9 +148,12 @@ class OnlineWorldModel:
         return self.model.feature_dim
 
     def inputs(self, obs: Mapping[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(prop = [proprio | goal] [N, P], image [N, C, H, W] or None) of an observation dict."""
+        """(prop = [proprio | goal] [N, P] (the goal's ``goal_index`` columns), image [N, C, H, W] or None) of an
+        observation dict."""
         c, w = self.cfg, "OnlineWorldModel"
-        prop = torch.cat([_group(obs, c.proprio_group, w), _group(obs, c.goal_group, w)], dim=-1)
+        goal = _group(obs, c.goal_group, w)
+        goal = goal if self.goal_index is None else goal.index_select(-1, self.goal_index)
+        prop = torch.cat([_group(obs, c.proprio_group, w), goal], dim=-1)
         if prop.shape[-1] != self.model.cfg.prop_dim:
             raise ValueError(f"OnlineWorldModel: proprio + goal have {prop.shape[-1]} values, the world model's "
                              f"prop_dim is {self.model.cfg.prop_dim}")
@@ -188,6 +197,7 @@ class OnlineWorldModel:
         m = self.model
         prop, image = self.inputs(obs)
         prop, image = _finite(prop), None if image is None else _finite(image)
+        prev_action = torch.where(is_first[:, None], torch.zeros_like(prev_action), prev_action)  # as ``observe``
         embed = m.embed(prop, image, prev_action)
         state, _ = m.rssm.obs_step(self.filter.state, prev_action, embed, is_first, self.filter.sample)
         return m.features(state)
@@ -210,7 +220,10 @@ class OnlineWorldModel:
                     finite = finite & torch.isfinite(v).reshape(self.num_envs, -1).all(-1)
             self.dropped_terminal = self.dropped_terminal + (done & ~finite).sum()
             self.trainer.record(rec, mask=done & finite)
-        self.prev_action, self.last_reward, self.is_first = executed, r, done.clone()
+        # the next observation of an ended env starts an episode: its a_{t-1} is 0 (the replay's record and
+        # DreamMimic's is_first reset), not the last episode's action
+        self.prev_action = torch.where(done[:, None], torch.zeros_like(executed), executed)
+        self.last_reward, self.is_first = r, done.clone()
 
     def executed(self, action: torch.Tensor) -> torch.Tensor:
         """The action the env executes: clamped to +-action_clip."""

@@ -292,6 +292,12 @@ def run_config_from_args(args: argparse.Namespace, cls: type, default_preset: st
     if args.resume:
         return resume_config(args.out, given, cls=cls, resumable=tuple(RESUMABLE if resumable is None else resumable),
                              flags=dict(names), path_fields=tuple(path_fields))
+    if given.get("data") is not None and given.get("assets") is None and "assets" in path_fields:
+        from dreamwarp.commands._args import assets_near
+
+        found = assets_near(None, given["data"])  # an ``assets`` folder next to the data, as eval / view / pipeline find
+        if found is not None:
+            given["assets"] = found
     top = {k: v for k, v in given.items() if "." not in k and k != "preset"}
     cfg = (from_preset or cls.from_preset)(given.get("preset", default_preset), **top)  # type: ignore[attr-defined]
     return replace_fields(cfg, {k: v for k, v in given.items() if "." in k})

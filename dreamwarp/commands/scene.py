@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import time
 
 from dreamwarp.commands._args import (
@@ -72,14 +73,16 @@ def _humanoid(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
+    from dreamwarp.errors import one_line
     from dreamwarp.sim.scene_usd import SceneError, load_scene
 
     check_in_path(args.file, "scene", kind="file")
     t0 = time.perf_counter()
     try:
         b, info = load_scene(args.file)
-    except SceneError as e:
-        emit(f"INVALID: {e}")
+    except SceneError as e:  # the check's answer, on stderr as every error (stdout carries only a valid stage's summary)
+        msg = one_line(e)  # names the file
+        print(f"error: INVALID scene: {msg if str(args.file) in msg else f'{args.file}: {msg}'}", file=sys.stderr)
         return 1
     mass = sum(b.body_mass)
     emit(f"{info.source}: OK ({time.perf_counter() - t0:.1f} s): {b.body_count} bodies, {b.joint_count} joints, "

@@ -77,8 +77,16 @@ def run(args: argparse.Namespace) -> int:
 
 def train_and_report(args: argparse.Namespace, config: Callable[[argparse.Namespace], Any], train: Callable[..., Any]) -> int:
     """A resumable training verb's run (train-teacher, train-student, train-dreamer): ``train(config(args), args.out,
-    resume=, overwrite=)`` with the exit status of :func:`exit_status` and :func:`finished`."""
-    return exit_status(lambda: train(config(args), args.out, resume=args.resume, overwrite=args.overwrite), finished)
+    resume=, overwrite=)`` with the exit status of :func:`exit_status` and :func:`finished`. A run that fails before
+    it wrote anything (an unknown --object, clips that do not load) leaves no empty --out folder behind."""
+    from pathlib import Path
+
+    out = Path(args.out)
+    existed = out.exists()
+    code = exit_status(lambda: train(config(args), args.out, resume=args.resume, overwrite=args.overwrite), finished)
+    if code != 0 and not existed and out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
+    return code
 
 
 def exit_status(start: Callable[[], Any], report: Callable[[Any], int]) -> int:

@@ -350,8 +350,9 @@ def test_cli_author_and_check(tmp_path, capsys):
     s.GetRootLayer().Export(str(bad))
     capsys.readouterr()
     assert main(["scene", "check", str(bad)]) == 1
-    out = capsys.readouterr().out
-    assert out.startswith("INVALID") and "/World/object/collision/box_00: missing mass" in out
+    cap = capsys.readouterr()  # the answer is one error line on stderr (issue 25), stdout stays empty
+    err = cap.err.strip().splitlines()[-1]
+    assert cap.out == "" and err.startswith("error: INVALID scene: ") and "/World/object/collision/box_00: missing mass" in err
 
 
 def test_cli_check_prints_the_bodies(capsys):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from dreamwarp.commands._args import (
@@ -51,6 +52,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--min-fraction", type=_fraction, default=1.0,
                    help="also keep a failed clip, truncated before the failure, when it keeps at least this fraction "
                         "of its frames (default 1: completed clips only)")
+    p.add_argument("--compare", default=None, metavar="DIR",
+                   help="also compare the written clips with another reference of the same clips (e.g. InterMimic's "
+                        "OMOMO_retarget set): per clip key-body and object distances, printed and written to "
+                        "DIR_OUT/compare.json (docs/reference.md)")
     p.add_argument("--json", action="store_true", help="print retarget.json instead of the summary line")
     p.set_defaults(func=run)
 
@@ -64,14 +69,44 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--out {out}: folder is not empty (retarget writes a new clip set; choose a new or empty folder)")
     if args.data is not None:
         check_in_path(args.data, "--data")
+    if args.compare is not None:
+        check_in_path(args.compare, "--compare")
     result = retarget_checkpoint(str(ckpt), data=absolute(args.data), assets=assets_near(args.assets, args.data),
                                  object_name=args.object_name, device=args.device, min_fraction=args.min_fraction)
+    comparison = compare_with(result, args.compare) if args.compare is not None else None
     with atomic_output(out) as tmp:
         write_retarget(result, tmp)
+        if comparison is not None:
+            (Path(tmp) / COMPARE_NAME).write_text(json.dumps({"other": str(Path(args.compare).absolute()),
+                                                             **comparison.to_json()}, indent=2) + "\n")
     if args.json:
         emit(json.dumps(result.to_json(), indent=2))
     else:
         s = result.summary()
         emit(f"{s['kept']} of {s['clips']} clips kept ({s['succeeded']} completed), {s['frames_kept']} of {s['frames_source']} "
              f"frames: {Path(out)} ({REPORT_NAME})")
+    if comparison is None:
+        return 0
+    if not comparison.rows:  # the retarget is written; the comparison had nothing to compare
+        print(f"error: --compare {args.compare}: no clip of it has a kept clip's name and frames "
+              f"({len(result.clips)} kept)", file=sys.stderr)
+        return 1
+    if not args.json:
+        from dreamwarp.data.reference_compare import format_comparison
+
+        emit(format_comparison(comparison, "ours", Path(args.compare).name).rstrip("\n"))
     return 0
+
+
+COMPARE_NAME = "compare.json"
+
+
+def compare_with(result, other: str):  # -> dreamwarp.data.reference_compare.Comparison
+    """The kept clips of a retarget against the clips of the same names in ``other`` (and the MoCap clips it was made
+    from)."""
+    from dreamwarp.data.dataset import load_clips
+    from dreamwarp.data.reference_compare import compare_clips
+
+    theirs = load_clips(other).clips
+    mocap = load_clips(result.meta.get("data")).clips
+    return compare_clips(result.clips, theirs, mocap)

@@ -268,3 +268,46 @@ def test_cli_out_is_a_file(tiny_teacher_run, tmp_path):
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip() and not ln.startswith("Warp CUDA warning")]
     assert len(lines) == 1 and lines[0].startswith("error:") and str(f) in lines[0] and "is a file" in lines[0], proc.stderr
     assert "Traceback" not in proc.stderr and proc.stdout == "" and f.read_text() == "x"
+
+
+@pytest.mark.slow
+def test_command_compares_with_another_reference(retargeted, short_data, tmp_path, monkeypatch, capsys):
+    """--compare DIR: the kept clips against an InterMimic-layout set of the same clips (here the MoCap moved by 5 cm,
+    frame 0 blank), per clip distances against an independent calculation, compare.json written, the table printed."""
+    import dreamwarp.learn.runners.retarget as rt
+    from dreamwarp.assets.smplx import KEY_BODY_IDS
+    from dreamwarp.data.clip import BODY_POS, CONTACT
+
+    ckpt, result, _ = retargeted
+    other = tmp_path / "intermimic"
+    other.mkdir()
+    shift = torch.tensor([0.0, 0.03, 0.04])
+    for clip in load_clips(short_data).clips:
+        raw = clip.to_tensor().clone()
+        raw[:, BODY_POS] = (raw[:, BODY_POS].reshape(-1, 52, 3) + shift).reshape(raw.shape[0], -1)
+        labels = raw[0, CONTACT].clone()
+        raw[0] = 0.0
+        raw[0, CONTACT] = labels
+        torch.save(raw, str(other / f"{clip.name}.pt"))
+    monkeypatch.setattr(rt, "retarget_checkpoint", lambda path, **kw: result)
+    out = tmp_path / "rt"
+    assert main(["retarget", str(ckpt), "--out", str(out), "--compare", str(other)]) == 0
+    printed = capsys.readouterr().out
+    doc = json.loads((out / "compare.json").read_text())
+    assert [r["name"] for r in doc["clips"]] == [c.name for c in result.clips] and result.clips
+    theirs = {c.name: c for c in load_clips(other).clips}
+    ids = list(KEY_BODY_IDS)
+    for row, ours in zip(doc["clips"], result.clips):
+        n = ours.num_frames
+        assert (row["frames"], row["first_frame"]) == (n - 1, 1)
+        want = (ours.body_pos[1:n, ids] - theirs[ours.name].body_pos[: n - 1, ids]).norm(dim=-1).mean() * 100
+        assert abs(row["key_body_cm"] - float(want)) < 1e-2
+        assert abs(row["theirs_vs_mocap_cm"] - 5.0) < 1e-2  # the MoCap moved by 5 cm
+        assert f"| {ours.name} | {n - 1} |" in printed
+    assert (out / REPORT_NAME).is_file()
+    empty = tmp_path / "unrelated"
+    empty.mkdir()
+    dataclasses.replace(load_clips(None).clips[-1]).save(empty / "sub0_chair_000.pt")
+    assert main(["retarget", str(ckpt), "--out", str(tmp_path / "rt2"), "--compare", str(empty)]) == 1
+    assert "no clip of it has a kept clip's name" in capsys.readouterr().err
+    assert (tmp_path / "rt2" / REPORT_NAME).is_file()  # the retarget itself is written

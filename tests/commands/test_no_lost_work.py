@@ -86,6 +86,18 @@ def test_train_wm_resume_below_the_current_step_changes_nothing(rollouts, tmp_pa
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
 
 
+def test_train_teacher_resume_below_the_current_iteration_changes_nothing(tmp_path, dreamwarp):
+    from dreamwarp.learn.runners.checkpoint import save_checkpoint
+
+    run = _fake_teacher_run(tmp_path / "run")
+    save_checkpoint(run / "model_000005.pt", {"iteration": 5, "algorithm": {}, "rng": {}, "env": None, "runner": {}})
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    line = assert_user_error(dreamwarp("train-teacher", "--out", str(run), "--resume", "--iterations", "3"),
+                             "already at iteration 5", "--iterations 3")
+    assert "nothing to train" in line
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before  # config.json keeps its target
+
+
 def test_a_folder_holding_only_an_unstarted_config_is_not_a_run(rollouts, tmp_path, dreamwarp):
     out = tmp_path / "run"
     out.mkdir()

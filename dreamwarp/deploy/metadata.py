@@ -114,11 +114,13 @@ def camera_contract(env_cfg: Any, robot: Any) -> dict[str, Any]:
                    "model": "pinhole, square pixels, one ray through each pixel centre, row 0 at the top"},
         "image": {"width": cam.out_width, "height": cam.out_height, "fx": f * sx, "fy": f * sy,
                   "cx": 0.5 * cam.out_width, "cy": 0.5 * cam.out_height,
-                  "resize": "antialiased bilinear (depth), nearest-exact (segmentation) from the render size"},
+                  "resize": "from the render size, antialiased bilinear (torch interpolate, antialias=True) of the "
+                            "processed depth and of the 0/1 object mask"},
         "depth": {"near_m": cam.near_m, "far_m": cam.far_m,
                   "encoding": f"z = distance along the view axis; 0 if z < {cam.near_m} m else min(z, {cam.far_m}) / "
                               f"{cam.far_m}; a miss is 1"},
-        "mask": "1 where the pixel sees the object (segment >= 2: ground 0, robot 1, object 2 + type), else 0",
+        "mask": "at the render size 1 where the pixel sees the object (segment >= 2: ground 0, robot 1, object 2 + "
+                "type), else 0; resized like the depth (values in [0, 1] at the object's edges)",
     }
 
 
@@ -181,7 +183,8 @@ def policy_contract(kind: str, run_cfg: Any, *, sample: bool = False, deter: int
     prop, goal = proprio_layout(robot), goal_layout(robot)
     ins = [_tensor("image", [n, c, h, w], "float32", [
         {"name": "depth", "channel": 0, "unit": "1 (normalised depth)", "range": [0.0, 1.0]},
-        {"name": "object_mask", "channel": 1, "unit": "0/1", "range": [0.0, 1.0]}], "channels first, row 0 at the top"),
+        {"name": "object_mask", "channel": 1, "unit": "1 (object coverage)", "range": [0.0, 1.0]}],
+        "channels first, row 0 at the top"),
         _tensor("proprio", [n, prop[-1]["offset"] + prop[-1]["size"]], "float32", prop),
         _tensor("goal", [n, goal[-1]["offset"] + goal[-1]["size"]], "float32", goal)]
     doc["outputs"] = [act_out]

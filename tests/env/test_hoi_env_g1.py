@@ -4,7 +4,8 @@ bodies and camera where the URDF puts them, its reference the clip's SMPL-X key 
 
 The forward kinematics below is this test's own (URDF joint origins and axes with numpy, nothing of
 dreamwarp.assets.g1), so a wrong link order, joint frame or DoF order in the build shows up as a position error.
-Skips without ../shared (the asset is not in git).
+Skips without ../shared (the asset is not in git). The values of a G1 step (reward factors, terminations, every
+observation group) are checked against an independent model in test_hoi_env_g1_reference.py (the mini G1).
 """
 
 from __future__ import annotations

@@ -222,6 +222,27 @@ def test_num_envs_the_minibatch_cannot_divide_is_refused_before_the_env(tmp_path
     assert not out.exists()
 
 
+def test_train_student_checks_num_envs_before_the_env(tmp_path, monkeypatch, dreamwarp):
+    from dreamwarp.env.hoi_env import HoiEnv
+    from dreamwarp.learn.runners.checkpoint import config_to_dict, save_checkpoint, save_config
+    from dreamwarp.learn.runners.teacher import TeacherRunConfig, make_policy
+
+    run = tmp_path / "teacher"  # a teacher run whose policy loads (untrained weights; no env is built)
+    cfg = TeacherRunConfig.from_preset("tiny", object_name="box")
+    save_config(run, cfg)
+    save_checkpoint(run / "model_000001.pt", {"iteration": 1, "algorithm": {"policy": make_policy(cfg).state_dict()},
+                                               "config": config_to_dict(cfg)})
+
+    def no_env(*a, **kw):
+        raise AssertionError("the env was built before --num-envs was checked")
+
+    monkeypatch.setattr(HoiEnv, "__init__", no_env)
+    out = tmp_path / "student"
+    assert_user_error(dreamwarp("train-student", "--teacher", str(run), "--num-envs", "3", "--out", str(out)),
+                      "--num-envs 3", "minibatch of 32", "16 steps x 3 envs = 48", "2, 4, 6")
+    assert not out.exists()
+
+
 def test_library_reasons_are_one_line_without_colour_and_never_cut_mid_word():
     from dreamwarp.errors import one_line
     from dreamwarp.learn.runners.checkpoint import CheckpointError

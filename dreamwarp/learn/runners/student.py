@@ -95,6 +95,7 @@ from dreamwarp.learn.runners.reference import (
 from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - RESUMABLE re-exported (train-student)
     RESUMABLE,
     RUN_FLAGS,
+    check_minibatch,
     config_beside,
     config_differences,
     load_run_checkpoint,
@@ -488,6 +489,8 @@ def _train_student(cfg: StudentRunConfig, out: Path, ctx: DistContext, resume: b
     loaded = [load_teacher(p, ctx.device) for p in cfg.teachers]
     teacher_cfgs = [c for _, c in loaded]
     cfg = resolve_config(cfg, teacher_cfgs)
+    if saved is None:  # before the folder and the envs (a resume keeps the saved run's sizes)
+        check_minibatch(cfg.num_envs, cfg.algorithm.ppo.horizon, cfg.algorithm.ppo.minibatch_size)
     found = None
     if saved is not None:
         cfg, found = resume_run(saved, cfg, out, ctx.device, move_corrupt=ctx.is_main)

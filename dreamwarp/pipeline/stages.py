@@ -142,6 +142,8 @@ def world_model_stage(ctx: PipelineContext, resume: bool, budget_s: float | None
             result = train_world_model(run, out, resume=resume)
             bar.update(result.step - step)
             step, resume = result.step, True
+            if result.interrupted is not None:  # Ctrl-C / SIGTERM: it saved; the pipeline stops here (--resume continues)
+                break
             if step < p.wm_steps and budget_s is not None and time.perf_counter() - t0 > budget_s:
                 hit = True
                 break
@@ -151,7 +153,7 @@ def world_model_stage(ctx: PipelineContext, resume: bool, budget_s: float | None
     if result.eval is not None:
         metrics["holdout"] = result.eval
     cfg = result.config.replay
-    return StageOutcome(str(out), step * cfg.batch * cfg.length, metrics, hit_budget=hit)
+    return StageOutcome(str(out), step * cfg.batch * cfg.length, metrics, hit_budget=hit, interrupted=result.interrupted)
 
 
 def _student_config(ctx: PipelineContext, budget_s: float | None):

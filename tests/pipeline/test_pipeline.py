@@ -221,6 +221,53 @@ def test_resume_without_the_original_flags_takes_the_saved_ones(fake_stages, tmp
     assert code == 2 and "pipeline.json: missing" in err and not (tmp_path / "none").exists()
 
 
+@pytest.mark.slow
+def test_ctrl_c_in_the_world_model_stage_stops_the_pipeline_and_resume_continues_it(fake_stages, tmp_path, monkeypatch,
+                                                                                     capsys, one_torch_thread):
+    import os
+    import signal
+
+    import dreamwarp.pipeline.run as pipeline_run
+    from dreamwarp.learn.rollouts.synthetic import write_synthetic_rollouts
+    from dreamwarp.learn.world_model.run import load_world_model
+    from dreamwarp.learn.world_model.trainer import WMTrainer
+
+    calls, _ = fake_stages
+
+    def rollouts(ctx, resume, budget):  # the smallest rollouts the tiny world model trains on
+        calls.append(("rollouts", resume, budget))
+        write_synthetic_rollouts(ctx.run / "rollouts", steps=10, num_envs=2, prop_dim=12, action_dim=4,
+                                 image_shape=(2, 16, 16), ig_dim=6)
+        return st.StageOutcome(str(ctx.run / "rollouts"), 20, {})
+
+    monkeypatch.setitem(st.STAGE_FUNCTIONS, "rollouts", rollouts)
+    monkeypatch.setitem(st.STAGE_FUNCTIONS, "world_model", st.world_model_stage)  # the real stage
+    tiny = get_preset("tiny").replace(wm_steps=4, wm_save_every=2, default_budget_minutes=None)
+    monkeypatch.setattr(pipeline_run, "get_preset", lambda name: tiny)
+    step, seen = WMTrainer.train_step, []
+
+    def signalling(self, batch):  # Ctrl-C during the first step
+        seen.append(1)
+        out = step(self, batch)
+        if len(seen) == 1:
+            os.kill(os.getpid(), signal.SIGINT)
+        return out
+
+    monkeypatch.setattr(WMTrainer, "train_step", signalling)
+    out = tmp_path / "run"
+    code, err = _pipeline("--out", str(out), "--object", "box", capsys=capsys)
+    assert code == 128 + signal.SIGINT, err
+    assert "SIGINT: the pipeline stopped in stage world_model (saved); continue with --resume" in err
+    assert [c[0] for c in calls] == ["teacher", "rollouts"] and len(seen) == 1  # stopped at once, nothing after it
+    assert load_world_model(out / "world_model")[1]["step"] == 1
+    assert PipelineState.load(out).stages["world_model"].status == "interrupted"
+    monkeypatch.setattr(WMTrainer, "train_step", step)
+    code, err = _pipeline("--out", str(out), "--resume", capsys=capsys)
+    assert code == 0, err
+    assert load_world_model(out / "world_model")[1]["step"] == 4
+    assert all(r.status == "done" for r in PipelineState.load(out).stages.values())
+
+
 # ------------------------------------------------------------------ table
 def _row(clips, succ, time, er, eo):
     return SummaryRow(clips=clips, success_rate=succ, time=time, duration_s=time / 30, e_r_cm=er, e_o_cm=eo)

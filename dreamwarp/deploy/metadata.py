@@ -161,7 +161,7 @@ def policy_contract(kind: str, run_cfg: Any, *, sample: bool = False, deter: int
                                "[rad, per DoF; the reference clip's hinge angles at the frame being stepped to]")
     doc: dict[str, Any] = {
         "format": FORMAT, "kind": kind, "features": getattr(run_cfg, "features", "teacher"),
-        "robot": {"name": robot.name, "num_dofs": a, "dof_names": list(robot.dof_names), "num_bodies": robot.num_bodies,
+        "robot": {"name": robot.name, "config_name": getattr(run_cfg, "robot", None) or "smplx", "num_dofs": a, "dof_names": list(robot.dof_names), "num_bodies": robot.num_bodies,
                   "body_names": list(robot.body_names), "key_body_ids": list(robot.key_body_ids)},
         "control": {"rate_hz": 1.0 / sim.control_dt, "control_dt_s": sim.control_dt, "substeps": sim.substeps,
                     "physics_dt_s": sim.physics_dt, "solver": sim.solver},
@@ -211,7 +211,7 @@ def describe(contract: dict[str, Any], producer: str = "") -> str:
     """A readable summary of a contract (``dreamwarp export --describe``)."""
     r, ctl, act, pd = contract["robot"], contract["control"], contract["action"], contract["pd"]
     lines = [f"{contract['format']} {contract['kind']} policy ({contract['features']})" + (f", {producer}" if producer else ""),
-             f"robot: {r['name']}, {r['num_dofs']} DoFs, {r['num_bodies']} bodies",
+             f"robot: {r['name']} (--robot {r['config_name']}), {r['num_dofs']} DoFs, {r['num_bodies']} bodies",
              f"control: {ctl['rate_hz']:g} Hz (dt {ctl['control_dt_s']:.5f} s; physics {ctl['substeps']} x "
              f"{ctl['physics_dt_s']:.5f} s, solver {ctl['solver']})",
              f"action: {act['mode']}, clamp +-{act['clip']:g}; PD target = {act['pd_target']}",

@@ -28,10 +28,12 @@ def _stats(module: torch.nn.Module, g: torch.Generator) -> None:
             buf.copy_(0.25 + 3.75 * torch.rand(buf.shape, generator=g, dtype=buf.dtype))
 
 
-def student_config(features: str = "wm", teacher: str = "teacher.pt", **overrides) -> StudentRunConfig:
-    """The resolved tiny student run config of the box task (``features``: wm, resnet18, cnn, vit)."""
+def student_config(features: str = "wm", teacher: str = "teacher.pt", robot: str = "smplx", assets: str | None = None,
+                   **overrides) -> StudentRunConfig:
+    """The resolved tiny student run config of the box task (``features``: wm, resnet18, cnn, vit) for ``robot``
+    (its asset in ``assets``)."""
     cfg = StudentRunConfig.from_preset("tiny", teachers=[teacher], features=features, num_envs=2, **overrides)
-    return resolve_config(cfg, [TeacherRunConfig(object_name="box")])
+    return resolve_config(cfg, [TeacherRunConfig(object_name="box", robot=robot, assets=assets)])
 
 
 @torch.no_grad()

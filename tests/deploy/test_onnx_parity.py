@@ -25,7 +25,7 @@ from dreamwarp.env.actions import pd_action_offset_scale  # noqa: E402
 from dreamwarp.errors import UserError  # noqa: E402
 from dreamwarp.eval.policy_adapter import StudentAdapter  # noqa: E402
 from dreamwarp.learn.runners.student import load_student, observation_dims  # noqa: E402
-from dreamwarp.learn.runners.teacher import load_teacher  # noqa: E402
+from dreamwarp.learn.runners.teacher import load_teacher, run_robot  # noqa: E402
 from dreamwarp.tasks.teacher_observation import teacher_obs_dim, teacher_obs_layout  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -104,6 +104,28 @@ def test_teacher_contract_describes_the_robot_and_the_observation(teacher_onnx):
 
 
 # ------------------------------------------------------------------ world-model student
+def _loop(adapter, stream: list[dict[str, torch.Tensor]], restart: torch.Tensor, actions: int
+          ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Actions [T, N, A] and the state after each step, deter [T, N, Dh] and stoch [T, N, S, K], of a StudentAdapter
+    or OnnxAdapter on ``stream``; the envs of ``restart`` start a new episode at step 30. The sampled posterior's
+    uniforms come from torch's global generator seeded here: the same draws in every loop."""
+    torch.manual_seed(11)
+    n = stream[0]["proprio"].shape[0]
+    adapter.reset(n, actions, "cpu")
+    acts, deters, stochs = [], [], []
+    for t, obs in enumerate(stream):
+        if t == 30:
+            adapter.episode_start(restart)
+        acts.append(adapter.act(obs).clone())
+        if isinstance(adapter, StudentAdapter):
+            deters.append(adapter.filter.state.deter.clone())
+            stochs.append(adapter.filter.state.stoch.clone())
+        else:
+            deters.append(torch.from_numpy(adapter.policy.state["deter"]))
+            stochs.append(torch.from_numpy(adapter.policy.state["stoch"]))
+    return torch.stack(acts), torch.stack(deters), torch.stack(stochs)
+
+
 @pytest.mark.parametrize("posterior", ["sample", "mode"])
 def test_student_onnx_follows_the_adapter_over_60_steps(student_onnx, student_ckpt, posterior):
     """The eval adapter (torch filter + policy) and the ONNX graph in the same loop: actions and the recurrent state
@@ -119,22 +141,8 @@ def test_student_onnx_follows_the_adapter_over_60_steps(student_onnx, student_ck
     stream = _obs_stream(steps, n, {"proprio": (c.proprio_dim,), "goal": (c.goal_dim,),
                                     "image": tuple(model.cfg.image_shape)}, seed=7)
     restart = torch.tensor([True, False, True, False])
-    runs = {}
-    for name, adapter in (("torch", torch_adapter), ("onnx", onnx_adapter)):
-        torch.manual_seed(11)  # the sampled posterior's uniforms: the same global-generator draws in both loops
-        adapter.reset(n, c.action_dim, "cpu")
-        acts, deters, stochs = [], [], []
-        for t, obs in enumerate(stream):
-            if t == 30:
-                adapter.episode_start(restart)
-            acts.append(adapter.act(obs).clone())
-            if name == "torch":
-                deters.append(adapter.filter.state.deter.clone())
-                stochs.append(adapter.filter.state.stoch.clone())
-            else:
-                deters.append(torch.from_numpy(adapter.policy.state["deter"]))
-                stochs.append(torch.from_numpy(adapter.policy.state["stoch"]))
-        runs[name] = torch.stack(acts), torch.stack(deters), torch.stack(stochs)
+    runs = {name: _loop(adapter, stream, restart, c.action_dim) for name, adapter in
+            (("torch", torch_adapter), ("onnx", onnx_adapter))}
     (a0, h0, s0), (a1, h1, s1) = runs["torch"], runs["onnx"]
     assert (a0 - a1).abs().max() < TOL and (h0 - h1).abs().max() < TOL
     assert torch.equal(s0.argmax(-1), s1.argmax(-1)) and (s0 - s1).abs().max() < TOL  # the same categories drawn
@@ -147,6 +155,27 @@ def test_student_onnx_follows_the_adapter_over_60_steps(student_onnx, student_ck
             onnx_mode.act(obs)
             modes.append(torch.from_numpy(onnx_mode.policy.state["stoch"]))
         assert not torch.equal(torch.stack(modes).argmax(-1), s1.argmax(-1))
+
+
+@pytest.mark.parametrize("robot", ["g1", "g1-nohands"])
+def test_g1_student_onnx_follows_the_adapter(student_ckpt, assets_dir, tmp_path, robot):
+    """The G1 with and without hands: its sizes in the graph and the contract, 50 sampled steps equal to the adapter."""
+    ckpt = student_ckpt("wm", robot=robot, assets=str(assets_dir))
+    info = export_onnx(ckpt, tmp_path / "g1.onnx")
+    student, model, cfg = load_student(ckpt)
+    c = student.cfg
+    d = observation_dims(run_robot(cfg))
+    assert (c.proprio_dim, c.goal_dim, c.action_dim) == (d["proprio"], d["goal"], d["action"])
+    contract, _ = read_metadata(info.path)
+    shapes = {t["name"]: t["shape"] for t in contract["inputs"]}
+    assert shapes["proprio"] == ["N", d["proprio"]] and shapes["goal"] == ["N", d["goal"]]
+    assert contract["robot"]["config_name"] == robot and contract["robot"]["num_dofs"] == d["action"]
+    stream = _obs_stream(50, 4, {"proprio": (c.proprio_dim,), "goal": (c.goal_dim,),
+                                 "image": tuple(model.cfg.image_shape)}, seed=8)
+    restart = torch.tensor([False, True, False, False])
+    (a0, h0, s0), (a1, h1, s1) = (_loop(a, stream, restart, c.action_dim) for a in
+                                  (StudentAdapter(student, model), OnnxAdapter(OnnxPolicy(info.path))))
+    assert (a0 - a1).abs().max() < TOL and (h0 - h1).abs().max() < TOL and torch.equal(s0.argmax(-1), s1.argmax(-1))
 
 
 def test_student_contract_sizes_and_camera(student_onnx, student_ckpt):

@@ -11,6 +11,7 @@ from pathlib import Path
 import torch
 
 from dreamwarp.data.clip import ClipError, HoiClip, load_clip
+from dreamwarp.data.clip_repair import BLANK_FRAME0
 
 log = logging.getLogger(__name__)
 
@@ -130,6 +131,6 @@ def load_clips(path: str | Path | None = None, device: str | torch.device = "cpu
     if not clips:
         raise ClipError(f"{path}: no valid clip ({len(skipped)} skipped)")
     out = ClipSet(clips, skipped, str(path))
-    for line in out.repair_lines():  # one line per set, not per file
-        log.info("%s: %s", path, line)
+    for line in out.repair_lines():  # one line per set, not per file; detaching alone changes no value: debug
+        log.log(logging.INFO if BLANK_FRAME0 in line else logging.DEBUG, "%s: %s", path, line)
     return out

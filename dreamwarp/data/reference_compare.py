@@ -41,7 +41,7 @@ class ClipComparison:
 class Comparison:
     rows: list[ClipComparison]
     only_ours: list[str]  # clip names one side lacks, or that share no frame with the other's
-    only_theirs: list[str]
+    only_theirs: list[str]  # (theirs: of the objects ours holds)
 
     def to_json(self) -> dict[str, Any]:
         return {"clips": [asdict(r) for r in self.rows], "only_ours": self.only_ours, "only_theirs": self.only_theirs,
@@ -94,8 +94,8 @@ def compare_clips(ours: Sequence[HoiClip], theirs: Sequence[HoiClip], mocap: Seq
             row.ours_vs_mocap_cm = round(float(_key_body_cm(a.body_pos[sa].cpu(), m.body_pos[sm].cpu()).mean()), 3)
             row.theirs_vs_mocap_cm = round(float(_key_body_cm(b.body_pos[sb].cpu(), m.body_pos[sm].cpu()).mean()), 3)
         rows.append(row)
-    compared = {r.name for r in rows}
-    only_theirs = sorted(n for n in by_theirs if n not in compared)
+    compared, objects = {r.name for r in rows}, {c.object_name for c in ours}
+    only_theirs = sorted(n for n, c in by_theirs.items() if n not in compared and c.object_name in objects)
     return Comparison(rows, only_ours, only_theirs)
 
 

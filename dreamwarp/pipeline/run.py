@@ -102,6 +102,23 @@ def lost_output(stage: str, rec: Any, run: Path) -> Path | None:
     return None
 
 
+def rebase_old_paths(state: PipelineState, run: Path) -> None:
+    """A pipeline.json written before its paths were relative holds absolute ones, of the folder it was written in:
+    a path outside ``run`` whose stage folder part (``.../teacher/model_8.pt``) exists in ``run`` is taken from ``run``
+    (a copied or moved run folder resumes from its own files), with a warning naming both."""
+    for stage, rec in state.stages.items():
+        if rec.checkpoint is None:
+            continue
+        p, name = Path(rec.checkpoint), STAGE_OUTPUTS[stage][0]
+        if not p.is_absolute() or p == run or run in p.parents or name not in p.parts:
+            continue
+        k = len(p.parts) - 1 - p.parts[::-1].index(name)  # the last "teacher" (etc.) of the path
+        mine = run.joinpath(*p.parts[k:])
+        if mine.exists():
+            log.warning("%s: stage %s names %s of another folder; using this run's %s", state.path, stage, p, mine)
+            rec.checkpoint = str(mine)
+
+
 def redo_lost_outputs(state: PipelineState, run: Path) -> str | None:
     """A resume: the first finished stage whose output is gone runs again, and so does every stage after it (they
     were made from it). Their records start afresh and what is left of their folders is moved aside to
@@ -144,6 +161,7 @@ def run_pipeline(cfg: st.PipelineConfig, out: str | Path, *, resume: bool = Fals
         state = PipelineState.load(out)
         check_resume(state.settings, settings, out)
         state.settings = settings  # the resumable settings as given now
+        rebase_old_paths(state, out)
         redo_lost_outputs(state, out)
     else:
         if state_file.exists() or (out.is_dir() and any(out.iterdir())):

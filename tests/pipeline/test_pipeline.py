@@ -197,10 +197,21 @@ def test_pipeline_json_paths_are_relative_so_a_copied_run_resumes_from_its_own_f
     st.STAGE_FUNCTIONS["student"] = records
     assert _pipeline("--out", str(copy), "--resume", capsys=capsys)[0] == 0
     assert seen == [(str(copy / "teacher"), str(copy / "world_model"))]  # the copy's, not the original's
-    # a record written before relative paths (absolute ones) still loads as it was
+    # a record written before relative paths (absolute ones) still loads as it was ...
     saved["stages"]["teacher"]["checkpoint"] = str(out / "teacher")
     (out / "pipeline.json").write_text(json.dumps(saved))
     assert PipelineState.load(out).stages["teacher"].checkpoint == str(out / "teacher")
+    # ... and a copy of such a run resumes from its own files, not the original's
+    old = tmp_path / "old"
+    shutil.copytree(out, old)
+    state = json.loads((old / "pipeline.json").read_text())
+    for s in ("teacher", "rollouts", "world_model"):
+        state["stages"][s]["checkpoint"] = str(out / s)
+    state["stages"]["student"] |= {"status": "failed", "checkpoint": None}
+    (old / "pipeline.json").write_text(json.dumps(state))
+    seen.clear()
+    assert _pipeline("--out", str(old), "--resume", capsys=capsys)[0] == 0
+    assert seen == [(str(old / "teacher"), str(old / "world_model"))]
 
 
 def test_resume_without_the_original_flags_takes_the_saved_ones(fake_stages, tmp_path, capsys):

@@ -130,3 +130,34 @@ def test_bad_config_is_an_error():
         PCGConfig(rho_init=0.9)
     with pytest.raises(ValueError, match="rho_min"):
         PCGConfig(rho_min=0.9)
+
+
+def _teacher_share(student_reward, steps: int = 600, n: int = 2000) -> tuple[list[float], list[float]]:
+    """Measured fraction of teacher-driven envs and rho after each step of a population whose episodes end with
+    probability 0.05 per step; teachers earn 1 per step, students ``student_reward(t)``."""
+    p = PerformanceGuidance(PCGConfig(), n, seed=0)
+    g = torch.Generator().manual_seed(1)
+    share, rho = [], []
+    for t in range(steps):
+        r = torch.where(p.teacher_driven, torch.ones(n), torch.full((n,), float(student_reward(t))))
+        p.observe(r)
+        p.redraw(torch.rand(n, generator=g) < 0.05)
+        share.append(float(p.teacher_driven.float().mean()))
+        rho.append(float(p.rho))
+    return share, rho
+
+
+def test_teacher_share_falls_as_the_students_catch_up_and_only_then():
+    """The share of teacher-driven envs, counted, falls from rho_0 = 0.8 towards rho_min = 0.3 while the students'
+    reward rises to the teachers' (pi > 0.85 from step ~170), step by step rather than at once, and follows rho with
+    the episodes' turnover; students that earn nothing keep it at 0.8."""
+    share, rho = _teacher_share(lambda t: min(1.0, t / 200))
+    assert abs(share[0] - 0.8) < 0.03  # the first step's redraws ran at rho ~ 0.8
+    windows = [sum(share[i:i + 100]) / 100 for i in range(0, 600, 100)]  # mean share of each 100 steps
+    # measured: 0.75, 0.53, 0.31, then 0.29-0.30 at the floor (the counted share of 2000 envs)
+    assert windows[0] > windows[1] + 0.1 > windows[2] + 0.2, windows  # falls window after window
+    assert windows[0] > 0.7 and max(windows[3:]) < 0.33, windows  # from ~0.8 down to the floor 0.3, and stays
+    assert abs(share[-1] - rho[-1]) < 0.04  # the counted share is rho's
+    assert share[50] > 0.7  # not at once: after 50 steps (students at a quarter of the teachers' reward) still high
+    flat, flat_rho = _teacher_share(lambda t: 0.0)
+    assert min(flat) > 0.76 and max(flat) < 0.84 and min(flat_rho) > 0.8 - 1e-6, (min(flat), max(flat))

@@ -38,14 +38,21 @@ def clip_dir(tmp_path_factory, omomo_dir):
 
 @pytest.fixture(scope="module")
 def g1_replay(fast_ik, clip_dir, assets_dir, tmp_path_factory):
-    """``replay DIR --robot g1 --show-source --out F.rrd``: (the .rrd read back, the spec, the clip, its motion)."""
+    """``replay DIR --robot g1 --show-source --out F.rrd``: (the .rrd read back, the spec, the clip, its motion).
+    The replay gets a motion cache of its own (the module's fast_ik folder is shared with the tests that ran
+    before, whichever they were), so the one file it holds is the replay's."""
     out = tmp_path_factory.mktemp("rrd") / "g1.rrd"
-    rc = main(["replay", str(clip_dir), "--robot", "g1", "--show-source", "--assets", str(assets_dir), "--out", str(out)])
-    assert rc == 0 and out.is_file()
-    spec = get_robot("g1", assets_dir)
-    clip = load_clips(clip_dir).clips[0]
-    motion = motion_ik_cache.retargeted_motions(spec, [clip])[0]  # the cached solve the replay wrote
-    assert len(list(fast_ik.glob("*.npz"))) == 1
+    cache = tmp_path_factory.mktemp("g1_replay_ik")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(motion_ik_cache, "default_cache_dir", lambda: cache)
+        rc = main(["replay", str(clip_dir), "--robot", "g1", "--show-source", "--assets", str(assets_dir), "--out",
+                   str(out)])
+        assert rc == 0 and out.is_file()
+        assert len(list(cache.glob("*.npz"))) == 1
+        spec = get_robot("g1", assets_dir)
+        clip = load_clips(clip_dir).clips[0]
+        motion = motion_ik_cache.retargeted_motions(spec, [clip])[0]  # the cached solve the replay wrote
+        assert len(list(cache.glob("*.npz"))) == 1  # read, not solved again
     return read_rrd(out), spec, clip, motion
 
 

@@ -110,6 +110,10 @@ class HoiEnv:
     ``robot`` (default: the default robot, SMPL-X) is the humanoid: the simulator builds it, the motion
     library follows its clip bodies, the term configs take its body sets (``*.for_robot``), and an action
     has one value per hinge (A = ``num_actions`` = its DoF count).
+
+    ``teacher_clips`` (a student env with a retargeted reference, docs/reference.md#one-run-two-libraries): the MoCap
+    clips the ``teacher`` group reads (``teacher_motion``, aligned with ``clips`` by name and frame); every other
+    group, the reward, terminations, resets and PSI read ``clips`` (``motion``).
     """
 
     num_actions = default_robot().num_dofs  # the default robot's (153); an instance has its robot's

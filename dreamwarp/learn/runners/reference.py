@@ -106,7 +106,8 @@ def ensure_reference(cfg: Any, run_dir: str | Path, *, make: bool = True) -> Any
     check_reference(cfg.reference, cfg.reference_data)
     if cfg.reference == "retarget" and cfg.reference_data is not None:
         kind = reference_kind(cfg.reference_data)
-        log.info("reference %s: %s", cfg.reference_data, REFERENCE_KINDS[kind])
+        if make:  # once per run (train_student checks again with make=False)
+            log.info("reference %s: %s", cfg.reference_data, REFERENCE_KINDS[kind])
     if cfg.reference != "retarget" or cfg.reference_data is not None:
         return cfg
     target = (Path(run_dir) / REFERENCE_DIR).absolute()

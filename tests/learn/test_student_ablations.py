@@ -161,8 +161,13 @@ def test_each_ablation_trains_one_iteration(name, tiny_teacher_run, env_cache, t
         key = json.dumps([dataclasses.asdict(cfg.env_config(t, num_envs=n, seed_offset=k)) for k, (t, n) in
                           enumerate(zip(teachers, sr.split_envs(cfg.num_envs, len(teachers))))], default=str)
         if key not in env_cache:
-            env_cache[key] = build(cfg, teachers, *args, **kwargs)
-        return env_cache[key]
+            env = build(cfg, teachers, *args, **kwargs)
+            env_cache[key] = env, {k: v.clone() for k, v in env.reset().items()}
+        env, first = env_cache[key]  # stepped by the cases before this one, if any: back to as built
+        env.restore_fresh_state()
+        torch.testing.assert_close(env.reset(), first, rtol=1e-5, atol=1e-5)  # what a fresh build observes first
+        env.restore_fresh_state()  # the run's own reset draws what a fresh env's first reset does
+        return env
 
     monkeypatch.setattr(sr, "make_train_env", shared)
     runner = train_student(_tiny_run(name, str(latest_checkpoint(tiny_teacher_run))), tmp_path / name)

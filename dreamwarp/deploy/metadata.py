@@ -14,6 +14,7 @@ The ONNX file stores it as JSON under the metadata key :data:`CONTRACT_KEY`, the
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -66,7 +67,7 @@ def teacher_layout(robot: Any) -> list[dict[str, Any]]:
 
     cfg = TeacherObsConfig().for_robot(robot)
     rows: list[dict[str, Any]] = []
-    for k, off in enumerate(cfg.offsets):
+    for off in cfg.offsets:
         it = [(n, d, *_TEACHER_UNITS[n], None) for n, d in teacher_obs_layout(cfg)]
         rows += _parts(it, f"t+{off}/", rows[-1]["offset"] + rows[-1]["size"] if rows else 0)
     return rows
@@ -141,11 +142,14 @@ def policy_contract(kind: str, run_cfg: Any, *, sample: bool = False, deter: int
     import torch
 
     from dreamwarp.env.actions import pd_action_offset_scale
-    from dreamwarp.learn.runners.teacher import run_robot
+    from dreamwarp.learn.runners.student import student_robot
 
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-    robot = run_robot(run_cfg)
+    robot = student_robot(run_cfg)  # its ``robot`` (None, an unresolved student config or an old run: SMPL-X)
+    if kind != "teacher" and run_cfg.reference == "retarget" and run_cfg.reference_data is None:
+        # the env settings do not depend on which clips it tracks (a run config not yet given its reference/ folder)
+        run_cfg = dataclasses.replace(run_cfg, reference="mocap")
     env_cfg = run_cfg.env_config() if kind == "teacher" else run_cfg.env_config(num_envs=1)
     sim = env_cfg.sim
     offset, scale = pd_action_offset_scale(env_cfg.actions, dtype=torch.float64, robot=robot)
@@ -174,8 +178,9 @@ def policy_contract(kind: str, run_cfg: Any, *, sample: bool = False, deter: int
     act_out = _tensor("action", [n, a], "float32", note="the policy's mean action (unclamped; clamp to +-clip before "
                       "the PD mapping, and feed the clamped one back as prev_action)")
     if kind == "teacher":
-        doc["inputs"] = [_tensor("obs", [n, sum(r["size"] for r in teacher_layout(robot))], "float32",
-                                 teacher_layout(robot), "raw (unnormalised): the running normaliser is in the graph")]
+        layout = teacher_layout(robot)
+        doc["inputs"] = [_tensor("obs", [n, sum(r["size"] for r in layout)], "float32", layout,
+                                 "raw (unnormalised): the running normaliser is in the graph")]
         doc["outputs"] = [act_out]
         return doc
     c, h, w = IMAGE_CHANNELS, env_cfg.camera_cfg.out_height, env_cfg.camera_cfg.out_width

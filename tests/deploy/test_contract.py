@@ -86,3 +86,11 @@ def _doc_cells(label: str) -> list[str]:
     """The value cells of docs/deployment.md's table row starting with ``label``."""
     line = next(x for x in DOC.read_text().splitlines() if x.startswith(f"| {label}"))
     return [c.strip() for c in line.strip().strip("|").split("|")][1:]
+
+
+def test_a_student_config_before_its_reference_folder_still_has_a_contract():
+    """A retarget-reference config whose reference/ is not made yet: the env settings (all the contract needs) are
+    those of the same run on the MoCap clips."""
+    mocap = policy_contract("student", StudentRunConfig(object_name="box"), deter=8, stoch=(2, 2))
+    retarget = policy_contract("student", StudentRunConfig(object_name="box", reference="retarget"), deter=8, stoch=(2, 2))
+    assert retarget == mocap

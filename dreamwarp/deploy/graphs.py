@@ -92,7 +92,7 @@ class StudentStep(nn.Module):
         prev_action = torch.where(first, torch.zeros_like(prev_action), prev_action.clamp(-self.clip, self.clip))
         # the world model's goal: the student's goal columns (StudentPolicy.world_model_goal, all but for goal_mode
         # "object_pose")
-        wm_goal = self.policy.world_model_goal(goal) if hasattr(self.policy, "world_model_goal") else goal
+        wm_goal = self.policy.world_model_goal(goal)
         embed = m.embed(torch.cat([proprio, wm_goal], dim=-1), image if self.use_image else None, prev_action)
         init = rssm.initial(1)
         prev = RSSMState(torch.where(first, init.deter, deter), torch.where(first[..., None], init.stoch, stoch), stoch)

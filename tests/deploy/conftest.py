@@ -15,17 +15,16 @@ sys.path.insert(0, str(Path(__file__).parent))  # the helper module ``students``
 
 @pytest.fixture(scope="session")
 def student_ckpt(tmp_path_factory):
-    """``student_ckpt(features="wm", seed=0, robot="smplx", assets=None)``: an untrained tiny student run's checkpoint
-    (made once per arguments)."""
+    """``student_ckpt(features="wm", seed=0, **settings)``: an untrained tiny student run's checkpoint (made once per
+    arguments; settings: ``robot``, ``assets``, ``goal_mode`` of students.student_config)."""
     from students import make_student_run
 
     made: dict = {}
 
-    def get(features: str = "wm", seed: int = 0, robot: str = "smplx", assets: str | None = None) -> Path:
-        key = (features, seed, robot)
+    def get(features: str = "wm", seed: int = 0, **settings) -> Path:
+        key = (features, seed, tuple(sorted(settings.items())))
         if key not in made:
-            made[key] = make_student_run(tmp_path_factory.mktemp(f"student_{features}_{seed}_{robot}"), features, seed,
-                                         robot=robot, assets=assets)
+            made[key] = make_student_run(tmp_path_factory.mktemp(f"student_{features}_{seed}"), features, seed, **settings)
         return made[key]
 
     return get

@@ -31,8 +31,10 @@ def _stats(module: torch.nn.Module, g: torch.Generator) -> None:
 def student_config(features: str = "wm", teacher: str = "teacher.pt", robot: str = "smplx", assets: str | None = None,
                    **overrides) -> StudentRunConfig:
     """The resolved tiny student run config of the box task (``features``: wm, resnet18, cnn, vit) for ``robot``
-    (its asset in ``assets``)."""
+    (its asset in ``assets``); ``goal_mode`` (an override): the policy's StudentPolicyConfig.goal_mode."""
+    goal_mode = overrides.pop("goal_mode", "full")
     cfg = StudentRunConfig.from_preset("tiny", teachers=[teacher], features=features, num_envs=2, **overrides)
+    cfg = dataclasses.replace(cfg, policy=cfg.policy.replace(goal_mode=goal_mode))
     return resolve_config(cfg, [TeacherRunConfig(object_name="box", robot=robot, assets=assets)])
 
 

@@ -178,6 +178,22 @@ def test_g1_student_onnx_follows_the_adapter(student_ckpt, assets_dir, tmp_path,
     assert (a0 - a1).abs().max() < TOL and (h0 - h1).abs().max() < TOL and torch.equal(s0.argmax(-1), s1.argmax(-1))
 
 
+def test_object_pose_goal_student_onnx_follows_the_adapter(student_ckpt, tmp_path):
+    """The ablation "object-pose-goal-only policy": the world model reads [proprio | the 14 object-pose goal values]
+    (StudentPolicy.world_model_goal) inside the graph as in the adapter."""
+    ckpt = student_ckpt("wm", goal_mode="object_pose")
+    info = export_onnx(ckpt, tmp_path / "object_pose.onnx")
+    student, model, _ = load_student(ckpt)
+    c = student.cfg
+    assert model.cfg.prop_dim == c.proprio_dim + 2 * 7 < c.proprio_dim + c.goal_dim  # 14 of the 154 goal values
+    stream = _obs_stream(40, 3, {"proprio": (c.proprio_dim,), "goal": (c.goal_dim,),
+                                 "image": tuple(model.cfg.image_shape)}, seed=9)
+    restart = torch.tensor([False, False, True])
+    (a0, h0, _), (a1, h1, _) = (_loop(a, stream, restart, c.action_dim) for a in
+                                (StudentAdapter(student, model), OnnxAdapter(OnnxPolicy(info.path))))
+    assert (a0 - a1).abs().max() < TOL and (h0 - h1).abs().max() < TOL
+
+
 def test_student_contract_sizes_and_camera(student_onnx, student_ckpt):
     contract, run_cfg = read_metadata(student_onnx["sample"].path)
     _, model, cfg = load_student(student_ckpt("wm"))

@@ -201,3 +201,19 @@ def test_gpu_presets_and_the_pipeline_default_to_the_retarget():
     assert PipelineConfig().reference is None  # None: the preset's
     args = build_parser().parse_args(["pipeline", "--out", "o", "--reference-data", "r"])
     assert args.reference is None and args.reference_data == "r"
+
+
+def test_the_pipeline_student_stage_takes_the_reference():
+    """The pipeline's student stage config: the preset's reference, PipelineConfig's --reference / --reference-data."""
+    from types import SimpleNamespace
+
+    from dreamwarp.pipeline.presets import PRESETS
+    from dreamwarp.pipeline.stages import PipelineConfig, _student_config
+
+    rec = SimpleNamespace(checkpoint="/t/model_000001.pt")
+    ctx = lambda preset, **c: SimpleNamespace(preset=PRESETS[preset], cfg=PipelineConfig(preset=preset, **c),  # noqa: E731
+                                              records={"teacher": rec, "world_model": rec})
+    assert (_student_config(ctx("gpu-1k"), None).reference, _student_config(ctx("tiny"), None).reference) == ("retarget", "mocap")
+    assert _student_config(ctx("gpu-1k", reference="mocap"), None).reference == "mocap"
+    cfg = _student_config(ctx("tiny", reference_data="/r"), None)
+    assert (cfg.reference, cfg.reference_data) == ("retarget", "/r")

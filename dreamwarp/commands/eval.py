@@ -65,7 +65,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "(--reference-data, else a student run's own, made from its teachers into RUN/reference/ "
                         "when absent); default: a student run's reference, mocap for a teacher")
     p.add_argument("--reference-data", default=None,
-                   help="folder of retargeted clips (dreamwarp retarget --out); implies --reference retarget")
+                   help="retargeted clips: a dreamwarp retarget --out folder or InterMimic's OMOMO_retarget set; "
+                        "implies --reference retarget")
     p.add_argument("--solver", type=solver_name, default=None, metavar="NAME",
                    help="also evaluate under this Newton solver (mujoco_warp, mujoco_cpu, steel, xpbd) and print both "
                         "tables and their differences (default: only the run's own solver)")

@@ -54,8 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--object", dest="object_name", default=None)
     p.add_argument("--device", default="cpu", type=device)
     p.add_argument("--mass-scale", type=positive_float, default=1.0, help="object mass x K (stress test: 2, 5)")
-    p.add_argument("--repeats", type=positive_int, default=1,
-                   help="runs per clip; the best is kept (students: each with its own camera jitter)")
+    p.add_argument("--repeats", type=positive_int, default=None,
+                   help="runs per clip; the best is kept (students: each with its own camera jitter; default: 4 for "
+                        "a student or Dreamer run, whose runs differ, 1 for a teacher, whose runs are the same; "
+                        "docs/training.md#the-student)")
     p.add_argument("--out", default=None, help="folder for per-clip CSV and summary JSON (default: beside the checkpoint)")
     p.add_argument("--segments", choices=("whole", "still"), default=None,
                    help="evaluate on whole clips or their still phases (default: as the run was trained)")
@@ -115,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         rep = evaluate_checkpoint(str(ckpt), worlds=args.worlds, **settings)
     out.mkdir(parents=True, exist_ok=True)
     write_clip_csv(rep.results, out / "clips.csv")
-    meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": args.repeats, "env_steps": rep.env_steps,
+    meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": rep.repeats, "env_steps": rep.env_steps,
             **rep.reference, "solver": rep.physics["solver"], "physics": rep.physics}
     summary = write_json(rep.rows, rep.results, out / "summary.json", meta)
     if args.json:
@@ -138,7 +140,7 @@ def _write_cross(args: argparse.Namespace, ckpt: Path, out: Path, cross: CrossSo
     a, b = cross.solvers
     out.mkdir(parents=True, exist_ok=True)
     csvs = {s: write_clip_csv(r.results, out / f"clips_{s}.csv") for s, r in ((a, cross.trained), (b, cross.other))}
-    meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": args.repeats,
+    meta = {"checkpoint": str(ckpt.resolve()), "mass_scale": args.mass_scale, "repeats": cross.trained.repeats,
             "trained_solver": a, "solver": b, **cross.trained.reference,
             "env_steps": {a: cross.trained.env_steps, b: cross.other.env_steps},
             "physics": {a: cross.trained.physics, b: cross.other.physics}}
@@ -148,7 +150,7 @@ def _write_cross(args: argparse.Namespace, ckpt: Path, out: Path, cross: CrossSo
         emit(summary.read_text().rstrip("\n"))
         return 0
     p = cross.trained.physics
-    where = (f"object mass x{args.mass_scale:g}, {args.repeats} repeat(s), control dt {p['control_dt']:.4f} s, "
+    where = (f"object mass x{args.mass_scale:g}, {cross.trained.repeats} repeat(s), control dt {p['control_dt']:.4f} s, "
              f"{p['substeps']} substeps, the same PD gains")
     emit(format_table(cross.trained.rows, title=f"{ckpt} under {a} (trained; {where})"))
     emit(format_table(cross.other.rows, title=f"under {b} ({cross.other.physics['worlds']} world(s) per env)"))

@@ -96,7 +96,9 @@ def listing() -> list[dict[str, Any]]:
     for name, p in PIPELINE_PRESETS.items():
         rows.append({"kind": "pipeline", "name": name, "base": None, "changes": {},
                      "description": f"dreamwarp pipeline: teacher {p.teacher_preset}, world model {p.wm_preset}, "
-                                    f"student {p.student_preset} (reference {p.student_reference})"})
+                                    f"student {p.student_preset} (reference {p.student_reference}), eval "
+                                    f"{p.eval_repeats} run(s) per clip of the student's {p.student_checkpoint} "
+                                    "checkpoint"})
     for key, p in tp.all_presets().items():
         rows.append({"kind": p.kind, "name": key, "base": p.base, "changes": _flat(p.overrides),
                      "description": p.description})

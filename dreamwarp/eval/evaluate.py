@@ -53,6 +53,12 @@ from dreamwarp.tasks.terminations import TerminationConfig
 
 from dreamwarp.tasks.clip_metrics import EVAL_ROLLOUT_LENGTH, STOP_CHECK_EVERY  # noqa: E402, F401 - re-exported
 
+# runs per clip by default (the best is kept): a student's or Dreamer's runs differ (camera jitter per run, the
+# filter's posterior draws), so they get STUDENT_REPEATS, measured so that Succ is stable (docs/training.md#the-student);
+# a teacher's runs from the same start state are the same run (deterministic mean, no camera): one
+STUDENT_REPEATS = 4
+TEACHER_REPEATS = 1
+
 
 @dataclass
 class EvalReport:
@@ -60,6 +66,7 @@ class EvalReport:
     rows: dict[str, SummaryRow]
     env_steps: int
     reference: dict[str, Any] = field(default_factory=dict)  # the clips scored against: {"reference", "clips"}
+    repeats: int = 1  # runs per clip
     physics: dict[str, Any] = field(default_factory=dict)  # the simulation it ran: :func:`physics_settings`
 
 
@@ -166,11 +173,17 @@ def evaluate_policy(
                     break
             tracker.end(alive)  # clips still running at the step limit
     results = tracker.results(env.motion.names, [env.object_name] * m)
-    return EvalReport(results, summarize(results), steps, physics=physics_settings(env))
+    return EvalReport(results, summarize(results), steps, physics=physics_settings(env), repeats=repeats)
+
+
+def default_repeats(kind: str) -> int:
+    """Runs per clip when none are asked for: :data:`STUDENT_REPEATS` for a "student" or "dreamer" checkpoint (its
+    runs are randomised), :data:`TEACHER_REPEATS` for a teacher ("policy")."""
+    return STUDENT_REPEATS if kind in ("student", "dreamer") else TEACHER_REPEATS
 
 
 def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | None = None, device: str = "cpu",
-                        mass_scale: float = 1.0, repeats: int = 1, object_name: str | None = None,
+                        mass_scale: float = 1.0, repeats: int | None = None, object_name: str | None = None,
                         compile: bool = False, segments: str | None = None, scene: str | None = None,
                         reference: str | None = None, reference_data: str | None = None, solver: str | None = None,
                         worlds: int | None = None) -> EvalReport:
@@ -185,7 +198,8 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
     ``reference_data`` (given alone it implies ``"retarget"``), else a student run's own (made from its teachers into
     ``RUN/reference/`` when absent). A teacher has no reference of its own: ``"retarget"`` needs ``reference_data``.
     ``solver``: the Newton solver to evaluate under (default: the run's; :mod:`dreamwarp.eval.cross_solver` compares
-    two); ``worlds``: worlds per env (:func:`eval_worlds`)."""
+    two); ``worlds``: worlds per env (:func:`eval_worlds`).
+    ``repeats``: runs per clip (default: :func:`default_repeats` of the checkpoint's kind)."""
     from dreamwarp.commands._checkpoints import read_run_config, run_kind
 
     from dreamwarp.learn.runners.teacher_export import is_exported_teacher
@@ -240,6 +254,7 @@ def evaluate_checkpoint(path: str, *, data: str | None = None, assets: str | Non
     if solver is not None:
         solver_spec(solver)  # ValueError naming the choices, before any env is built
         cfg = dataclasses.replace(cfg, solver=solver)
+    repeats = default_repeats(kind) if repeats is None else repeats  # per kind: default_repeats
     report = evaluate_policy(policy, cfg, repeats=repeats, worlds=worlds)
     student = isinstance(cfg, StudentRunConfig)
     report.reference = {"reference": cfg.reference if student else reference or "mocap",

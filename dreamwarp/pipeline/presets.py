@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from dreamwarp.learn.algorithms.ppo import PPOConfig
 
 STAGES = ("teacher", "rollouts", "world_model", "student", "eval", "table")
 BUDGETED = ("teacher", "world_model", "student")  # the stages with a time limit (their runs' own time_limit_s)
 BASELINES = ("untrained", "zero")  # untrained: the student's networks at their initial weights; zero: zero actions
+STUDENT_CHECKPOINTS = ("latest", "best")
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,9 @@ class PipelinePreset:
     student_envs: int | None
     student_iterations: int | None
     eval_repeats: int = 1  # evaluation runs per clip (a student's: each with its own camera jitter)
+    # which student checkpoint the eval stage scores: "latest" (model_<it>.pt, the newest) or "best" (model_best.pt,
+    # the best student episode return, DreamMimic's choice; the newest when none was kept)
+    student_checkpoint: str = "latest"
     eval_max_steps: int = 1000  # evaluation steps per clip at most (docs/task.md#evaluation: 1000)
     view_steps: int | None = None  # steps of the demo's student recording (None: to the clip's end)
     teacher_ppo: PPOConfig | None = None  # replaces the teacher preset's PPO settings (small test runs)
@@ -54,6 +59,8 @@ class PipelinePreset:
             raise ValueError(f"budget_shares: only {BUDGETED} have a time limit, got {sorted(self.budget_shares)}")
         if sum(self.budget_shares.values()) > 1.0 + 1e-9 or any(v <= 0 for v in self.budget_shares.values()):
             raise ValueError(f"budget_shares must be positive and sum to at most 1, got {self.budget_shares}")
+        if self.student_checkpoint not in STUDENT_CHECKPOINTS:
+            raise ValueError(f"student_checkpoint must be one of {STUDENT_CHECKPOINTS}, got {self.student_checkpoint!r}")
 
     def replace(self, **changes: object) -> PipelinePreset:
         return dataclasses.replace(self, **changes)
@@ -72,12 +79,23 @@ PRESETS: dict[str, PipelinePreset] = {
                            # a teacher of minutes completes none of the embedded clips: there is no retarget to track
                            student_reference="mocap"),
     # DreamMimic at 1024 envs: the gpu-1k teacher and student (20,000 iterations each), 1024 envs x 1000 recorded
-    # rows, the DreamMimic world model trained offline for 20,000 steps, 8 evaluation runs per clip
+    # rows, the DreamMimic world model trained offline for 20,000 steps, 8 evaluation runs per clip of the student's
+    # best checkpoint (model_best.pt, as DreamMimic keeps it)
     "gpu-1k": PipelinePreset(name="gpu-1k", teacher_preset="gpu-1k", teacher_envs=None, teacher_iterations=None,
                              record_envs=1024, record_steps=1000, wm_preset="default", wm_steps=20_000,
                              student_preset="gpu-1k", student_envs=None, student_iterations=None, eval_repeats=8,
-                             wm_save_every=1000, wm_holdout_envs=64),
+                             student_checkpoint="best", wm_save_every=1000, wm_holdout_envs=64),
 }
+
+
+def student_checkpoint(preset: PipelinePreset, folder: str | Path) -> Path | None:
+    """The student checkpoint of the run in ``folder`` that the eval stage scores (``preset.student_checkpoint``):
+    model_best.pt for "best" when the run kept one, else the newest model_<it>.pt (None: none)."""
+    from dreamwarp.learn.runners.best_checkpoint import best_checkpoint
+    from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+
+    best = best_checkpoint(folder) if preset.student_checkpoint == "best" else None
+    return best if best is not None else latest_checkpoint(folder)
 
 
 def get_preset(name: str) -> PipelinePreset:

@@ -174,11 +174,12 @@ def _student_config(ctx: PipelineContext, budget_s: float | None):
 def student_stage(ctx: PipelineContext, resume: bool, budget_s: float | None) -> StageOutcome:
     """train-student (dreamwarp.learn.runners.student.train_student) from the teacher and the world model."""
     from dreamwarp.learn.runners.student import train_student
+    from dreamwarp.pipeline.presets import student_checkpoint
 
     out = ctx.run / STUDENT_DIR
     cfg = _student_config(ctx, budget_s)
     runner = train_student(cfg, out, resume=resume and latest_checkpoint(out) is not None)
-    ckpt = latest_checkpoint(out)
+    ckpt = student_checkpoint(ctx.preset, out)  # model_best.pt or the newest (PipelinePreset.student_checkpoint)
     return StageOutcome(str(ckpt) if ckpt else None, runner.iteration * cfg.num_envs * cfg.algorithm.ppo.horizon,
                         _runner_metrics(runner, ctx.records["student"].metrics, out),
                         hit_budget=runner.interrupted is None and runner.iteration < cfg.iterations,

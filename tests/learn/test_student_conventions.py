@@ -181,3 +181,34 @@ def test_model_best_is_the_iteration_of_the_highest_student_episode_return(tmp_p
     assert json.loads((tmp_path / BEST_META).read_text())["iteration"] == iteration
     again._keep_best({"loss/student/episode_return": value + 1.0, "loss/student/episodes": 1.0})
     assert json.loads((tmp_path / BEST_META).read_text())["value"] == pytest.approx(value + 1.0)
+    # the pipeline's eval stage scores it where its preset says so (gpu-1k: best, tiny: the newest)
+    from dreamwarp.pipeline.presets import get_preset, student_checkpoint
+
+    assert student_checkpoint(get_preset("gpu-1k"), tmp_path) == tmp_path / BEST_CHECKPOINT
+    assert student_checkpoint(get_preset("tiny"), tmp_path) == tmp_path / "model_000005.pt"
+    (tmp_path / BEST_CHECKPOINT).unlink()  # none kept: the newest
+    assert student_checkpoint(get_preset("gpu-1k"), tmp_path) == tmp_path / "model_000005.pt"
+
+
+@pytest.mark.slow
+def test_train_student_keeps_model_best_and_eval_takes_it(tiny_teacher_run, tmp_path, capsys):
+    """A tiny run on 10-frame clips (episodes end within each rollout) keeps model_best.pt; dreamwarp eval scores it."""
+    from test_student_run import _short_clips, _small
+
+    from dreamwarp.cli import main
+    from dreamwarp.learn.runners.student import load_student, train_student
+
+    data = _short_clips(tmp_path / "clips")
+    cfg = _small(str(latest_checkpoint(tiny_teacher_run)), iterations=4, num_envs=4, episode_length=6)
+    cfg = dataclasses.replace(cfg, data=str(data), algorithm=dataclasses.replace(  # half the envs student-driven
+        cfg.algorithm, pcg=dataclasses.replace(cfg.algorithm.pcg, mode="fixed", rho_init=0.5)))
+    runner = train_student(cfg, tmp_path / "run")
+    meta = json.loads((tmp_path / "run" / BEST_META).read_text())
+    scored = [h["loss/student/episode_return"] for h in runner.history if h["loss/student/episodes"] > 0]
+    assert scored and meta["value"] == pytest.approx(max(scored))
+    policy, model, run_cfg = load_student(tmp_path / "run" / BEST_CHECKPOINT)
+    assert run_cfg.init.hybrid_init_prob == 0.5 and model is not None
+    assert main(["eval", str(tmp_path / "run" / BEST_CHECKPOINT), "--data", str(data), "--repeats", "2",
+                 "--out", str(tmp_path / "ev")]) == 0
+    summary = json.loads((tmp_path / "ev" / "summary.json").read_text())
+    assert summary["meta"]["checkpoint"].endswith(BEST_CHECKPOINT) and summary["summary"]["all"]["clips"] == 2

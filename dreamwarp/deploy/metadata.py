@@ -216,7 +216,7 @@ def describe(contract: dict[str, Any], producer: str = "") -> str:
     """A readable summary of a contract (``dreamwarp export --describe``)."""
     r, ctl, act, pd = contract["robot"], contract["control"], contract["action"], contract["pd"]
     lines = [f"{contract['format']} {contract['kind']} policy ({contract['features']})" + (f", {producer}" if producer else ""),
-             f"robot: {r['name']} (--robot {r['config_name']}), {r['num_dofs']} DoFs, {r['num_bodies']} bodies",
+             f"robot: {r['name']} (--robot {r.get('config_name', '?')}), {r['num_dofs']} DoFs, {r['num_bodies']} bodies",
              f"control: {ctl['rate_hz']:g} Hz (dt {ctl['control_dt_s']:.5f} s; physics {ctl['substeps']} x "
              f"{ctl['physics_dt_s']:.5f} s, solver {ctl['solver']})",
              f"action: {act['mode']}, clamp +-{act['clip']:g}; PD target = {act['pd_target']}",

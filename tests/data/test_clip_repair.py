@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -99,3 +100,25 @@ def test_the_published_set_loads(shared_dir):
         assert c.num_frames == m.num_frames - 1
         # the retargeted root stays within 30 cm of the MoCap root frame by frame (measured ~ 5-10 cm)
         assert float((c.root_pos - m.root_pos[1:]).norm(dim=-1).max()) < 0.3
+
+
+def test_aligned_clips_cut_the_source_to_the_tracked_frames(tmp_path):
+    """dataset.aligned_clips: a tracked clip of source_frame s and T frames gets the source's frames [s, s + T), named
+    as the tracked clip (also a segment of a repaired clip); a missing or too short source is a ClipError naming it."""
+    from dreamwarp.data.dataset import aligned_clips
+    from dreamwarp.data.segments import clip_segment
+
+    src = default_clips()[0]
+    _intermimic_file(tmp_path / f"{src.name}.pt", src)
+    tracked = load_clip(tmp_path / f"{src.name}.pt")  # source_frame 1
+    seg = clip_segment(tracked, 10, 30)  # file frames 11 .. 30
+    assert seg.source_frame == 11 and seg.name == f"{src.name}@10-30"
+    whole, part = aligned_clips([tracked, seg], [src])
+    assert (whole.name, whole.num_frames, whole.source_frame) == (src.name, src.num_frames - 1, 1)
+    assert torch.equal(whole.body_pos, src.body_pos[1:]) and torch.equal(part.root_pos, src.root_pos[11:31])
+    assert part.name == seg.name
+    with pytest.raises(ClipError, match="hold no clip 'sub0_box_999'"):
+        aligned_clips([dataclasses.replace(tracked, name="sub0_box_999")], [src])
+    short = clip_segment(src, 0, 20)
+    with pytest.raises(ClipError, match="outside its 20 frames"):
+        aligned_clips([tracked], [dataclasses.replace(short, name=src.name)])

@@ -176,7 +176,7 @@ def test_reference_data_kind_is_detected(tmp_path):
 
     ours = _cut_clips(tmp_path / "ours")
     (ours / REPORT_NAME).write_text("{}\n")
-    assert reference_kind(ours) == "dreamwarp"
+    assert reference_kind(ours) == "dreamwarp" and reference_kind(next(ours.glob("*.pt"))) == "dreamwarp"
     theirs = _intermimic_like(tmp_path / "theirs")
     assert reference_kind(theirs) == "intermimic"
     assert reference_kind(next(theirs.glob("*.pt"))) == "intermimic"  # one file of that layout

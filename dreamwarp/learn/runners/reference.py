@@ -42,7 +42,7 @@ def reference_kind(path: str | Path) -> str:
     from dreamwarp.data.clip_repair import blank_first_frame
 
     p = Path(path)
-    if p.is_dir() and (p / REPORT_NAME).is_file():
+    if (p / REPORT_NAME).is_file() or (p.is_file() and (p.parent / REPORT_NAME).is_file()):
         return "dreamwarp"
     files = sorted(p.rglob("*.pt")) if p.is_dir() else [p] if p.is_file() else []
     if not files:

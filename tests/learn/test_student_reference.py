@@ -167,6 +167,9 @@ def test_teacher_reads_mocap_while_the_student_reads_the_retarget(tiny_teacher_c
     m = env_m.motion.reference(ids_m, frames + 1).root_pos[:, 0]
     torch.testing.assert_close(r - m, torch.tensor([[0.03, -0.02, -0.04]] * 2), rtol=0, atol=1e-5)
     torch.testing.assert_close(sim.root_pos, r, rtol=0, atol=1e-4)  # set_clips reset onto the retargeted frame
+    one = sr.make_env(retarget_cfg, num_envs=2, clips=sr.select_clips(retarget_cfg, teacher), groups=("teacher", "goal"))
+    assert one.teacher_motion is not one.motion  # an env built with the teacher group reads the MoCap there too
+    assert torch.equal(one.teacher_motion.data["body_pos"], env_r.teacher_motion.data["body_pos"])
 
 
 def test_reference_data_kind_is_detected(tmp_path):

@@ -421,7 +421,8 @@ def make_env(cfg: StudentRunConfig, *, num_envs: int | None = None, init: Refere
     """One student HoiEnv of the run's object (evaluation; camera on, ``groups`` plus the image)."""
     clips = select_clips(cfg) if clips is None else clips
     env_cfg = cfg.env_config(num_envs=num_envs, groups=groups, init=init, terminations=terminations)
-    return HoiEnv(env_cfg, clips, assets_dir=cfg.assets, robot=student_robot(cfg))
+    teacher = mocap_clips(cfg) if "teacher" in groups else None  # a teacher group reads the MoCap (docs/reference.md)
+    return HoiEnv(env_cfg, clips, assets_dir=cfg.assets, robot=student_robot(cfg), teacher_clips=teacher)
 
 
 def split_envs(total: int, parts: int) -> list[int]:

@@ -12,7 +12,9 @@
 #   4. bench sim at 1024 and 4096 worlds (bench_sim.json), bench train (bench_train.json, rollout + update split);
 #   5. the teacher run: continued from CARRY/teacher_init.pt (`train-teacher --init-from`, an export of an earlier
 #      lease's run) or started fresh, `--preset gpu-1k` on DATA's OBJECT clips, for the minutes left;
-#   6. its export (policy, critic, normalisers: the next lease's CARRY/teacher_init.pt) and `eval` on its clips.
+#   6. its continuation export (policy, critic, normalisers, iteration and Adam's state: weights in float16, Adam's
+#      moments in bfloat16, about 60 MiB for the default networks; the next lease's CARRY/teacher_init.pt.*) and
+#      `eval` on its clips.
 # Every stage has its own wall-clock limit (timings.json says how long each took, the teacher's time to its first
 # iteration included), so a hung stage cannot eat the lease. --skip tests,sim,train,teacher drops stages.
 #
@@ -118,7 +120,8 @@ PY
       stage teacher $(( budget + 120 )) dreamwarp train-teacher --preset gpu-1k --device cuda:0 --no-compile \
         --out "$run" --time-limit "$budget" --save-every 120 "${data_args[@]}" "${teacher_args[@]}"
       cp "$run/metrics.jsonl" "$run/config.json" "$LEASE_DIR/out/" 2>/dev/null
-      stage export 90 dreamwarp export "$run" --out "$LEASE_DIR/out/teacher_init.pt" --with-critic --overwrite --json
+      stage export 120 dreamwarp export "$run" --out "$LEASE_DIR/out/teacher_init.pt" --with-optimizer --dtype float16 \
+        --overwrite --json
       stage eval 120 dreamwarp eval "$run" --device cuda:0 --out "$LEASE_DIR/out/eval" --json "${data_args[@]}"
     else
       echo "no time left for the teacher ($budget s)" >> "$LEASE_DIR/out/lease.log"

@@ -46,6 +46,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--describe", default=None, metavar="POLICY.onnx", help="print the contract of an exported ONNX policy")
     p.add_argument("--dtype", choices=WEIGHT_DTYPES, default="auto",
                    help="MLP weights' dtype in the file (auto: float32 when it fits 16 MiB, else float16)")
+    p.add_argument("--with-critic", action="store_true",
+                   help="a continuation export for `train-teacher --init-from`: also the critic, its normaliser and the "
+                        "iteration (may pass 16 MiB)")
+    p.add_argument("--with-optimizer", action="store_true", help="with --with-critic: also Adam's state (float32)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--json", action="store_true", help="print what was written as JSON")
     p.set_defaults(func=run)
@@ -61,6 +65,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("export needs a checkpoint and --out (or --describe POLICY.onnx)")
     fmt = args.format or ("onnx" if args.out.endswith(".onnx") else "torch")
     if fmt == "onnx":
+        if args.with_critic or args.with_optimizer:
+            raise UserError("--with-critic / --with-optimizer make a torch continuation export; an ONNX model holds the "
+                            "policy alone")
         return _export_onnx(args)
     if is_exported_teacher(args.checkpoint):
         raise UserError(f"{args.checkpoint}: is already an exported teacher (export reads a training checkpoint)")
@@ -71,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
     if out.resolve() == ckpt.resolve():
         raise UserError(f"--out {out}: is the checkpoint being exported")
     try:
-        info = export_teacher(ckpt, out, weights_dtype=args.dtype)
+        info = export_teacher(ckpt, out, weights_dtype=args.dtype, with_critic=args.with_critic,
+                              with_optimizer=args.with_optimizer)
     except CheckpointError as e:
         raise UserError(str(e)) from e
     doc = {"out": str(info.path), "bytes": info.bytes, "mib": round(info.bytes / 2**20, 3), "weights_dtype": info.weights_dtype,

@@ -55,6 +55,10 @@ def _add_flags(p: argparse.ArgumentParser) -> None:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train-teacher", help="train a privileged PPO teacher on HOI clips")
     p.add_argument("--out", required=True, help="run folder: checkpoints, config.json, metrics.jsonl, TensorBoard events")
+    p.add_argument("--init-from", default=None, metavar="FILE",
+                   help="start a new run in --out from a continuation export (`dreamwarp export CKPT --with-critic`): its "
+                        "weights, normalisers, config and iteration; only the flags --resume may change, --data and "
+                        "--assets may be given")
     defer_flags(p, _add_flags)  # TeacherRunConfig's module imports the simulator: only when train-teacher runs
     p.set_defaults(func=run)
 
@@ -62,17 +66,26 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_config(args: argparse.Namespace):  # -> TeacherRunConfig
     """The run's config from the parsed flags: the preset with the given settings, or with ``--resume`` the saved
     run's (:func:`~dreamwarp.learn.runners.teacher.resume_config` refuses flags it cannot honour)."""
-    from dreamwarp.commands._config_flags import run_config_from_args
+    from dreamwarp.commands._config_flags import overrides_from_args, run_config_from_args
     from dreamwarp.learn.runners.teacher import FLAGS, PATH_FIELDS, RESUMABLE, TeacherRunConfig
 
+    if getattr(args, "init_from", None) is not None:
+        from dreamwarp.errors import UserError
+        from dreamwarp.learn.runners.teacher_init import init_config
+
+        if args.resume:
+            raise UserError("--init-from starts a new run from an export; --resume continues the run in --out: give one")
+        return init_config(args.init_from, overrides_from_args(args, TeacherRunConfig), flags=FLAGS)
     return run_config_from_args(args, TeacherRunConfig, DEFAULT_PRESET, names=FLAGS, path_fields=PATH_FIELDS,
                                 resumable=RESUMABLE)
 
 
 def run(args: argparse.Namespace) -> int:
+    from functools import partial
+
     from dreamwarp.learn.runners.teacher import train_teacher
 
-    return train_and_report(args, run_config, train_teacher)
+    return train_and_report(args, run_config, partial(train_teacher, init_from=getattr(args, "init_from", None)))
 
 
 def train_and_report(args: argparse.Namespace, config: Callable[[argparse.Namespace], Any], train: Callable[..., Any]) -> int:

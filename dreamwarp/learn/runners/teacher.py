@@ -216,14 +216,17 @@ def resume_config(out: str | Path, given: dict[str, Any], *, cls: type = Teacher
     return dataclasses.replace(saved, **{k: given[k] for k in resumable if given.get(k) is not None})
 
 
-def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = False, overwrite: bool = False) -> OnPolicyRunner:
+def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = False, overwrite: bool = False,
+                  init_from: str | Path | None = None) -> OnPolicyRunner:
     """Train (or continue) a teacher in ``out``; returns the runner (its ``history`` holds the stats, its
     ``interrupted`` the signal that stopped it, if one did).
 
     A fresh run refuses a folder that already holds one (``overwrite`` moves that aside to
     ``<out>.old-<UTC time>``). ``resume`` continues from the newest good checkpoint (a corrupt newer one
     is moved aside, with a warning) with the saved settings: ``cfg`` must agree with them except in the
-    :data:`RESUMABLE` fields, which it sets (:class:`ResumeConflictError` otherwise)."""
+    :data:`RESUMABLE` fields, which it sets (:class:`ResumeConflictError` otherwise). ``init_from`` (a continuation
+    export, :mod:`~dreamwarp.learn.runners.teacher_init`) starts a new run from its weights and iteration; ``cfg`` is then
+    :func:`~dreamwarp.learn.runners.teacher_init.init_config` of it."""
     out = Path(out)
     ctx = setup(cfg.device)  # torchrun: one simulator per rank on cuda:LOCAL_RANK, gradients averaged
     if not resume:  # (a resume keeps the saved run's sizes)
@@ -251,6 +254,11 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
         # own episodes and random streams rather than all replaying rank 0's
         runner.load(found[0], found[1], restore_env=ctx.is_main)
         log.info("resumed from %s at iteration %d", found[0], runner.iteration)
+    elif init_from is not None:
+        from dreamwarp.learn.runners.teacher_init import apply_init
+
+        apply_init(alg, init_from)  # every rank loads the same file: the same weights everywhere
+        log.info("continuing %s from iteration %d in a new run", init_from, runner.iteration)
     runner.learn(cfg.iterations)
     return runner
 

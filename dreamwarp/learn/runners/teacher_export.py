@@ -15,6 +15,13 @@ snapshot, RNG) and the critic besides the policy; with the default [1024, 1024, 
   largest action difference float16 causes on observations drawn from the normaliser's statistics;
 * ``source``: the checkpoint it came from.
 
+A *continuation* export (``dreamwarp export --with-critic [--with-optimizer]``) also holds what ``train-teacher
+--init-from`` needs to go on training in a new run folder (docs/training.md#continuing-a-run-from-an-export): the critic
+and its normaliser (``critic``), the checkpoint's PPO ``iteration`` and, with ``--with-optimizer``, Adam's state
+(``optimizer``; its moments in bfloat16 when the weights are float16). It may pass 16 MiB (the default networks: about 20 MiB in float16 with the critic); a lease
+that must bring it back splits it into parts (``scripts/gpu_lease.sh``) and joins them with ``cat``. Its limit is
+:data:`MAX_CONTINUATION_BYTES`.
+
 :func:`load_teacher` (``dreamwarp.learn.runners.teacher``) accepts such a file wherever it takes a checkpoint:
 the loaded ``ActorCritic`` has the trained actor and a zero critic (its ``value`` is 0: an exported teacher acts,
 it is not trained further).
@@ -35,9 +42,10 @@ from dreamwarp.learn.runners.checkpoint import CheckpointError, _atomic_write
 
 EXPORT_FORMAT = "dreamwarp-teacher/1"
 MAX_EXPORT_BYTES = 16 * 2**20  # docs/training.md#runner: an exported teacher is at most 16 MiB
+MAX_CONTINUATION_BYTES = 192 * 2**20  # with the critic and Adam's moments (the default networks: ~115 MiB in float32)
 WEIGHT_DTYPES = ("auto", "float32", "float16")
-_DROPPED = ("critic.", "critic_normalizer.")  # state-dict prefixes the export leaves out
-_HALF_OK = ("actor.",)  # entries that may be stored as float16 (MLP weights and biases)
+_DROPPED = ("critic.", "critic_normalizer.")  # state-dict prefixes the export leaves out (kept by a continuation export)
+_HALF_OK = ("actor.", "critic.")  # entries that may be stored as float16 (MLP weights and biases)
 _OVERHEAD = 2**16  # bytes of the file besides the tensors (pickled config, zip directory), an upper bound
 
 
@@ -58,6 +66,15 @@ def _policy_entries(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k: v for k, v in state.items() if not k.startswith(_DROPPED)}
 
 
+def _critic_entries(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: v for k, v in state.items() if k.startswith(_DROPPED)}
+
+
+def _store(entries: dict[str, torch.Tensor], half: bool) -> dict[str, torch.Tensor]:
+    return {k: (v.half() if half and k.startswith(_HALF_OK) and v.is_floating_point() else v).detach().clone()
+            for k, v in entries.items()}
+
+
 def _payload_bytes(entries: dict[str, torch.Tensor], half: bool) -> int:
     return sum(v.numel() * (2 if half and k.startswith(_HALF_OK) and v.is_floating_point() else v.element_size())
                for k, v in entries.items())
@@ -73,32 +90,68 @@ def _probe_obs(policy: Any, rows: int, seed: int = 0) -> torch.Tensor:
     return (norm.mean + z.double() * norm.var.sqrt()).float()
 
 
+def _optimizer_bytes(opt: dict[str, Any], half: bool = False) -> int:
+    return sum(v.numel() * (2 if half and v.is_floating_point() and v.dim() > 0 else v.element_size())
+               for st in opt.get("state", {}).values() for v in st.values() if isinstance(v, torch.Tensor))
+
+
+def _store_optimizer(opt: dict[str, Any], half: bool) -> dict[str, Any]:
+    """Adam's state dict, its moments in bfloat16 when ``half`` (float16 would flush the second moments of small
+    gradients, ~1e-10, to zero; bfloat16 keeps float32's range). Loading casts them back to the parameters' dtype."""
+    state = {i: {k: (v.to(torch.bfloat16) if half and isinstance(v, torch.Tensor) and v.is_floating_point() and v.dim() > 0
+                     else v) for k, v in st.items()} for i, st in opt["state"].items()}
+    return {"state": state, "param_groups": opt["param_groups"]}
+
+
 def export_teacher(checkpoint: str | Path, out: str | Path, *, weights_dtype: str = "auto",
-                   max_bytes: int = MAX_EXPORT_BYTES, probe_rows: int = 256) -> ExportInfo:
+                   max_bytes: int | None = None, probe_rows: int = 256, with_critic: bool = False,
+                   with_optimizer: bool = False) -> ExportInfo:
     """Write the policy of a teacher checkpoint (``model_<it>.pt`` with its run's config.json) to ``out``.
 
     ``weights_dtype``: "float32", "float16", or "auto" (float32 when the file fits ``max_bytes``, else float16).
-    A file over ``max_bytes`` is not written (:class:`CheckpointError` naming the sizes)."""
+    ``with_critic`` (a continuation export for ``train-teacher --init-from``) adds the critic, its normaliser and the
+    checkpoint's iteration; ``with_optimizer`` (implies ``with_critic``) also Adam's state. ``max_bytes`` defaults to
+    :data:`MAX_EXPORT_BYTES`, or :data:`MAX_CONTINUATION_BYTES` for a continuation export. A file over it is not written
+    (:class:`CheckpointError` naming the sizes)."""
     from dreamwarp.learn.runners.teacher import load_teacher
 
     if weights_dtype not in WEIGHT_DTYPES:
         raise ValueError(f"weights_dtype must be one of {WEIGHT_DTYPES}, got {weights_dtype!r}")
+    with_critic = with_critic or with_optimizer
+    if max_bytes is None:
+        max_bytes = MAX_CONTINUATION_BYTES if with_critic else MAX_EXPORT_BYTES
     checkpoint, out = Path(checkpoint), Path(out)
     policy, cfg = load_teacher(checkpoint, "cpu")
+    extra: dict[str, Any] = {}
+    if with_critic:
+        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        full = state["algorithm"]["policy"]
+        extra = {"critic": _critic_entries(full), "iteration": int(state["iteration"])}
+        if with_optimizer:
+            extra["optimizer"] = state["algorithm"]["optimizer"]
     entries = _policy_entries(policy.state_dict())
-    half = weights_dtype == "float16" or (weights_dtype == "auto" and _payload_bytes(entries, False) > max_bytes - _OVERHEAD)
-    need = _payload_bytes(entries, half)
+    opt = extra.get("optimizer", {})
+    half = weights_dtype == "float16" or (
+        weights_dtype == "auto"
+        and _payload_bytes({**entries, **extra.get("critic", {})}, False) + _optimizer_bytes(opt) > max_bytes - _OVERHEAD)
+    need = _payload_bytes({**entries, **extra.get("critic", {})}, half) + _optimizer_bytes(opt, half)
     if need > max_bytes:
-        raise CheckpointError(f"{checkpoint}: its policy needs {need / 2**20:.1f} MiB even in "
+        what = "policy and critic" + (" with Adam's state" if with_optimizer else "") if with_critic else "policy"
+        verb = "need" if with_critic else "needs"
+        raise CheckpointError(f"{checkpoint}: its {what} {verb} {need / 2**20:.1f} MiB even in "
                               f"{'float16' if half else 'float32'}, more than the {max_bytes / 2**20:.1f} MiB of an exported teacher")
-    stored = {k: (v.half() if half and k.startswith(_HALF_OK) and v.is_floating_point() else v).detach().clone()
-              for k, v in entries.items()}
+    stored = _store(entries, half)
+    if with_critic:
+        extra["critic"] = _store(extra["critic"], half)
+    if with_optimizer:
+        extra["optimizer"] = _store_optimizer(extra["optimizer"], half)
     payload = {
         "format": EXPORT_FORMAT,
         "config": config_to_dict(dataclasses.replace(cfg, device="cpu")),
         "policy": stored,
         "weights_dtype": "float16" if half else "float32",
         "source": {"checkpoint": str(checkpoint.resolve()), "name": checkpoint.name},
+        **extra,
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     _atomic_write(out, lambda f: torch.save(payload, f))
@@ -156,7 +209,8 @@ def read_exported_teacher(path: str | Path) -> dict[str, Any]:
 
 def load_exported_teacher(path: str | Path, device: str = "cpu") -> tuple[Any, Any]:
     """(ActorCritic, TeacherRunConfig) of an exported teacher, in float32 on ``device``, in eval mode; the critic
-    is zero. A file that does not fit its own config is a :class:`CheckpointError` naming it."""
+    is the exported one (a continuation export) or zero. A file that does not fit its own config is a
+    :class:`CheckpointError` naming it."""
     from dreamwarp.learn.runners.teacher import TeacherRunConfig, make_policy
 
     p = Path(path)
@@ -178,6 +232,14 @@ def load_exported_teacher(path: str | Path, device: str = "cpu") -> tuple[Any, A
         if not isinstance(v, torch.Tensor) or v.shape != wanted[k].shape:
             raise CheckpointError(f"{p}: entry {k} has shape {getattr(v, 'shape', None)}, the network of its config "
                                   f"needs {tuple(wanted[k].shape)}")
+    critic = state.get("critic") or {}
+    if critic and set(critic) != set(full) - set(wanted):
+        raise CheckpointError(f"{p}: its critic entries do not fit the network of its config")
+    given = {**given, **critic}
+    for k, v in critic.items():
+        if not isinstance(v, torch.Tensor) or v.shape != full[k].shape:
+            raise CheckpointError(f"{p}: entry {k} has shape {getattr(v, 'shape', None)}, the network of its config "
+                                  f"needs {tuple(full[k].shape)}")
     merged = {k: (given[k].to(full[k].dtype) if k in given else torch.zeros_like(full[k])) for k in full}
     policy.load_state_dict(merged)
     policy.to(device).eval()

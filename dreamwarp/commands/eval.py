@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--device", default="cpu", type=device)
     p.add_argument("--mass-scale", type=positive_float, default=1.0, help="object mass x K (stress test: 2, 5)")
     p.add_argument("--repeats", type=positive_int, default=None,
-                   help="runs per clip; the best is kept (students: each with its own camera jitter; default: 4 for "
+                   help="runs per clip; the best is kept (students: each with its own camera jitter; default: 8 for "
                         "a student or Dreamer run, whose runs differ, 1 for a teacher, whose runs are the same; "
                         "docs/training.md#the-student)")
     p.add_argument("--out", default=None, help="folder for per-clip CSV and summary JSON (default: beside the checkpoint)")

@@ -56,7 +56,7 @@ from dreamwarp.tasks.clip_metrics import EVAL_ROLLOUT_LENGTH, STOP_CHECK_EVERY  
 # runs per clip by default (the best is kept): a student's or Dreamer's runs differ (camera jitter per run, the
 # filter's posterior draws), so they get STUDENT_REPEATS, measured so that Succ is stable (docs/training.md#the-student);
 # a teacher's runs from the same start state are the same run (deterministic mean, no camera): one
-STUDENT_REPEATS = 4
+STUDENT_REPEATS = 8
 TEACHER_REPEATS = 1
 
 

@@ -12,7 +12,7 @@ from dreamwarp.learn.runners.student import StudentRunConfig
 
 
 def test_default_repeats_follow_the_checkpoint_kind(tmp_path, monkeypatch):
-    assert ev.default_repeats("student") == ev.default_repeats("dreamer") == ev.STUDENT_REPEATS == 4
+    assert ev.default_repeats("student") == ev.default_repeats("dreamer") == ev.STUDENT_REPEATS == 8
     assert ev.default_repeats("policy") == ev.TEACHER_REPEATS == 1
     assert build_parser().parse_args(["eval", "r"]).repeats is None  # resolved per kind, not fixed by the flag
     assert build_parser().parse_args(["eval", "r", "--repeats", "3"]).repeats == 3
@@ -25,7 +25,7 @@ def test_default_repeats_follow_the_checkpoint_kind(tmp_path, monkeypatch):
     monkeypatch.setattr(ev, "StudentAdapter", lambda policy, model: "adapter")
     monkeypatch.setattr(ev, "evaluate_policy",
                         lambda policy, cfg, repeats, worlds: seen.append(repeats) or ev.EvalReport([], {}, 0, repeats=repeats))
-    assert ev.evaluate_checkpoint(str(run / "model_000001.pt")).repeats == 4
+    assert ev.evaluate_checkpoint(str(run / "model_000001.pt")).repeats == 8
     assert ev.evaluate_checkpoint(str(run / "model_000001.pt"), repeats=2).repeats == 2
-    assert seen == [4, 2]
+    assert seen == [8, 2]
 

@@ -198,3 +198,23 @@ def test_each_row_changes_only_its_tensors_on_the_fake_env():
     # the paper's sum form (w_wm 1, squared norms over dimensions and H steps) outweighs the code's 0.1 x mean by
     # more than 10 x H x deter / 10 at these sizes (the exact form: test_latent_forms_against_a_hand_calculation)
     assert runs["latent-sum"]["latent"] > runs["dreammimic"]["latent"] * 3 * runs["dreammimic"]["wm"].rssm.deter
+
+
+def test_evaluation_filters_the_goal_the_student_reads():
+    """The eval adapter's world model reads [proprio | object pose goal] for object-goal-only, as training does."""
+    from dreamwarp.eval.policy_adapter import StudentAdapter
+    from dreamwarp.learn.world_model.filter import WorldModelFilter
+
+    wm = dataclasses.replace(preset("tiny"), prop_dim=FAKE_POLICY["proprio_dim"] + len(OBJECT_GOAL))
+    seed_everything(0)
+    model = WorldModel(wm).eval()
+    policy = StudentPolicy(StudentPolicyConfig.for_world_model(wm, goal_mode="object_pose", **FAKE_POLICY)).eval()
+    env = StudentFakeEnv(3, seed=1)
+    obs = env.reset()
+    adapter = StudentAdapter(policy, model, sample=False)
+    adapter.reset(3, 4, "cpu")
+    adapter.act(obs)
+    by_hand = WorldModelFilter(model, 3, sample=False)
+    prop = torch.cat([obs["proprio"], obs["goal"][:, OBJECT_GOAL]], -1)
+    phi = by_hand.step(prop, obs["image"], torch.zeros(3, 4), torch.ones(3, dtype=torch.bool))
+    assert torch.allclose(adapter.phi, phi)

@@ -104,9 +104,11 @@ COMPARE_NAME = "compare.json"
 def compare_with(result, other: str):  # -> dreamwarp.data.reference_compare.Comparison
     """The kept clips of a retarget against the clips of the same names in ``other`` (and the MoCap clips it was made
     from)."""
+    from dreamwarp.assets.robots import get_robot
     from dreamwarp.data.dataset import load_clips
     from dreamwarp.data.reference_compare import compare_clips
 
     theirs = load_clips(other).clips
     mocap = load_clips(result.meta.get("data")).clips
-    return compare_clips(result.clips, theirs, mocap)
+    # the clips are in the SMPL-X clip format whatever robot tracked them: its key bodies are the compared ones
+    return compare_clips(result.clips, theirs, mocap, key_body_ids=get_robot("smplx").key_body_ids)

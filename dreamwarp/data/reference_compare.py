@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """Two retargeted references of the same clips side by side (docs/reference.md#ours-against-intermimics): per clip,
 over the frames both hold (aligned by clip name and ``HoiClip.source_frame``), the mean distance of the 21 key bodies
-(:data:`dreamwarp.assets.smplx.KEY_BODY_IDS`, the bodies E_r averages), of the object's origin and the angle between
+(the clip format's key bodies of the robot's spec, ``RobotSpec.key_body_ids``: the bodies E_r averages), of the object's origin and the angle between
 the object rotations; with the MoCap clips as well, how far each reference moved the key bodies from the MoCap.
 
 ``dreamwarp retarget TEACHER --out DIR --compare OTHER`` compares the clips it wrote with OTHER's (e.g. InterMimic's
@@ -17,7 +17,6 @@ from typing import Any
 
 import torch
 
-from dreamwarp.assets.smplx import KEY_BODY_IDS
 from dreamwarp.data.clip import HoiClip
 from dreamwarp.rotations import quat_angle, quat_conjugate, quat_mul
 
@@ -57,9 +56,8 @@ class Comparison:
         return out
 
 
-def _key_body_cm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Per-frame mean key-body distance in cm: [T, 52, 3] x2 -> [T]."""
-    ids = list(KEY_BODY_IDS)
+def _key_body_cm(a: torch.Tensor, b: torch.Tensor, ids: list[int]) -> torch.Tensor:
+    """Per-frame mean distance of the bodies ``ids`` in cm: [T, 52, 3] x2 -> [T]."""
     return (a[:, ids] - b[:, ids]).norm(dim=-1).mean(dim=-1) * 100.0
 
 
@@ -68,9 +66,11 @@ def _window(c: HoiClip, start: int, stop: int) -> slice:
     return slice(start - c.source_frame, stop - c.source_frame)
 
 
-def compare_clips(ours: Sequence[HoiClip], theirs: Sequence[HoiClip], mocap: Sequence[HoiClip] | None = None
-                  ) -> Comparison:
-    """Per-clip distances between two references of the same clips (see the module docstring), in ``ours``' order."""
+def compare_clips(ours: Sequence[HoiClip], theirs: Sequence[HoiClip], mocap: Sequence[HoiClip] | None = None, *,
+                  key_body_ids: Sequence[int]) -> Comparison:
+    """Per-clip distances between two references of the same clips (see the module docstring), in ``ours``' order;
+    ``key_body_ids``: the clip bodies the key-body distance averages (the robot spec's ``key_body_ids``)."""
+    ids = list(key_body_ids)
     by_theirs = {c.name: c for c in theirs}
     by_mocap = {c.name: c for c in mocap or ()}
     rows, only_ours = [], []
@@ -82,7 +82,7 @@ def compare_clips(ours: Sequence[HoiClip], theirs: Sequence[HoiClip], mocap: Seq
             only_ours.append(a.name)
             continue
         sa, sb = _window(a, start, stop), _window(b, start, stop)
-        kb = _key_body_cm(a.body_pos[sa].cpu(), b.body_pos[sb].cpu())
+        kb = _key_body_cm(a.body_pos[sa].cpu(), b.body_pos[sb].cpu(), ids)
         obj_cm = (a.obj_pos[sa].cpu() - b.obj_pos[sb].cpu()).norm(dim=-1).mean() * 100.0
         angle = quat_angle(quat_mul(quat_conjugate(b.obj_quat[sb].cpu()), a.obj_quat[sa].cpu()))  # [T] rad
         row = ClipComparison(name=a.name, frames=stop - start, first_frame=start, key_body_cm=round(float(kb.mean()), 3),
@@ -91,8 +91,8 @@ def compare_clips(ours: Sequence[HoiClip], theirs: Sequence[HoiClip], mocap: Seq
         m = by_mocap.get(a.name)
         if m is not None and m.source_frame <= start and stop <= m.source_frame + m.num_frames:
             sm = _window(m, start, stop)
-            row.ours_vs_mocap_cm = round(float(_key_body_cm(a.body_pos[sa].cpu(), m.body_pos[sm].cpu()).mean()), 3)
-            row.theirs_vs_mocap_cm = round(float(_key_body_cm(b.body_pos[sb].cpu(), m.body_pos[sm].cpu()).mean()), 3)
+            row.ours_vs_mocap_cm = round(float(_key_body_cm(a.body_pos[sa].cpu(), m.body_pos[sm].cpu(), ids).mean()), 3)
+            row.theirs_vs_mocap_cm = round(float(_key_body_cm(b.body_pos[sb].cpu(), m.body_pos[sm].cpu(), ids).mean()), 3)
         rows.append(row)
     compared, objects = {r.name for r in rows}, {c.object_name for c in ours}
     only_theirs = sorted(n for n, c in by_theirs.items() if n not in compared and c.object_name in objects)

@@ -8,13 +8,20 @@ import math
 
 import torch
 
-from dreamwarp.data.reference_compare import compare_clips, format_comparison
+from dreamwarp.assets.robots import get_robot
+from dreamwarp.data.reference_compare import compare_clips as _compare_clips
+from dreamwarp.data.reference_compare import format_comparison
 from dreamwarp.data.synth import default_clips
 from dreamwarp.rotations import quat_mul
 
 SHIFT = torch.tensor([0.03, -0.04, 0.0])  # 5 cm on every body
 OBJ_SHIFT = torch.tensor([0.0, 0.06, 0.08])  # 10 cm on the object
 TURN = math.radians(12.0)
+
+
+def compare_clips(*args, **kwargs):
+    """The comparison over SMPL-X's key bodies (the clip format's)."""
+    return _compare_clips(*args, key_body_ids=get_robot("smplx").key_body_ids, **kwargs)
 
 
 def _theirs(clip, first: int = 1):

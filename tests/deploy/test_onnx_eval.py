@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: MIT
 """``dreamwarp eval --policy policy.onnx`` runs the closed loop through onnxruntime and scores what ``dreamwarp eval``
-of the checkpoint scores (Succ, Time, E_r, E_o, per clip and overall; issue 28 section 2): the session's tiny teacher,
+of the checkpoint scores (Succ, Time, E_r, E_o, per clip and overall; docs/deployment.md): the session's tiny teacher,
 a tiny world-model student whose filter samples its posterior, each clip twice with its own camera jitter, and (long
 tier) a CNN student. The short box clips of the student-run tests keep each evaluation to seconds."""
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: MIT
-"""ONNX exports act as the torch policies they came from (onnxruntime on the CPU, issue 28 section 2): a tiny teacher
+"""ONNX exports act as the torch policies they came from (onnxruntime on the CPU, docs/deployment.md): a tiny teacher
 (normaliser folded in), a tiny world-model student stepped 60 times with its recurrent state carried through the ONNX
 graph (mode and sampled posterior, an episode restart in the middle), and direct-encoder students; the contract in the
 metadata against the robot and env config it describes; ``export --describe`` and the command's errors."""
@@ -29,7 +29,7 @@ from dreamwarp.learn.runners.teacher import load_teacher, run_robot  # noqa: E40
 from dreamwarp.tasks.teacher_observation import teacher_obs_dim, teacher_obs_layout  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-TOL = 1e-5  # issue 28: actions equal within 1e-5
+TOL = 1e-5  # the deployment contract: actions equal within 1e-5 (docs/deployment.md)
 
 
 @pytest.fixture(scope="module")

@@ -350,7 +350,7 @@ def test_cli_author_and_check(tmp_path, capsys):
     s.GetRootLayer().Export(str(bad))
     capsys.readouterr()
     assert main(["scene", "check", str(bad)]) == 1
-    cap = capsys.readouterr()  # the answer is one error line on stderr (issue 25), stdout stays empty
+    cap = capsys.readouterr()  # the answer is one error line on stderr (docs/errors.md), stdout stays empty
     err = cap.err.strip().splitlines()[-1]
     assert cap.out == "" and err.startswith("error: INVALID scene: ") and "/World/object/collision/box_00: missing mass" in err
 

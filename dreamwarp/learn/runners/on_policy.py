@@ -118,6 +118,14 @@ class RunnerConfig:
     time_limit_s: float | None = None  # stop (and save) after the iteration that passes this wall time
     save_every_s: float | None = None  # also save when this much wall time passed since the last save
     stop_on_signals: bool = True  # SIGINT/SIGTERM: save after the current iteration and return (main thread only)
+    # move the iteration's statistics to the host (the iteration's one host sync) and write them every log_every
+    # iterations (and the last one before a stop or a save); the others are neither logged nor in history, and a
+    # NaN reward is then caught at the next logged iteration. 1: every iteration (docs/architecture.md#logging)
+    log_every: int = 1
+
+    def __post_init__(self) -> None:
+        if self.log_every < 1:
+            raise ValueError(f"log_every must be >= 1, got {self.log_every}")
 
 
 def _takes_keyword(fn: Any, name: str) -> bool:
@@ -189,16 +197,18 @@ class OnPolicyRunner:
         try:
             with self._stop_on_signals():
                 while self.iteration < target:
-                    stats = self._one_iteration()
-                    self.history.append(stats)
-                    self._log(stats)
+                    pending = self._one_iteration()
                     bar.update(1)
-                    if "episode/return" in stats:
-                        bar.set_postfix(ret=f"{stats['episode/return']:.3g}", sps=f"{stats['perf/steps_per_s']:.0f}")
                     out_of_time, signalled = self._should_stop(t_start)
                     stop = out_of_time or signalled
                     on_interval = self.iteration % self.cfg.save_interval == 0 or self.iteration == target
                     on_clock = self.cfg.save_every_s is not None and time.perf_counter() - t_saved >= self.cfg.save_every_s
+                    if self.iteration % self.cfg.log_every == 0 or self.iteration == target or stop or on_interval or on_clock:
+                        stats = self._to_host(pending)
+                        self.history.append(stats)
+                        self._log(stats)
+                        if "episode/return" in stats:
+                            bar.set_postfix(ret=f"{stats['episode/return']:.3g}", sps=f"{stats['perf/steps_per_s']:.0f}")
                     if self.log_dir is not None and (on_interval or stop or on_clock):
                         self._save_checkpoint(rolling=not (on_interval or stop))
                         t_saved = time.perf_counter()
@@ -261,7 +271,9 @@ class OnPolicyRunner:
             late, signalled = bool(flags[0].item()), bool(flags[1].item())
         return late, signalled
 
-    def _one_iteration(self) -> dict[str, float]:
+    def _one_iteration(self) -> tuple[list[str], torch.Tensor, int, tuple[float, float, float]]:
+        """Collect and update once; the statistics stay on the device: (names, values [S], steps, (t0, t1, t2)) for
+        :meth:`_to_host`."""
         dev, n, horizon = self.device, self.env.num_envs, self.alg.horizon
         ret_sum = torch.zeros((), device=dev)
         len_sum = torch.zeros((), device=dev)
@@ -307,9 +319,13 @@ class OnPolicyRunner:
         values = [ret_sum, len_sum, ended, term_count, trunc_count, reward_sum]
         values += [v.detach().float().reshape(()).to(dev) for v in losses.values()]
         values += [v / horizon for v in terms.values()]
-        host = dict(zip(names, torch.stack(values).tolist()))  # the one host transfer of the iteration
+        return names, torch.stack(values), horizon * n, (t0, t1, t2)
+
+    def _to_host(self, pending: tuple[list[str], torch.Tensor, int, tuple[float, float, float]]) -> dict[str, float]:
+        """The statistics of one :meth:`_one_iteration` on the host (the one host transfer of a logged iteration)."""
+        names, values, steps, (t0, t1, t2) = pending
+        host = dict(zip(names, values.tolist()))
         self._check_finite(host)
-        steps = horizon * n
         out = {k: v for k, v in host.items() if "/" in k}
         out["reward/mean_step"] = host["reward"] / steps
         out["episode/terminated_frac"] = host["term"] / steps

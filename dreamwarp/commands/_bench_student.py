@@ -106,7 +106,8 @@ def run_student(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         policy_t, tcfg = load_teacher(ckpt, args.device)
         cfg = StudentRunConfig.from_preset(preset, teachers=[ckpt], device=args.device, num_envs=args.num_envs,
-                                           robot=args.robot, assets=args.assets)
+                                           robot=args.robot, assets=args.assets,
+                                           require_world_model=False)  # timing: a new world model of the preset's
         cfg = resolve_config(cfg, [tcfg])
     seed_everything(cfg.seed)
     env = make_train_env(cfg, [tcfg])

@@ -218,3 +218,17 @@ def test_evaluation_filters_the_goal_the_student_reads():
     prop = torch.cat([obs["proprio"], obs["goal"][:, OBJECT_GOAL]], -1)
     phi = by_hand.step(prop, obs["image"], torch.zeros(3, 4), torch.ones(3, dtype=torch.bool))
     assert torch.allclose(adapter.phi, phi)
+
+
+def test_presets_listing_shows_the_changed_defaults():
+    """``dreamwarp presets``: the student presets name the world-model requirement, the start-frame mix and
+    model_best; the pipeline rows their evaluation runs and checkpoint; each row's changes include its reference's."""
+    from dreamwarp.commands.presets import listing
+
+    rows = {(r["kind"], r["name"]): r for r in listing()}
+    gpu = rows[("student", "gpu-1k")]["description"]
+    assert "needs --world-model" in gpu and "frame 0 with p 0.5" in gpu and "model_best.pt" in gpu
+    assert "eval 8 run(s) per clip of the student's best checkpoint" in rows[("pipeline", "gpu-1k")]["description"]
+    assert rows[("ablation", "rech-only")]["changes"]["require_world_model"] is False
+    assert rows[("ablation", "no-action-cond")]["changes"]["algorithm.latent.coef"] == 0.0
+    assert rows[("ablation", "latent-sum")]["changes"] == {"algorithm.latent.form": "sum", "algorithm.latent.coef": 1.0}

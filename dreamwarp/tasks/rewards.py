@@ -14,6 +14,12 @@ Quirks reproduced by default (flags in :class:`RewardConfig`):
 * r_cg other: "other" = range(31) minus the hand ids = bodies 0-16 only (``other_contact_quirk``;
   off -> the 19 non-hand contact bodies 1-16, 33-35).
 
+Both quirks are fixed as the SMPL-X (clip) bodies they touch in InterMimic (:data:`ANKLE_QUIRK_CLIP_BODIES`,
+:data:`OTHER_CONTACT_QUIRK_CLIP_BODIES`), not as list positions, so they touch the same bodies on every robot:
+a robot that follows the clip's bodies (``clip_bodies``, e.g. the G1) uses its root and its tracked bodies that
+follow those clip bodies (the G1: both knees and ankle roll links for r_p; pelvis, hip yaws, knees, ankle rolls,
+torso, mid360, left shoulder yaw and elbow for "other").
+
 Deliberate fix: InterMimic's ``quat_to_angle_axis`` wraps 2 acos(w) into (-pi, pi], so a difference
 quaternion with w < 0 (the same rotation as -q) yields a *negative* angle and r_r / r_or above 1;
 here angles are the rotation angle in [0, pi] (independent of the quaternion sign a simulator
@@ -25,6 +31,7 @@ The IG energy e is an input (a Warp kernel computes it over 21 key bodies x 1024
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -34,6 +41,20 @@ from dreamwarp.assets.robot import RobotSpec, default_robot, for_robot
 from dreamwarp.body_index import index_tensor
 from dreamwarp.rotations import heading_quat_inverse, quat_angle, quat_apply, quat_conjugate, quat_mul, quat_normalize
 from dreamwarp.tasks.state_types import BodyState
+
+
+def _intermimic_quirk_bodies() -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """InterMimic's two index quirks on its SMPL-X humanoid (``_compute_reward``, docs/sources.md): the positions
+    of the feet in ``keyBodies`` and range(len(``contactBodies``)) minus the hands, both used as body indices."""
+    s = default_robot()
+    ankle = tuple(i for i, b in enumerate(s.key_body_ids) if b in s.foot_body_ids)
+    hands = set(s.left_hand_ids) | set(s.right_hand_ids)
+    return ankle, tuple(i for i in range(len(s.contact_body_ids)) if i not in hands)
+
+
+# the clip (SMPL-X) bodies each quirk touches: L_Knee, L_Ankle, R_Knee, R_Ankle (2, 3, 6, 7) and bodies 0-16
+# (Pelvis, legs and toes, Torso to Head, L_Thorax, L_Shoulder, L_Elbow)
+ANKLE_QUIRK_CLIP_BODIES, OTHER_CONTACT_QUIRK_CLIP_BODIES = _intermimic_quirk_bodies()
 
 
 @dataclass(frozen=True)
@@ -67,6 +88,9 @@ class RewardConfig:
     foot_body_ids: tuple[int, ...] = default_robot().foot_body_ids  # r_p weight 1: L_Ankle, L_Toe, R_Ankle, R_Toe
     ankle_weight_quirk: bool = True
     other_contact_quirk: bool = True
+    # the clip body each robot body follows (RobotSpec.clip_body_ids; None = the clip's own humanoid): where the
+    # quirks' clip bodies are on the robot (:meth:`clip_counterparts`)
+    clip_bodies: tuple[int, ...] | None = default_robot().clip_body_ids
     # a robot that tracks the clip's bodies through a subset of its own (the G1, docs/task.md#the-g1-and-its-retargeting): r_r over these
     # bodies only (None: every body); set by the robot's config_overrides
     rotation_body_ids: tuple[int, ...] | None = None
@@ -85,20 +109,37 @@ class RewardConfig:
         return cls(r=1.5, eg3=1e-11)
 
     def for_robot(self, robot: RobotSpec) -> RewardConfig:
-        """This config with ``robot``'s body sets (see :func:`dreamwarp.assets.robot.for_robot`)."""
-        return for_robot(self, robot, _ROBOT_FIELDS)
+        """This config with ``robot``'s body sets and followed clip bodies (see :func:`dreamwarp.assets.robot.for_robot`)."""
+        cfg = for_robot(self, robot, _ROBOT_FIELDS)
+        if self.clip_bodies == default_robot().clip_body_ids:
+            return dataclasses.replace(cfg, clip_bodies=robot.clip_body_ids)
+        if self.clip_bodies is not None and len(self.clip_bodies) != robot.num_bodies:
+            raise ValueError(f"RewardConfig.clip_bodies has {len(self.clip_bodies)} entries; robot {robot.name!r} has "
+                             f"{robot.num_bodies} bodies")
+        return cfg
+
+    def clip_counterparts(self, clip_ids: Sequence[int]) -> list[int]:
+        """The robot's bodies standing for the clip (SMPL-X) bodies ``clip_ids``: on the clip's own humanoid
+        (``clip_bodies`` None) those very bodies, in their order; else, ascending, the root and the tracked (key or
+        contact) bodies that follow one of them (an untracked link that merely follows a clip body stands for none)."""
+        if self.clip_bodies is None:
+            return list(clip_ids)
+        wanted = set(clip_ids)
+        return [b for b in sorted({0, *self.key_body_ids, *self.contact_body_ids}) if self.clip_bodies[b] in wanted]
 
     def ankle_weight_ids(self) -> list[int]:
-        """Body indices whose r_p weight is forced to 1."""
-        names_pos = [i for i, b in enumerate(self.key_body_ids) if b in self.foot_body_ids]  # positions in the key list
-        return names_pos if self.ankle_weight_quirk else [self.key_body_ids[i] for i in names_pos]
+        """Body indices whose r_p weight is forced to 1: the quirk's L_Knee, L_Ankle, R_Knee, R_Ankle on this robot,
+        or (quirk off) the key bodies among the feet."""
+        if self.ankle_weight_quirk:
+            return self.clip_counterparts(ANKLE_QUIRK_CLIP_BODIES)
+        return [b for b in self.key_body_ids if b in self.foot_body_ids]
 
     def other_contact_ids(self) -> list[int]:
-        """Body indices of the "other" contact term."""
+        """Body indices of the "other" contact term: the quirk's SMPL-X bodies 0-16 on this robot, or (quirk off)
+        the contact bodies; the hands left out."""
         hands = set(self.left_hand_ids) | set(self.right_hand_ids)
-        if self.other_contact_quirk:  # indices into range(len(contactBodies)) used as body ids
-            return [i for i in range(len(self.contact_body_ids)) if i not in hands]
-        return [b for b in self.contact_body_ids if b not in hands]
+        ids = self.clip_counterparts(OTHER_CONTACT_QUIRK_CLIP_BODIES) if self.other_contact_quirk else self.contact_body_ids
+        return [b for b in ids if b not in hands]
 
 
 _ROBOT_FIELDS = {f: f for f in ("key_body_ids", "contact_body_ids", "left_hand_ids", "right_hand_ids", "foot_body_ids")}

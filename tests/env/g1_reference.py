@@ -11,9 +11,11 @@ its nearest tracked ancestor in the URDF (else the clip's root). The reference (
 docstring): every xy (root, bodies, object) x 0.75, the root at the robot's standing height, rotations and contact
 labels of the followed clip bodies (labels kept on the contact bodies only), velocities the backward differences of
 those reference poses at the clip rate. The G1 clamps every reward factor to [0, 1]; its rotation reward averages
-over the tracked bodies; it falls below 0.15 m. The SMPL-X quirks (docs/task.md#reward) act as written there:
-the r_p weight 1 goes to the feet's *positions in the tracked list* used as body indices, and "other" contact is
-range(#contact bodies) minus the hands, as body indices.
+over the tracked bodies; it falls below 0.15 m. The SMPL-X quirks (docs/task.md#reward) touch the same bodies
+as on SMPL-X (docs/task.md#the-g1-and-its-retargeting): the r_p weight 1 goes to the links standing for L_Knee,
+L_Ankle, R_Knee, R_Ankle (SMPL-X 2, 3, 6, 7) and "other" contact averages over those standing for SMPL-X bodies
+0-16 (Pelvis to L_Elbow), hands left out; a link stands for the SMPL-X body its keyIndex names, the pelvis for
+the Pelvis.
 """
 
 from __future__ import annotations
@@ -45,6 +47,10 @@ KEY_LINKS = ("left_hip_yaw_link", "left_knee_link", "left_ankle_roll_link", "rig
              "right_hand_middle_tip_link", "right_hand_thumb_tip_link")
 KEY_INDEX = (1, 2, 3, 5, 6, 7, 9, 13, 15, 16, 17, 20, 23, 32, 34, 35, 36, 39, 42, 51)
 SCALE = np.array([0.75, 0.75, 1.0])
+# docs/task.md#reward: the SMPL-X bodies of the two quirks (InterMimic's key-list positions 2, 3, 6, 7 of the feet,
+# and range(31) minus the hands 17-32, 36-51, both used as SMPL-X body indices)
+ANKLE_QUIRK_SMPLX = (2, 3, 6, 7)  # L_Knee, L_Ankle, R_Knee, R_Ankle
+OTHER_QUIRK_SMPLX = tuple(range(17))  # Pelvis, L_Hip .. R_Toe, Torso .. Head, L_Thorax, L_Shoulder, L_Elbow
 FALL_HEIGHT = 0.15
 CONTACT_THRESHOLD = 0.1
 
@@ -65,16 +71,22 @@ class G1Sets:
     def num_bodies(self) -> int:
         return len(self.names)
 
+    def standing_for(self, smplx: tuple[int, ...]) -> np.ndarray:
+        """The G1 bodies standing for these SMPL-X bodies, ascending: the tracked links whose keyIndex is one of
+        them, and the pelvis for the Pelvis (0)."""
+        links = [n for n, i in zip(KEY_LINKS, KEY_INDEX) if i in smplx] + (["pelvis"] if 0 in smplx else [])
+        return np.array(sorted(self.names.index(n) for n in links))
+
     @property
     def ankle_quirk(self) -> np.ndarray:
-        """The feet's positions in the tracked list, used as body indices (docs/task.md#reward quirk)."""
-        return np.array([i for i, b in enumerate(self.key) if b in self.feet])
+        """r_p weight 1: the links standing for L_Knee, L_Ankle, R_Knee, R_Ankle (docs/task.md#reward quirk)."""
+        return self.standing_for(ANKLE_QUIRK_SMPLX)
 
     @property
     def other_contact(self) -> np.ndarray:
-        """range(#contact bodies) minus the hand bodies, as body indices (docs/task.md#reward quirk)."""
+        """The "other" contact bodies: those standing for SMPL-X 0-16, hands left out (docs/task.md#reward quirk)."""
         hands = set(self.left.tolist()) | set(self.right.tolist())
-        return np.array([i for i in range(len(self.key)) if i not in hands])
+        return np.array([i for i in self.standing_for(OTHER_QUIRK_SMPLX) if i not in hands])
 
 
 def g1_sets(names, urdf) -> G1Sets:

@@ -102,7 +102,7 @@ class RobotSpec:
     left_hand_ids: tuple[int, ...]  # hand contact reward and termination
     right_hand_ids: tuple[int, ...]
     no_hand_body_ids: tuple[int, ...]  # teacher observation item 8 ("other" bodies without the fingers)
-    foot_body_ids: tuple[int, ...]  # r_p weight forced to 1 (ankles and toes)
+    foot_body_ids: tuple[int, ...]  # ankles and toes (r_p weight 1 with RewardConfig.ankle_weight_quirk off)
     camera_mount_body: int = 0  # the depth camera's body (G.5: the root)
     knee_quirk_dofs: tuple[int, ...] = ()  # B.5: DoFs whose action scale is the knee quirk's
     armature: float = 0.02  # every hinge

@@ -85,7 +85,7 @@ class RewardConfig:
     contact_body_ids: tuple[int, ...] = default_robot().contact_body_ids
     left_hand_ids: tuple[int, ...] = default_robot().left_hand_ids
     right_hand_ids: tuple[int, ...] = default_robot().right_hand_ids
-    foot_body_ids: tuple[int, ...] = default_robot().foot_body_ids  # r_p weight 1: L_Ankle, L_Toe, R_Ankle, R_Toe
+    foot_body_ids: tuple[int, ...] = default_robot().foot_body_ids  # r_p weight 1 with the quirk off: L_Ankle, L_Toe, R_Ankle, R_Toe
     ankle_weight_quirk: bool = True
     other_contact_quirk: bool = True
     # the clip body each robot body follows (RobotSpec.clip_body_ids; None = the clip's own humanoid): where the

@@ -25,6 +25,9 @@ from dreamwarp.learn.runners.student import (
 )
 from dreamwarp.learn.runners.teacher import TeacherRunConfig
 
+sys.path.insert(0, str(Path(__file__).parent))  # the test helpers beside this file (import-mode=importlib)
+from update_probe import UpdateProbe, largest_change, snapshot  # noqa: E402
+
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 HEADS = ("reward", "privileged", "contact", "obj_state")
@@ -170,15 +173,27 @@ def test_each_ablation_trains_one_iteration(name, tiny_teacher_run, env_cache, t
         return env
 
     monkeypatch.setattr(sr, "make_train_env", shared)
+    seen = {}
+    runner_cls = sr.BestCheckpointRunner
+
+    def probed(env, alg, *args, **kwargs):  # the run's algorithm, probed before it learns
+        seen.update(probe=UpdateProbe(alg), policy=snapshot(alg.policy), wm=snapshot(alg.wm.model))
+        return runner_cls(env, alg, *args, **kwargs)
+
+    monkeypatch.setattr(sr, "BestCheckpointRunner", probed)
     runner = train_student(_tiny_run(name, str(latest_checkpoint(tiny_teacher_run))), tmp_path / name)
     stats = runner.history[-1]
     assert runner.iteration == 1 and all(torch.isfinite(torch.tensor(v)) for v in stats.values())
+    # it learnt: the policy's weights moved and the loss of the update's own batch fell
+    (before,), (after,) = seen["probe"].before, seen["probe"].after
+    assert largest_change(runner.alg.policy, seen["policy"]) > 0 and after < before, (before, after)
     EXPECT[name](runner.run_config)
     wm_terms = {k.removeprefix("loss/wm/") for k in stats if k.startswith("loss/wm/")}
     if name == "wm-frozen":
-        assert stats.get("loss/wm/updates", 0) == 0
+        assert stats.get("loss/wm/updates", 0) == 0 and largest_change(runner.alg.wm.model, seen["wm"]) == 0
         return
     assert stats["loss/wm/updates"] > 0  # the world model trained, with exactly its heads' losses
+    assert largest_change(runner.alg.wm.model, seen["wm"]) > 0
     heads = runner.run_config.wm_config.heads
     assert {n for n in HEADS if n in wm_terms} == {n for n in HEADS if getattr(heads, n)}
     assert {"image", "prop"} <= wm_terms

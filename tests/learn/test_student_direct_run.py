@@ -16,6 +16,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))  # helpers of the student-run tests (import-mode=importlib)
 from test_student_run import _short_clips, _small  # noqa: E402
+from update_probe import UpdateProbe, largest_change, snapshot  # noqa: E402
 
 from dreamwarp.cli import main  # noqa: E402
 from dreamwarp.errors import UserError  # noqa: E402
@@ -70,9 +71,15 @@ def test_train_student_resnet18_dagger_rl_end_to_end_and_eval(tiny_teacher_run, 
 def test_every_encoder_and_signal_trains_one_iteration(tiny_teacher_run):
     teacher, tcfg = load_teacher(latest_checkpoint(tiny_teacher_run))
     base = resolve_config(_small(str(latest_checkpoint(tiny_teacher_run)), iterations=1), [tcfg])
+    # 4 passes over the batch at lr 1e-4: one Adam step of lr 1e-3 raised ResNet-18's DAgger loss (7.92 -> 8.50), and
+    # at lr 1e-3 the rl critic's loss rose on the ViT and the world model (0.023 -> 0.030, 0.0048 -> 0.0075)
+    a = base.algorithm
+    base = dataclasses.replace(base, algorithm=dataclasses.replace(a, ppo=dataclasses.replace(a.ppo, mini_epochs=4,
+                                                                                               learning_rate=1e-4)))
     env = make_train_env(base, [tcfg])  # one env for every combination (the runner resets it)
     combos = [(f, s) for f in ("resnet18", "cnn", "vit") for s in ("dagger+rl", "dagger", "rl")]
     combos += [("wm", "dagger"), ("wm", "rl")]  # the world-model student's default is the run tests'
+    fell = []
     for features, signal in combos:
         cfg = dataclasses.replace(base, features=features, wm_config=base.wm_config if features == "wm" else None,
                                   algorithm=dataclasses.replace(base.algorithm, signal=signal))
@@ -83,14 +90,24 @@ def test_every_encoder_and_signal_trains_one_iteration(tiny_teacher_run):
                                   env.device)
         alg.iteration = cfg.algorithm.rl.warmup + cfg.algorithm.rl.ramp + 1  # past the c_RL ramp: every term runs
         runner = OnPolicyRunner(env, alg, RunnerConfig(num_iterations=alg.iteration + 1, progress_bar=False))
+        probe = UpdateProbe(alg)
+        policy0 = snapshot(alg.policy)
         (row,) = runner.learn(alg.iteration + 1)
         where = f"{features} / {signal}"
         assert all(math.isfinite(v) for v in row.values()), (where, row)
+        # it learnt: the weights moved and the loss of the update's own batch fell (signal rl: its critic's loss;
+        # PPO's clipped surrogate of a 153-dim Gaussian of sigma 0.055 leaves the clip range on every sample after any
+        # step, clip fraction 1.0 on all four encoders, and then rises from 0 to ~0.3: no measure of learning)
+        assert largest_change(alg.policy, policy0) > 0, where
+        key = "critic_loss" if signal == "rl" else "loss"
+        (before,), (after,) = probe.parts_before, probe.parts_after
+        fell.append((where, key, before[key], after[key]))
         assert (row["loss/c_rl"] > 0) == (signal != "dagger"), where
         assert ("loss/ppo_loss" in row) == (signal != "dagger"), where
         if signal == "rl":
             assert row["loss/pcg/teacher_frac"] == 0.0 and row["loss/latent_loss"] == 0.0, where
         assert isinstance(alg.policy, DirectStudentPolicy) == (features != "wm"), where
+    assert all(after < before for _, _, before, after in fell), fell  # measured: 0.43-0.88x (rl: critic), 0.33-0.70x
 
 
 def test_a_direct_student_refuses_world_model_settings():

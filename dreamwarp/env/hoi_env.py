@@ -34,6 +34,7 @@ from dreamwarp.data.clip import HoiClip
 from dreamwarp.data.dataset import aligned_clips, clips_of_object
 from dreamwarp.data.motion_library import MotionLibrary
 from dreamwarp.env.actions import ACTION_MODES, ActionConfig, ActionTerm
+from dreamwarp.env.graph_step import GraphStep
 from dreamwarp.kernels.contact_features import ContactFeatures
 from dreamwarp.kernels.depth_camera import DepthCamera, DepthCameraConfig
 from dreamwarp.kernels.interaction_graph import InteractionGraph, ObjectPoints
@@ -85,6 +86,10 @@ class HoiEnvConfig:
     action_mode: str = "absolute"
     residual_scale: float = 1.0  # residual mode only: target = reference + residual_scale x B.5 scale x action
     actions: ActionConfig = field(default_factory=ActionConfig)  # the B.5 mapping (dreamwarp.env.actions)
+    # run step() at fixed addresses (static inputs, carried state, static outputs overwritten by the next step) and,
+    # on CUDA, capture the whole control step (task terms, kernels, resets, physics) in one CUDA graph
+    # (dreamwarp.env.graph_step, docs/simulator.md#cuda-graph); the same numbers as off, which is the default
+    graph_step: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.actions, dict):
@@ -181,6 +186,7 @@ class HoiEnv:
         self._goal_obs, self._privileged_obs = c(goal_observation), c(privileged_observation)
         self._reward, self._terminations = c(compute_reward), c(compute_terminations)
         self._errors, self._hand_lost = c(tracking_errors), c(hand_contact_lost)
+        self.graph_step = GraphStep(self) if cfg.graph_step else None
 
     # ------------------------------------------------------------------ state bundles
     def _mocap_init_states(self) -> torch.Tensor:
@@ -367,6 +373,8 @@ class HoiEnv:
         episode updates them, as for a teacher."""
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
+        if self.graph_step is not None and auto_reset and not self.graph_step.inside:
+            return self.graph_step(actions, psi_eligible)
         t = self.timer
         with t("sim_step"):
             ref_q = self.motion.joint_q_at(self.clip, self.progress + 1) if self.action_term.needs_reference else None

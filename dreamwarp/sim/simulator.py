@@ -120,6 +120,7 @@ class Simulator:
 
         self.nan_guard = NanGuard(n, L.coords, L.dofs, cfg.nan_history, self.torch_device) if cfg.nan_guard else None
         self._graph = None
+        self.external_capture = False  # set while a caller captures the whole control step (dreamwarp.env.graph_step)
         self._sim_stream = wp.stream_to_torch(self.wp_device.stream) if self.is_cuda else None
         self.step_count = 0
 
@@ -187,6 +188,13 @@ class Simulator:
         )
 
     def _run_control_step(self) -> None:
+        if self.external_capture:
+            # a caller is capturing its whole step in a torch CUDA graph (dreamwarp.env.graph_step): record the
+            # substeps into that capture (CUDA refuses to launch a graph into a stream being captured)
+            with wp.ScopedCapture(device=self.wp_device, stream=self.wp_device.stream, external=True,
+                                  capture_mode=wp.CaptureMode.GLOBAL):
+                self._simulate()
+            return
         if not (self.is_cuda and self.cfg.capture_graph):
             self._simulate()
             return

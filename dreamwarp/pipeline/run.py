@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import shutil
 import sys
 import time
@@ -147,7 +148,9 @@ def run_pipeline(cfg: st.PipelineConfig, out: str | Path, *, resume: bool = Fals
                  preset: PipelinePreset | None = None, progress: bool = True) -> PipelineState:
     """Run (or continue) every stage of the pipeline in ``out``; returns the final state (pipeline.json's content).
     ``preset``: the stage sizes (default: ``cfg.preset``'s)."""
-    out = Path(out).expanduser().absolute()  # the stages' configs store absolute paths (checkpoints, rollouts)
+    # absolute and normalised: the stages name each other's outputs by it (their configs store them relative to their
+    # own folder, run_settings.stored_paths, and read them back normalised)
+    out = Path(os.path.normpath(Path(out).expanduser().absolute()))
     preset = preset or get_preset(cfg.preset)
     bad = [b for b in cfg.baselines if b not in BASELINES]
     if bad:

@@ -6,10 +6,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
+import os
+import shutil
+import sys
 
 import pytest
 
 from dreamwarp.cli import main
+from dreamwarp.config_io import config_to_dict
 from dreamwarp.errors import UserError
 from dreamwarp.eval.metrics import SummaryRow
 from dreamwarp.eval.tables import write_json
@@ -214,6 +219,71 @@ def test_pipeline_json_paths_are_relative_so_a_copied_run_resumes_from_its_own_f
     assert seen == [(str(old / "teacher"), str(old / "world_model"))]
 
 
+def test_stage_configs_name_the_pipeline_folders_files_relative_to_their_run(tmp_path, caplog):
+    """A stage config inside a pipeline folder (student/config.json) stores the other stages' outputs relative to its
+    run folder and reads them back as this folder's files; an absolute path of the folder it was copied from (gone, or
+    another pipeline folder) is taken from this one, warned; paths outside the folder and standalone runs as given."""
+    from dreamwarp.learn.runners.checkpoint import CheckpointError
+    from dreamwarp.learn.runners.run_settings import (
+        PIPELINE_RECORD,
+        check_checkpoint_config,
+        resolved_paths,
+        stored_paths,
+    )
+    from dreamwarp.learn.runners.student import StudentRunConfig
+    from dreamwarp.pipeline.state import STATE_NAME
+
+    assert PIPELINE_RECORD == STATE_NAME
+
+    def pipeline_folder(root):
+        (root / "teacher").mkdir(parents=True)
+        (root / "teacher" / "model_000008.pt").write_text("x")
+        (root / "world_model").mkdir()
+        (root / "student" / "reference").mkdir(parents=True)  # a --reference retarget student's, made in its run
+        (root / STATE_NAME).write_text("{}")
+        return root / "student"
+
+    orig, copy = tmp_path / "orig", tmp_path / "copy"
+    run, mine = pipeline_folder(orig), pipeline_folder(copy)
+    data = tmp_path / "clips"
+    data.mkdir()
+    cfg = StudentRunConfig(teachers=[str(orig / "teacher" / "model_000008.pt")], world_model=str(orig / "world_model"),
+                           data=str(data), reference="retarget", reference_data=str(run / "reference"))
+    stored = stored_paths(cfg, run)
+    assert (stored.teachers, stored.world_model, stored.data, stored.reference_data) == (
+        ["../teacher/model_000008.pt"], "../world_model", str(data), "reference")
+    d = config_to_dict(stored)
+    back = resolved_paths(d, mine)  # read in the copy: the copy's files
+    assert (back["teachers"], back["world_model"], back["data"], back["reference_data"]) == (
+        [str(copy / "teacher" / "model_000008.pt")], str(copy / "world_model"), str(data), str(mine / "reference"))
+    # written before relative paths: absolute ones of the original, a pipeline folder -> the copy's, warned once
+    old = config_to_dict(cfg)
+    with caplog.at_level(logging.WARNING, logger="dreamwarp.learn.runners.run_settings"):
+        back = resolved_paths(old, mine, mine / "config.json")
+        assert resolved_paths(old, mine, mine / "config.json") == back
+    assert back["teachers"] == [str(copy / "teacher" / "model_000008.pt")] and back["world_model"] == str(copy / "world_model")
+    assert back["data"] == str(data)  # outside any pipeline folder: as given
+    warned = [r.getMessage() for r in caplog.records if "is of another folder" in r.getMessage()]
+    assert back["reference_data"] == str(mine / "reference")
+    assert len(warned) == 3 and all(m.startswith(f"{mine / 'config.json'}: ") for m in warned), warned
+    # a path of an existing folder that is no pipeline run stays as it is; the original gone: the copy's
+    (orig / STATE_NAME).unlink()
+    assert resolved_paths(old, mine)["teachers"] == [str(orig / "teacher" / "model_000008.pt")]
+    shutil.rmtree(orig)
+    back = resolved_paths(old, mine)
+    assert (back["teachers"], back["world_model"]) == ([str(copy / "teacher" / "model_000008.pt")], str(copy / "world_model"))
+    # a checkpoint whose config predates relative paths agrees with the rewritten config.json (the same files) ...
+    check_checkpoint_config({"config": old}, d, mine / "model_000002.pt", mine / "config.json")
+    with pytest.raises(CheckpointError, match="teachers"):  # ... and one of another teacher does not
+        check_checkpoint_config({"config": d | {"teachers": ["../teacher/model_000009.pt"]}}, d, mine / "model_000002.pt",
+                                mine / "config.json")
+    # a standalone run (no pipeline.json above it): stored and read as given, a relative path from the working dir
+    alone = tmp_path / "alone" / "student"
+    alone.mkdir(parents=True)
+    assert stored_paths(cfg, alone) == cfg
+    assert resolved_paths(d, alone) == d and resolved_paths(old, alone) == old
+
+
 def test_resume_without_the_original_flags_takes_the_saved_ones(fake_stages, tmp_path, capsys):
     calls, fail = fake_stages
     out = tmp_path / "run"
@@ -311,7 +381,11 @@ def _micro():
 
 @pytest.mark.slow
 @pytest.mark.long  # minutes on 2 cores: not in the default run (pytest -m long)
-def test_the_whole_pipeline_interrupted_in_the_student_stage_and_resumed(tmp_path, monkeypatch, one_torch_thread, capsys):
+def test_the_whole_pipeline_interrupted_in_the_student_stage_and_resumed(tmp_path, monkeypatch, one_torch_thread, capsys,
+                                                                         caplog):
+    """... and copies of the folder stopped in the student stage resume through the CLI from their own files (issue
+    25): one with the original present (no file of it is opened), one whose student config.json names the original's
+    files by absolute path, as runs written before relative paths did, with the original gone."""
     out, preset = tmp_path / "run", _micro()
     cfg = PipelineConfig(object_name="box", baselines=("untrained",))
     real_student = st.STAGE_FUNCTIONS["student"]
@@ -328,6 +402,13 @@ def test_the_whole_pipeline_interrupted_in_the_student_stage_and_resumed(tmp_pat
     teacher_ckpt = first.stages["teacher"].checkpoint
     mtime = (out / "teacher" / "model_000001.pt").stat().st_mtime_ns
     assert [p.name for p in checkpoints(out / "student")] == ["model_000001.pt"]
+    copy, old = tmp_path / "copy", tmp_path / "old"  # copies of the stopped run, resumed below
+    shutil.copytree(out, copy)
+    shutil.copytree(out, old)
+    stored = json.loads((out / "student" / "config.json").read_text())
+    assert (stored["teachers"], stored["world_model"]) == (["../teacher/model_000001.pt"], "../world_model")
+    (old / "student" / "config.json").write_text(json.dumps(
+        stored | {"teachers": [str(out / "teacher" / "model_000001.pt")], "world_model": str(out / "world_model")}))
 
     monkeypatch.setitem(st.STAGE_FUNCTIONS, "student", real_student)
     state = run_pipeline(cfg, out, resume=True, preset=preset, progress=False)
@@ -357,3 +438,43 @@ def test_the_whole_pipeline_interrupted_in_the_student_stage_and_resumed(tmp_pat
 
     data = read_rrd(rrd)
     assert {"/world/env_0/predicted_object", "/camera/env_0/reconstructed_depth", "/plots/env_0/world_model"} <= set(data)
+
+    # the copy through the CLI, the original present: it finishes from its own files and opens none of the original's
+    import dreamwarp.pipeline.run as pipeline_run
+
+    monkeypatch.setattr(pipeline_run, "get_preset", lambda name: preset)
+    opened: list[str] = []
+    watching = [True]
+    sys.addaudithook(lambda ev, args: opened.append(str(args[0])) if ev == "open" and watching[0] else None)
+    try:
+        code, err = _pipeline("--out", str(copy), "--resume", capsys=capsys)
+    finally:
+        watching[0] = False
+    assert code == 0, err
+    assert not [f for f in opened if f.startswith(str(out) + os.sep)]
+    assert any(f.startswith(str(copy / "teacher") + os.sep) for f in opened)  # the hook saw the copy's teacher read
+    _assert_finished_from_its_own_files(copy, out)
+    # the older copy, the original gone: its absolute paths are taken from the copy, with a warning naming them
+    out.rename(tmp_path / "gone")
+    with caplog.at_level(logging.WARNING, logger="dreamwarp.learn.runners.run_settings"):
+        code, err = _pipeline("--out", str(old), "--resume", capsys=capsys)
+    assert code == 0, err
+    warned = [r.getMessage() for r in caplog.records if "is of another folder" in r.getMessage()]
+    assert any(f"teachers {out / 'teacher' / 'model_000001.pt'} is of another folder (gone); using this pipeline "
+               f"run's {old / 'teacher' / 'model_000001.pt'}" in m for m in warned), warned
+    _assert_finished_from_its_own_files(old, out)
+
+
+def _assert_finished_from_its_own_files(copy, original) -> None:
+    """Every stage of the pipeline run in ``copy`` is done, the student continued at its saved iteration 1, and the
+    configs that name other stages' outputs (pipeline.json, student/config.json) name the copy's, relative to it."""
+    state = PipelineState.load(copy)
+    assert all(r.status == "done" for r in state.stages.values()) and state.stages["student"].attempts == 2
+    assert state.stages["student"].checkpoint == str(copy / "student" / "model_000002.pt")
+    assert [m["iteration"] for m in read_metrics(copy / "student")] == [1, 2]
+    stored = json.loads((copy / "student" / "config.json").read_text())
+    assert (stored["teachers"], stored["world_model"]) == (["../teacher/model_000001.pt"], "../world_model")
+    for f in (copy / "pipeline.json", copy / "student" / "config.json", *(copy / "eval").glob("*.json")):
+        assert str(original) not in f.read_text(), f
+    assert all(json.loads((copy / "eval" / f"{n}.json").read_text())["summary"]["all"]["clips"] == 4
+               for n in ("teacher", "student", "untrained"))

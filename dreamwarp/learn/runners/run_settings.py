@@ -15,6 +15,10 @@
   :func:`weights_of`, loading its weights into the modules that config describes (an error naming the file when
   they do not fit);
 * :func:`runner_config`: the :class:`RunnerConfig` of a run config's shared loop fields.
+* :func:`stored_paths` / :func:`resolved_paths`: inside a pipeline run folder (``dreamwarp pipeline``; the run's
+  parent holds pipeline.json) a run's config.json names the files of that folder (the teachers, the world-model run,
+  its own reference/) relative to the run folder, so a copied pipeline folder resumes from its own files; an older
+  config's absolute path of another pipeline folder is taken from this one (warned). Outside a pipeline nothing changes.
 
 The run configs themselves stay separate dataclasses (their shared fields differ in defaults and in the comments
 that are their ``--help`` texts); a config.json of any of them is read by :mod:`dreamwarp.config_io`.
@@ -25,6 +29,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import logging
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -43,6 +48,7 @@ from dreamwarp.learn.runners.checkpoint import (
 from dreamwarp.learn.runners.on_policy import CHECKPOINT_KEYS, RunnerConfig
 
 C = TypeVar("C")
+log = logging.getLogger(__name__)
 
 # settings a resumed run may take from the caller (loop and execution only); every other one is the run's own.
 # They are also the ones a checkpoint's config may differ in from config.json (a resume rewrites config.json)
@@ -52,6 +58,10 @@ RUN_FLAGS = {"object_name": "--object", "subjects": "--subject", "object_mass_sc
              "time_limit_s": "--time-limit", "save_every_s": "--save-every"}
 PATH_FIELDS = ("data", "assets", "scene")  # stored as absolute paths by the command line
 SHOWN_DIFFERENCES = 5  # differing settings an error message lists (then "; N more")
+# top-level config fields that name files (a path, or a list of them: teachers), stored relative inside a pipeline
+RUN_PATH_FIELDS = (*PATH_FIELDS, "teachers", "world_model", "reference_data", "rollouts")
+PIPELINE_RECORD = "pipeline.json"  # what makes a folder a pipeline run (dreamwarp.pipeline.state.STATE_NAME)
+_warned: set[tuple[str, str]] = set()  # (config file, path) already warned about
 
 
 class ResumeConflictError(ValueError):
@@ -102,7 +112,9 @@ def check_checkpoint_config(state: dict[str, Any], config_json: Any, path: str |
     :class:`CheckpointError`: the folder's config.json belongs to another run. A checkpoint without a config passes."""
     if state.get("config") is None:
         return
-    diffs = config_differences(state["config"], config_json, ignore=resumable)
+    run = Path(path).parent  # both as the files they name (one may predate relative paths in a pipeline folder)
+    config_json = config_json if isinstance(config_json, dict) else config_to_dict(config_json)
+    diffs = config_differences(resolved_paths(state["config"], run), resolved_paths(config_json, run), ignore=resumable)
     if diffs:
         raise CheckpointError(f"{path} was trained with other settings than {cfg_file} holds "
                               f"({_shown(diffs, '{k}: {a!r} in the checkpoint, {b!r} in config.json')}): the folder's "
@@ -196,7 +208,7 @@ def config_beside(path: str | Path, cls: type[C], kind: str) -> C:
     """The ``cls`` run config of checkpoint ``path``'s folder: its config.json, read strictly (a
     :class:`~dreamwarp.config_io.ConfigError` naming the file and key); FileNotFoundError naming it when missing."""
     cfg_file, saved = _config_json(path, kind)
-    return config_from_dict(cls, saved, where=cfg_file)
+    return config_from_dict(cls, resolved_paths(saved, cfg_file.parent, cfg_file), where=cfg_file)
 
 
 def load_run_checkpoint(path: str | Path, cls: type[C], kind: str, device: str | torch.device) -> tuple[C, dict[str, Any]]:
@@ -204,8 +216,97 @@ def load_run_checkpoint(path: str | Path, cls: type[C], kind: str, device: str |
     config is :func:`config_beside`, and the one the checkpoint carries must agree with it as both were written
     (:func:`check_checkpoint_config`; a field added since neither has does not count)."""
     cfg_file, saved = _config_json(path, kind)
-    cfg = dataclasses.replace(config_from_dict(cls, saved, where=cfg_file), device=str(device))  # type: ignore[type-var]
+    cfg = config_from_dict(cls, resolved_paths(saved, cfg_file.parent, cfg_file), where=cfg_file)
+    cfg = dataclasses.replace(cfg, device=str(device))  # type: ignore[type-var]
     state = load_checkpoint(path, map_location=device)
     require_keys(state, path, "algorithm")
     check_checkpoint_config(state, saved, path, cfg_file)
     return cfg, state
+
+
+# ------------------------------------------------------------------ paths inside a pipeline run folder
+def pipeline_of(run: str | Path) -> Path | None:
+    """The pipeline run folder holding the run folder ``run`` (absolute, normalised): ``run``'s parent when it holds
+    pipeline.json, else None (a standalone run)."""
+    parent = Path(os.path.normpath(Path(run).expanduser().absolute())).parent
+    return parent if (parent / PIPELINE_RECORD).is_file() else None
+
+
+def _map_paths(d: dict[str, Any], fn: Any) -> dict[str, Any]:
+    """``d`` with ``fn`` applied to each path of its :data:`RUN_PATH_FIELDS` (a str, or each str of a list)."""
+    out = dict(d)
+    for k in RUN_PATH_FIELDS:
+        v = out.get(k)
+        if isinstance(v, str):
+            out[k] = fn(k, v)
+        elif isinstance(v, list):
+            out[k] = [fn(k, x) if isinstance(x, str) else x for x in v]
+    return out
+
+
+def _inside(p: Path, root: Path) -> bool:
+    return p == root or root in p.parents
+
+
+def stored_paths(cfg: C, run: str | Path) -> C:
+    """``cfg`` (a run config dataclass, or its JSON dict) as the run in folder ``run`` stores it in config.json and its
+    checkpoints: inside a pipeline run folder (:func:`pipeline_of`), every path of :data:`RUN_PATH_FIELDS` that lies
+    in that folder relative to ``run`` (``../teacher/model_000008.pt``, ``../world_model``, ``reference``), so the
+    folder copied or moved elsewhere names its own files; paths outside it (the data, the assets) and every path of a
+    standalone run as they are. :func:`resolved_paths` reads them back."""
+    run = Path(os.path.normpath(Path(run).expanduser().absolute()))
+    root = pipeline_of(run)
+    if root is None:
+        return cfg
+
+    def rel(_: str, v: str) -> str:
+        p = Path(os.path.normpath(Path(v).expanduser().absolute()))
+        return Path(os.path.relpath(p, run)).as_posix() if _inside(p, root) else v
+
+    if isinstance(cfg, dict):
+        return _map_paths(cfg, rel)  # type: ignore[return-value]
+    d = _map_paths({k: getattr(cfg, k) for k in RUN_PATH_FIELDS if hasattr(cfg, k)}, rel)
+    return dataclasses.replace(cfg, **d)  # type: ignore[type-var]
+
+
+def _rebased(p: Path, root: Path) -> Path | None:
+    """The file in pipeline folder ``root`` that absolute path ``p`` of another folder names: ``p``'s longest tail
+    that exists in ``root`` (``/old/run/teacher/model_8.pt`` -> ``ROOT/teacher/model_8.pt``), when ``p`` is gone or
+    lies in another pipeline run folder (one holding pipeline.json: a copied pipeline's original); else None."""
+    parts = p.parts
+    for k in range(1, len(parts)):
+        mine = root.joinpath(*parts[k:])
+        if mine.exists():
+            origin = Path(*parts[:k])
+            return mine if not p.exists() or (origin / PIPELINE_RECORD).is_file() else None
+    return None
+
+
+def resolved_paths(d: dict[str, Any], run: str | Path, where: str | Path = "") -> dict[str, Any]:
+    """The JSON dict of a run config (config.json of the run in folder ``run``, or the config a checkpoint carries;
+    ``where``: the file, for the warning) with its paths as files: inside a pipeline run folder a relative path of
+    :data:`RUN_PATH_FIELDS` is taken from ``run`` (:func:`stored_paths` wrote it), and an absolute one outside the
+    pipeline folder that names a file of it elsewhere (a config written before paths were relative, in the folder
+    this one was copied from: gone, or another pipeline folder) is taken from this one, with a one-line warning.
+    A standalone run's config (and any non-dict) is returned as it is: its relative paths are from the working
+    directory, as they always were."""
+    run = Path(os.path.normpath(Path(run).expanduser().absolute()))
+    root = pipeline_of(run)
+    if root is None or not isinstance(d, dict):
+        return d
+
+    def resolve(k: str, v: str) -> str:
+        p = Path(v).expanduser()
+        if not p.is_absolute():
+            return os.path.normpath(run / p)
+        p = Path(os.path.normpath(p))
+        mine = None if _inside(p, root) else _rebased(p, root)
+        if mine is None:
+            return v
+        if (str(where), v) not in _warned:
+            _warned.add((str(where), v))
+            log.warning("%s: %s %s is of another folder (%s); using this pipeline run's %s", where or run / "config.json",
+                        k, v, "gone" if not p.exists() else "a pipeline run this one was copied from", mine)
+        return str(mine)
+
+    return _map_paths(d, resolve)

@@ -500,7 +500,9 @@ def _train_student(cfg: StudentRunConfig, out: Path, ctx: DistContext, resume: b
         cfg = ensure_reference(cfg, out)  # --reference retarget: the teachers' retarget into RUN/reference/ if none given
     barrier()  # torchrun: the folder and its reference/ are ready before another rank reads them
     cfg = ensure_reference(cfg, out, make=False)
-    run_cfg, cfg = cfg, dataclasses.replace(cfg, device=ctx.device, seed=cfg.seed + ctx.rank * len(loaded))
+    # config.json and the checkpoints name a pipeline folder's files relative to the run (run_settings.stored_paths)
+    run_cfg = run_settings.stored_paths(cfg, out)
+    cfg = dataclasses.replace(cfg, device=ctx.device, seed=cfg.seed + ctx.rank * len(loaded))
     seed_everything(run_cfg.seed)  # the same initial weights on every rank (then broadcast to be sure)
     world_model = WorldModel(cfg.wm_config) if cfg.wm_config is not None else None  # None: a direct student
     if world_model is not None and cfg.world_model is not None and found is None:

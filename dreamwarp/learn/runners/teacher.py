@@ -47,6 +47,7 @@ from dreamwarp.learn.runners.run_settings import (  # noqa: F401 - ResumeConflic
     ResumeConflictError,
     config_differences,
     load_run_checkpoint,
+    resolved_paths,
     resume_run,
     runner_config,
     weights_of,
@@ -166,6 +167,7 @@ def _flag(field: str, flags: dict[str, str] | None = None) -> str:
 
 
 def _config_from(d: Any, where: str | Path, cls: type = TeacherRunConfig) -> Any:
+    d = resolved_paths(d, Path(where).parent, where) if where else d  # a pipeline's relative paths
     return config_from_dict(cls, d, where=where or cls.__name__)
 
 

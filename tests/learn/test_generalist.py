@@ -14,6 +14,11 @@ from dreamwarp.learn.runners.teacher import load_teacher, make_env
 
 pytestmark = pytest.mark.slow  # every test needs two trained specialists and their envs
 
+# the generalist's held-out imitation error below this fraction of the zero-output policy's (an untrained network,
+# output layer x0.01, scores about the same: 1.02x). Measured (seed 0, 6 iterations): trained 5.9e-4, zero output
+# 1.72e-3 (0.35x), untrained 1.75e-3
+ZERO_FRACTION = 0.6
+
 
 @pytest.fixture(scope="module")
 def specialists(tiny_teacher_run, tiny_chair_run):
@@ -56,7 +61,9 @@ def test_generalist_imitates_each_specialist(specialists, specialist_envs, tmp_p
 
     before = imitation_error(make_policy(load_teacher(specialists[0])[1]))  # an untrained network
     after = imitation_error(runner.alg.policy)
+    zero = float((target ** 2).sum(-1).mean())  # the zero-output policy's error (the specialists' actions are small)
     assert after < 0.5 * before, (before, after)
+    assert after < ZERO_FRACTION * zero, (zero, after)  # a real margin below what zero actions score
     # the generalist's run folder is a teacher run: evaluate it on one of its objects
     ckpt = latest_checkpoint(tmp_path / "gen")
     assert main(["eval", str(ckpt), "--object", "chair", "--out", str(tmp_path / "ev")]) == 0

@@ -17,7 +17,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).parent))  # ranks.py
 from ranks import run_ranks
 
-from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.best_checkpoint import BEST_CHECKPOINT, BEST_META
+from dreamwarp.learn.runners.checkpoint import checkpoints, latest_checkpoint
 from dreamwarp.learn.runners.metrics_sink import read_metrics
 
 ITERATIONS = 3  # the tiny world model's replay (length 8 + 1) is ready after 3 iterations of 4 steps
@@ -70,7 +71,8 @@ def test_two_ranks_train_one_student(tiny_teacher_run, tmp_path):
     assert it0 == it1 == ITERATIONS and wm0 == wm1 > 0  # the same policy and world-model updates on both
     c0, c1 = res["clips"]
     assert c0 and c1 and not set(c0) & set(c1)  # each rank its own share of the clips
-    assert sorted(p.name for p in out.glob("model_*.pt")) == [f"model_{ITERATIONS:06d}.pt"]  # one checkpoint
+    assert [p.name for p in checkpoints(out)] == [f"model_{ITERATIONS:06d}.pt"]  # one periodic checkpoint (rank 0's)
+    assert not (out / BEST_CHECKPOINT).exists() or (out / BEST_META).is_file()  # a best, if any, with its record
     assert [m["iteration"] for m in read_metrics(out)] == list(range(1, ITERATIONS + 1))
     saved = json.loads((out / "config.json").read_text())
     assert saved["seed"] == 0 and saved["device"] == "cpu"  # the run's config, not a rank's

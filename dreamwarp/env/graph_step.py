@@ -10,9 +10,10 @@ step with
   camera) and every field of the previous state gets one static tensor; a step that rebinds one copies the new value
   into it and binds it back (inside the step, so the graph records the copies), and a value rebound between steps
   (``reset``, ``set_clips``, ``load_state_dict``, a step with ``auto_reset=False``) is copied in before the next one;
-* static outputs: observations, reward, terminations and ``info`` are copied into buffers that every step overwrites
-  (keep a copy of what must outlive the next step, as with any graphed step; ``state_dict()`` too returns the static
-  state tensors themselves, which a checkpoint saves at once).
+* static outputs: observations, reward, terminations and ``info`` are copied into buffers that every step overwrites;
+  the caller gets copies of them, so what it keeps (PPO keeps the observation it acted on until the step's
+  transition is stored) is not changed by the next step, as with the plain step. ``state_dict()`` returns the static
+  state tensors themselves, which a checkpoint saves at once.
 
 On CUDA the first ``warmup`` steps run eagerly on a side stream (kernel loads, torch.compile, the caching
 allocator), the next is captured (torch part, task kernels and the physics: the simulator records its substeps into
@@ -201,5 +202,6 @@ class GraphStep:
                 self.graph.replay()
                 env.sim.step_count += 1
         self.calls += 1
-        env._obs = self.out[0]
-        return self.out
+        out = _clone_tree(self.out)  # the caller's own tensors (a few copies, no sync)
+        env._obs = out[0]
+        return out

@@ -62,7 +62,7 @@ def test_static_step_equals_the_plain_step_over_resets():
     static.reset(), plain.reset()
     g = torch.Generator().manual_seed(0)
     ended = torch.zeros(N, dtype=torch.long)
-    ptrs = outs = None
+    ptrs = outs = kept = None
     for step in range(20):
         if step == 12:  # state rebound between steps (reset): copied into the static state before the next step
             static.reset(), plain.reset()
@@ -71,11 +71,16 @@ def test_static_step_equals_the_plain_step_over_resets():
         out_p = plain.step(a)
         _assert_same_step(out_s, out_p, step)
         ended += (out_p[2] | out_p[3]).long()
-        leaves = {k: v.data_ptr() for k, v in _leaves(out_s)}
+        if kept is not None:  # what the caller kept of the last step is its own: not overwritten by this step
+            torch.testing.assert_close(kept[0]["teacher"], kept[1], rtol=0, atol=0)
+            assert not torch.equal(kept[0]["teacher"], out_s[0]["teacher"])
+        kept = (out_s[0], out_s[0]["teacher"].clone())
+        leaves = {k: v.data_ptr() for k, v in _leaves(static.graph_step.out)}
         if ptrs is None:
             ptrs, outs = _ptrs(static), leaves
         assert _ptrs(static) == ptrs, step  # the carried state stays where the graph reads it
-        assert leaves == outs, step  # outputs are the static buffers, overwritten every step
+        assert leaves == outs, step  # the static outputs (what the graph writes) too
+        assert not set(v.data_ptr() for _, v in _leaves(out_s)) & set(outs.values())  # the caller gets copies
         assert static._obs is out_s[0]
     assert ended.sum() >= 3  # resets happened inside the compared steps
     for k in ("root_pos", "joint_q", "obj_pos"):  # the envs stayed in lockstep

@@ -300,4 +300,11 @@ def test_action_matching_error_falls():
     last = sum(h["loss/action_loss"] for h in hist[-3:]) / 3
     assert last < 0.35 * first, (first, last)
     assert hist[-1]["loss/c_rl"] > 0 and all(math.isfinite(v) for h in hist for v in h.values())
-    assert hist[-1]["loss/pcg/rho"] < 0.8  # the students caught up and took over envs
+    # the students caught up and took over envs, as measured over the run (seeds 0 / 1): rho fell from its first
+    # iteration's 0.63 / 0.66 (below 0.8 after any first update: both reward EMAs start at 0) to 0.33 / 0.32, the
+    # counted share of teacher-driven envs from 0.78 / 0.84 to 0.37 / 0.35 (last 3 iterations), and pi rose from its
+    # low of 0.44 / 0.56 to 1.05 / 0.99
+    rho, share, pi = ([h[f"loss/pcg/{k}"] for h in hist] for k in ("rho", "teacher_frac", "pi"))
+    assert sum(rho[-3:]) / 3 < sum(rho[:3]) / 3 - 0.15, rho
+    assert sum(share[-3:]) / 3 < share[0] - 0.25, share
+    assert pi[-1] > 0.85 and pi[-1] > min(pi) + 0.3, pi

@@ -58,8 +58,9 @@ RUN_FLAGS = {"object_name": "--object", "subjects": "--subject", "object_mass_sc
              "time_limit_s": "--time-limit", "save_every_s": "--save-every"}
 PATH_FIELDS = ("data", "assets", "scene")  # stored as absolute paths by the command line
 SHOWN_DIFFERENCES = 5  # differing settings an error message lists (then "; N more")
-# top-level config fields that name files (a path, or a list of them: teachers), stored relative inside a pipeline
-RUN_PATH_FIELDS = (*PATH_FIELDS, "teachers", "world_model", "reference_data", "rollouts")
+# top-level config fields that name another pipeline stage's output (a path, or a list of them: teachers), stored
+# relative to the run inside a pipeline folder; the inputs (PATH_FIELDS: data, assets, scene) stay as given
+RUN_PATH_FIELDS = ("teachers", "world_model", "reference_data")
 PIPELINE_RECORD = "pipeline.json"  # what makes a folder a pipeline run (dreamwarp.pipeline.state.STATE_NAME)
 _warned: set[tuple[str, str]] = set()  # (config file, path) already warned about
 
@@ -252,8 +253,8 @@ def stored_paths(cfg: C, run: str | Path) -> C:
     """``cfg`` (a run config dataclass, or its JSON dict) as the run in folder ``run`` stores it in config.json and its
     checkpoints: inside a pipeline run folder (:func:`pipeline_of`), every path of :data:`RUN_PATH_FIELDS` that lies
     in that folder relative to ``run`` (``../teacher/model_000008.pt``, ``../world_model``, ``reference``), so the
-    folder copied or moved elsewhere names its own files; paths outside it (the data, the assets) and every path of a
-    standalone run as they are. :func:`resolved_paths` reads them back."""
+    folder copied or moved elsewhere names its own files, and one outside it absolute; the other fields (the data,
+    the assets) and every path of a standalone run as they are. :func:`resolved_paths` reads them back."""
     run = Path(os.path.normpath(Path(run).expanduser().absolute()))
     root = pipeline_of(run)
     if root is None:
@@ -261,7 +262,7 @@ def stored_paths(cfg: C, run: str | Path) -> C:
 
     def rel(_: str, v: str) -> str:
         p = Path(os.path.normpath(Path(v).expanduser().absolute()))
-        return Path(os.path.relpath(p, run)).as_posix() if _inside(p, root) else v
+        return Path(os.path.relpath(p, run)).as_posix() if _inside(p, root) else str(p)
 
     if isinstance(cfg, dict):
         return _map_paths(cfg, rel)  # type: ignore[return-value]

@@ -106,7 +106,7 @@ PY
     stage bench_sim 300 bash -c "dreamwarp bench sim --device cuda:0 --worlds 1024 4096 --json > '$LEASE_DIR/out/bench_sim.json'"
   fi
   if ! skipped train; then
-    stage bench_train 360 bash -c "dreamwarp bench train --device cuda:0 --no-compile --profile --json ${data_args[*]} > '$LEASE_DIR/out/bench_train.json'"
+    stage bench_train 420 bash -c "dreamwarp bench train --device cuda:0 --no-compile --profile --graph-step --json ${data_args[*]} > '$LEASE_DIR/out/bench_train.json'"
   fi
   if ! skipped teacher; then
     local run="$LEASE_DIR/teacher"

@@ -6,7 +6,8 @@ interaction graph, reference, reward, terminations, observation groups, masked r
 actions of a fixed random linear policy around zero, and, with ``--profile``, the milliseconds of
 each phase of a step (each phase between device synchronisations, see
 :class:`dreamwarp.tasks.phase_timer.PhaseTimer`). The physics-only figure of ``bench sim`` on the
-same machine is the baseline: the difference is the task's overhead.
+same machine is the baseline: the difference is the task's overhead. With ``--graph-step`` the same env is then
+timed again with its whole step in one CUDA graph (``HoiEnvConfig.graph_step``): off and on in one run.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--camera", action="store_true", help="also render the image group every step")
     p.add_argument("--compile", action="store_true", help="torch.compile the task terms (HoiEnvConfig.compile)")
     p.add_argument("--profile", action="store_true", help="also time each phase of a step")
+    p.add_argument("--graph-step", action="store_true", help="then time the step again captured whole in one CUDA graph")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run_env)
 
@@ -92,6 +94,8 @@ def run_env(args: argparse.Namespace) -> int:
             phases = env.timer.per_step_ms(profiled)
             row["profile_ms"] = {k: round(v, 3) for k, v in sorted(phases.items(), key=lambda kv: -kv[1])}
             row["profiled_step_ms"] = round(sum(phases.values()), 3)
+        if args.graph_step:
+            row["graph_step"] = _graph_step_rate(env, act, obs, steps, args.device)
         rows.append(row)
         if not args.json:
             _print_row(row, info if len(rows) == 1 else None)
@@ -102,6 +106,27 @@ def run_env(args: argparse.Namespace) -> int:
     return 0
 
 
+def _graph_step_rate(env, act, obs, steps: int, dev: str) -> dict:  # noqa: ANN001
+    """Attach a :class:`GraphStep` to ``env`` and time ``steps`` steps after three warm-up steps (two eager, the
+    capture)."""
+    from dreamwarp.env.graph_step import GraphStep
+
+    env.graph_step = GraphStep(env)
+    t0 = time.perf_counter()
+    for _ in range(3):
+        obs, *_ = env.step(act(obs))
+    _sync(dev)
+    warmup_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        obs, *_ = env.step(act(obs))
+    _sync(dev)
+    dt = (time.perf_counter() - t0) / steps
+    g = env.graph_step
+    return {"captured": g.graph is not None, "failed": g.failed, "warmup_s": round(warmup_s, 2), "step_ms": 1e3 * dt,
+            "env_steps_per_s": env.num_envs / dt}
+
+
 def _print_row(row: dict, info: dict | None) -> None:
     if info is not None:
         emit(f"bench env on {info['device']} ({info['gpu'] or info['cpu']})")
@@ -109,3 +134,7 @@ def _print_row(row: dict, info: dict | None) -> None:
     emit(f"{row['num_envs']:>6} {row['env_steps_per_s']:>12.1f} {row['step_ms']:>9.2f} {row['resets_per_step']:>11.2f} {row['build_s']:>8.2f}")
     if "profile_ms" in row:
         emit(f"        profile (ms, sum {row['profiled_step_ms']}): " + ", ".join(f"{k} {v}" for k, v in row["profile_ms"].items()))
+    if "graph_step" in row:
+        g = row["graph_step"]
+        state = "captured" if g["captured"] else f"not captured ({g['failed'] or 'CPU: the static-buffer path, eager'})"
+        emit(f"        graph step: {g['env_steps_per_s']:.1f} env-steps/s, {g['step_ms']:.2f} ms per step; {state}")

@@ -9,7 +9,9 @@ One process builds the teacher run of ``--preset`` (its env, policy and PPO), th
 3. with ``--profile``: one more iteration split into policy forward, env step (with the env's own
    per-phase split: physics, contact kernels, interaction graph, reference, reward, terminations,
    observation, resets), storage, returns and the update; each part between device
-   synchronisations, so the profiled iteration is slower than the unprofiled one.
+   synchronisations, so the profiled iteration is slower than the unprofiled one;
+4. with ``--graph-step``: whole PPO iterations again on the same env with its step captured whole in one CUDA graph
+   (``HoiEnvConfig.graph_step``, :mod:`dreamwarp.env.graph_step`), so one run gives the step graph off and on.
 """
 
 from __future__ import annotations
@@ -37,6 +39,9 @@ def register_bench(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--object", dest="object_name", default=None, help="object (default: the data's only one; box for the embedded clips)")
     p.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None, help="torch.compile the task terms (default: the preset's)")
     p.add_argument("--profile", action="store_true", help="also split one iteration into its parts")
+    p.add_argument("--graph-step", action="store_true",
+                   help="then time iterations again with the whole env step in one CUDA graph (off and on in one run)")
+    p.add_argument("--log-every", type=positive_int, default=1, help="the runner's statistics to the host every K iterations")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run_train)
 
@@ -138,7 +143,8 @@ def run_train(args: argparse.Namespace) -> int:
     # 2. whole PPO iterations as train-teacher runs them
     timer = _Timer(dev)
     runner = OnPolicyRunner(_TimedEnv(env, timer), _TimedAlg(alg, timer),
-                            RunnerConfig(num_iterations=10**9, progress_bar=False, tensorboard=False, seed=cfg.seed))
+                            RunnerConfig(num_iterations=10**9, progress_bar=False, tensorboard=False, seed=cfg.seed,
+                                         log_every=args.log_every))
     t0 = time.perf_counter()
     runner.learn(1)  # warm-up: JIT, graph capture, torch.compile
     _sync(dev)
@@ -166,6 +172,10 @@ def run_train(args: argparse.Namespace) -> int:
         timer.enabled = env.timer.enabled = False
         row["profile_s"] = {k: round(v, 4) for k, v in sorted(timer.seconds.items(), key=lambda kv: -kv[1])}
         row["env_step_phases_ms"] = {k: round(v, 3) for k, v in sorted(env.timer.per_step_ms(horizon).items(), key=lambda kv: -kv[1])}
+
+    # 4. the same iterations with the env step in one CUDA graph
+    if args.graph_step:
+        row["graph_step"] = _graph_step_iterations(runner, env, iters, sim_rate)
     info = device_info(args.device)
     if args.json:
         emit(json.dumps({"bench": "train", **info, "results": [row]}, indent=2))
@@ -178,4 +188,32 @@ def run_train(args: argparse.Namespace) -> int:
     if args.profile:
         emit(f"  profiled iteration {row['profiled_iteration_s']:.3f} s: " + ", ".join(f"{k} {v:.3f} s" for k, v in row["profile_s"].items()))
         emit("  env step phases (ms per step): " + ", ".join(f"{k} {v}" for k, v in row["env_step_phases_ms"].items()))
+    if args.graph_step:
+        g = row["graph_step"]
+        state = "captured" if g["captured"] else f"not captured ({g['failed'] or 'CPU: the static-buffer path, eager'})"
+        emit(f"  graph step         {g['train_env_steps_per_s']:>12.1f} env-steps/s ({100 * g['train_over_sim']:.1f} % of sim only; "
+             f"{g['iteration_s']:.3f} s per iteration: collect {g['collect_s']:.3f} s, update {g['update_s']:.3f} s); {state}")
     return 0
+
+
+def _graph_step_iterations(runner, env, iters: int, sim_rate: float) -> dict:  # noqa: ANN001
+    """Attach a :class:`GraphStep` to the runner's env and time ``iters`` PPO iterations after one warm-up iteration
+    (two eager steps, the capture, replays)."""
+    from dreamwarp.env.graph_step import GraphStep
+
+    if not hasattr(env, "graph_step"):
+        raise SystemExit(f"--graph-step needs a HoiEnv, the preset built a {type(env).__name__}")
+    env.graph_step = GraphStep(env)
+    dev = env.device
+    t0 = time.perf_counter()
+    runner.learn(runner.iteration + 1)
+    _sync(dev)
+    warmup_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    runner.learn(runner.iteration + iters)
+    _sync(dev)
+    it_s = (time.perf_counter() - t0) / iters
+    rate = env.num_envs * runner.alg.horizon / it_s
+    return {"captured": env.graph_step.graph is not None, "failed": env.graph_step.failed, "warmup_s": round(warmup_s, 2),
+            "iteration_s": round(it_s, 4), "train_env_steps_per_s": round(rate, 1), "train_over_sim": round(rate / sim_rate, 4),
+            "collect_s": round(runner.history[-1]["perf/collect_s"], 4), "update_s": round(runner.history[-1]["perf/update_s"], 4)}

@@ -4,10 +4,10 @@
     python tests/learn/compare_baselines.py --teacher TEACHER_RUN --out OUT [--seeds 0 1] [--methods wm:dagger+rl ...]
 
 Each method is ``features:signal`` (``wm:dagger+rl`` = DreamMimic, ``resnet18:dagger+rl``, ``resnet18:rl``, ...),
-trained with ``train-student --preset tiny`` (4 envs x 16 steps x 16 iterations = 1,024 env-steps each: the same
-budget for every method) on the embedded clips, then scored as tests/learn/test_student_learning.py scores the
-student: the held-out action-matching error (another env seed, the teacher driving 4 envs for 48 steps) and the
-deterministic episode return / length (``policy_returns``, 4 envs x 48 steps, the same starts for every policy).
+trained with the settings of tests/learn/test_student_learning.py (``student_config``: the ``tiny`` preset's
+sizes with 16 mini-epochs, 4 envs x 16 steps x 16 iterations = 1,024 env-steps each: the same budget for every
+method) on the embedded clips, then scored as that test scores the student: the held-out action-matching error
+(another env seed, the teacher driving 4 envs for 48 steps) and the deterministic episode return / length (``policy_returns``, 4 envs x 48 steps, the same starts for every policy).
 One JSON line per (method, seed) is appended to OUT/results.jsonl; the summary (mean and spread) is printed.
 """
 
@@ -24,7 +24,12 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_student_learning import HELD_OUT_SEED, STEPS, held_out_action_error  # noqa: E402
+from test_student_learning import (  # noqa: E402
+    STEPS,
+    held_out_action_error,
+    held_out_env,
+    student_config,
+)
 
 from dreamwarp.eval.policy_adapter import (  # noqa: E402
     StudentAdapter,
@@ -32,25 +37,15 @@ from dreamwarp.eval.policy_adapter import (  # noqa: E402
     policy_returns,
 )
 from dreamwarp.learn.runners.checkpoint import latest_checkpoint  # noqa: E402
-from dreamwarp.learn.runners.student import (  # noqa: E402
-    TRAIN_GROUPS,
-    StudentRunConfig,
-    make_env,
-    train_student,
-)
+from dreamwarp.learn.runners.student import train_student  # noqa: E402
 from dreamwarp.learn.runners.teacher import load_teacher  # noqa: E402
 
 DEFAULT_METHODS = ("wm:dagger+rl", "resnet18:dagger+rl", "resnet18:rl")
 
 
-def held_out_env(cfg: StudentRunConfig):
-    env_cfg = dataclasses.replace(cfg, seed=cfg.seed + HELD_OUT_SEED, init=dataclasses.replace(cfg.init, student_only=False))
-    return make_env(env_cfg, groups=TRAIN_GROUPS)
-
-
 def run_one(teacher_ckpt: Path, out: Path, method: str, seed: int) -> dict:
     features, signal = method.split(":")
-    cfg = StudentRunConfig.from_preset("tiny", teachers=[str(teacher_ckpt)], seed=seed, features=features)
+    cfg = dataclasses.replace(student_config(str(teacher_ckpt), seed), features=features)  # the test's settings
     cfg = dataclasses.replace(cfg, algorithm=dataclasses.replace(cfg.algorithm, signal=signal))
     t0 = time.perf_counter()
     runner = train_student(cfg, out, overwrite=True)
@@ -62,7 +57,7 @@ def run_one(teacher_ckpt: Path, out: Path, method: str, seed: int) -> dict:
     teacher, _ = load_teacher(teacher_ckpt)
     env = held_out_env(cfg)
     torch.manual_seed(0)
-    (err,) = held_out_action_error(env, teacher, [student])
+    (err,), _ = held_out_action_error(env, teacher, [student])
     torch.manual_seed(0)
     ret = policy_returns(env, student, STEPS)
     h = runner.history[-1]
@@ -75,7 +70,7 @@ def run_one(teacher_ckpt: Path, out: Path, method: str, seed: int) -> dict:
 
 def references(teacher_ckpt: Path) -> dict:
     """The teacher's and zero actions' returns on the same held-out starts."""
-    cfg = StudentRunConfig.from_preset("tiny", teachers=[str(teacher_ckpt)])
+    cfg = student_config(str(teacher_ckpt))
     from dreamwarp.learn.runners.student import resolve_config
 
     teacher, tcfg = load_teacher(teacher_ckpt)

@@ -1,53 +1,59 @@
 # SPDX-License-Identifier: MIT
-"""PPO on HoiEnv learns on the CPU (tiny preset, embedded box clips, 20k env-steps; ~7 min on 2 idle cores).
+"""PPO on HoiEnv learns on the CPU: the learning tier's shared teacher (tests/learn/learned_teacher.py: tiny sizes,
+embedded box clips, 32 envs x 32 steps x 10 iterations = 10,240 env-steps, every setting written out there), trained
+once per session and also the teacher tests/learn/test_student_learning.py distils from.
 
 Not in the default run (marker ``learning``): ``python -m pytest -m learning``.
 
-Measured (deterministic rollouts of 90 steps x 16 envs from the same start states; reward per
-step / mean episode length / mean episode return), trained vs zero actions vs untrained network:
+Measured (deterministic rollouts of 90 steps x 16 envs from the same start states; reward per step / mean episode
+length / mean episode return), trained vs zero actions vs untrained network, the 2-core VM shared with other jobs
+(load 7-12; 25 s per iteration, 20 s on a quieter machine):
 
-* seed 0, this project's 2-core VM: 0.177 / 30.0 / 5.32 vs 0.076 / 30.0 / 2.29 vs 0.076 / 30.0 / 2.28
-* seed 1, same VM: 0.169 / 29.4 / 4.96 vs 0.076 / 30.0 / 2.29 vs 0.076 / 30.0 / 2.27
-* seed 0, a fresh 2-core machine (other float rounding, so another trajectory):
-  0.237 / 22.5 / - vs 0.076 / 30.0 / -
+* seed 0, 10 iterations: 0.111 / 30.0 / 3.32 vs 0.076 / 30.0 / 2.29 vs 0.076 / 30.0 / 2.28 (1.45x)
+* the same run after 8 and 12 iterations: 1.31x and 1.58x; with 8 mini-epochs instead of 4, 10 iterations: 1.47x
+* before (20 iterations, 20,480 env-steps, 2x this test's time): 2.2x-3.1x over seeds 0 and 1 and two machines
 
-Every zero-action episode ends by the key-body termination (the reference walks more than 0.5 m
-away from the standing humanoid). The gains over zero actions were 2.2x-3.1x in reward per step and
-2.2x-2.3x in return; the trained episodes were 0.75x-1.0x as long (the fresh machine's were
-shorter, which an earlier ">= 0.97x" check turned into a failure). The test asserts what held
-every time, with a margin: reward per step and return above 1.6x both baselines, and episodes
-at least half as long.
+Every zero-action episode ends by the key-body termination (the reference walks more than 0.5 m away from the
+standing humanoid) after 30 steps. The test asserts the reward per step and the episode return above
+``GAIN`` = 1.25x both baselines (measured 1.45x-1.47x) and episodes at least half as long. A learner that does not
+learn (learning rate 0: the untrained network, which scores 1.00x zero actions) fails it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import sys
+from pathlib import Path
 
 import pytest
 import torch
 
 from dreamwarp.eval.policy_adapter import rollout_returns
-from dreamwarp.learn.runners.teacher import (
-    TeacherRunConfig,
-    make_env,
-    make_policy,
-    train_teacher,
-)
+from dreamwarp.learn.runners.checkpoint import latest_checkpoint
+from dreamwarp.learn.runners.teacher import load_teacher, make_env, make_policy
+
+sys.path.insert(0, str(Path(__file__).parent))  # the learning tier's shared teacher (import-mode=importlib)
+from learned_teacher import ITERATIONS, learned_teacher_config, learned_teacher_run  # noqa: E402, F401
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # as measured
+
+GAIN = 1.25  # measured 1.45x (seed 0; 1.47x with 8 mini-epochs): see the module docstring
 
 
 @pytest.mark.slow
 @pytest.mark.learning  # not in the default run: python -m pytest -m learning
-@pytest.mark.timeout(5400)  # ~7 min on 2 idle cores; 75 min (seed 1) on the 2-core VM shared with 3 other jobs
-def test_tiny_teacher_beats_untrained_and_zero_actions(tmp_path):
-    cfg = TeacherRunConfig.from_preset("tiny", object_name="box")  # 32 envs, 20 iterations of 32 steps
-    runner = train_teacher(cfg, tmp_path / "run")
-    trained = runner.alg.policy.eval()
+@pytest.mark.timeout(5400)
+def test_tiny_teacher_beats_untrained_and_zero_actions(learned_teacher_run):
+    ckpt = latest_checkpoint(learned_teacher_run)
+    trained, cfg = load_teacher(ckpt)
+    assert ckpt.name == f"model_{ITERATIONS:06d}.pt" and cfg == learned_teacher_config()  # the run the docstring measured
     env = make_env(dataclasses.replace(cfg, num_envs=16))
     after = rollout_returns(env, trained, 90)
     zero = rollout_returns(env, None, 90)
-    torch.manual_seed(cfg.seed)
+    torch.manual_seed(cfg.seed)  # train_teacher's order: the run's initial weights
     before = rollout_returns(env, make_policy(cfg), 90)
+    print({"trained": after, "zero": zero, "untrained": before})
     for base in (zero, before):  # untrained network ~ zero actions (output layer x0.01 at init)
-        assert after["reward_per_step"] > 1.6 * base["reward_per_step"], (after, base)
-        assert after["episode_return"] > 1.6 * base["episode_return"], (after, base)
+        assert after["reward_per_step"] > GAIN * base["reward_per_step"], (after, base)
+        assert after["episode_return"] > GAIN * base["episode_return"], (after, base)
         assert after["episode_length"] >= 0.5 * base["episode_length"], (after, base)

@@ -10,7 +10,8 @@ checkpoints. A resumed run reads the best value back from ``model_best.json``, s
 
 The metric is ``student/episode_return`` of :meth:`StudentDistillation.update` (the mean return of the student-driven
 episodes that ended in the iteration; teacher-driven episodes say nothing about the student); iterations in which no
-student-driven episode ended are skipped. Under torchrun rank 0 decides from its own envs (it alone writes files).
+student-driven episode ended are skipped, and so are those the runner does not log (``RunnerConfig.log_every`` K > 1:
+only every K-th is compared). Under torchrun rank 0 decides from its own envs (it alone writes files).
 """
 
 from __future__ import annotations

@@ -128,3 +128,43 @@ def test_static_step_with_resets_makes_no_host_sync(no_host_sync):
             dones += (term | trunc).sum()
     assert int(dones) > 0
     assert set(obs) == {"teacher", "proprio", "goal", "privileged", "image"}
+
+
+@pytest.mark.slow
+def test_failed_capture_falls_back_to_the_eager_static_step(monkeypatch, caplog):
+    """A capture that fails leaves Python attributes bound to tensors it never computed (a capture executes nothing):
+    the step rebinds the static state, logs the error once and runs eagerly, with the plain step's numbers."""
+    static, plain = _env(True), _env(False)
+    gs = static.graph_step
+    gs.cuda, gs.warmup = True, 1  # take the CUDA branches: one warm-up step, then the capture
+    monkeypatch.setattr(torch.cuda, "synchronize", lambda *a, **k: None)
+    monkeypatch.setattr(torch.cuda, "current_stream", lambda *a, **k: _NoStream())
+    monkeypatch.setattr(torch.cuda, "stream", lambda s: _NoStream())
+    gs._stream = _NoStream()
+
+    def failing_capture():
+        static.clip = torch.full_like(static.clip, -1)  # what a half-recorded step leaves behind
+        static.prev = static.prev.map(torch.empty_like)
+        raise RuntimeError("operation not permitted when stream is capturing")
+
+    gs._capture = failing_capture
+    static.reset(), plain.reset()
+    g = torch.Generator().manual_seed(4)
+    for step in range(5):
+        a = 0.3 * torch.randn(N, 153, generator=g)
+        _assert_same_step(static.step(a), plain.step(a), step)
+    assert gs.failed is not None and "not permitted" in gs.failed and gs.graph is None
+    assert sum("capturing the control step failed" in r.message for r in caplog.records) == 1
+
+
+class _NoStream:
+    """Stands in for a CUDA stream on the CPU (the warm-up step's stream fences)."""
+
+    def wait_stream(self, other) -> None:  # noqa: ANN001
+        pass
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc) -> None:  # noqa: ANN002
+        return None

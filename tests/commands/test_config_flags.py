@@ -122,7 +122,8 @@ def test_every_flag_keeps_its_name_and_dest(verb, flags):
     have = {s: a.dest for a in p._actions for s in a.option_strings if s.startswith("--") and s != "--help"}
     assert {k: have.get(k) for k in flags} == flags
     extra = set(have) - set(flags)
-    assert extra <= {"--no-compile", "--overwrite", "--scene", "--robot"}, extra  # --scene: a user's USD stage, --robot: the G1
+    # --scene: a user's USD stage, --robot: the G1, --init-from: a teacher continued from a continuation export
+    assert extra <= {"--no-compile", "--overwrite", "--scene", "--robot", "--init-from"}, extra
 
 
 def test_train_teacher_flags_reach_the_config(tmp_path):

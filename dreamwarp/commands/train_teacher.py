@@ -59,6 +59,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="start a new run in --out from a continuation export (`dreamwarp export CKPT --with-critic`): its "
                         "weights, normalisers, config and iteration; only the flags --resume may change, --data and "
                         "--assets may be given")
+    p.add_argument("--graph-step", action="store_true",
+                   help="CUDA: capture the env's whole control step (physics, task terms, resets) in one CUDA graph; the "
+                        "same numbers as without, not saved with the run (docs/simulator.md#cuda-graph)")
     defer_flags(p, _add_flags)  # TeacherRunConfig's module imports the simulator: only when train-teacher runs
     p.set_defaults(func=run)
 
@@ -85,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
 
     from dreamwarp.learn.runners.teacher import train_teacher
 
-    return train_and_report(args, run_config, partial(train_teacher, init_from=getattr(args, "init_from", None)))
+    return train_and_report(args, run_config, partial(train_teacher, init_from=getattr(args, "init_from", None),
+                                                      graph_step=getattr(args, "graph_step", False)))
 
 
 def train_and_report(args: argparse.Namespace, config: Callable[[argparse.Namespace], Any], train: Callable[..., Any]) -> int:

@@ -122,8 +122,9 @@ def test_every_flag_keeps_its_name_and_dest(verb, flags):
     have = {s: a.dest for a in p._actions for s in a.option_strings if s.startswith("--") and s != "--help"}
     assert {k: have.get(k) for k in flags} == flags
     extra = set(have) - set(flags)
-    # --scene: a user's USD stage, --robot: the G1, --init-from: a teacher continued from a continuation export
-    assert extra <= {"--no-compile", "--overwrite", "--scene", "--robot", "--init-from"}, extra
+    # --scene: a user's USD stage, --robot: the G1, --init-from: a teacher continued from a continuation export,
+    # --graph-step: the whole env step in one CUDA graph
+    assert extra <= {"--no-compile", "--overwrite", "--scene", "--robot", "--init-from", "--graph-step"}, extra
 
 
 def test_train_teacher_flags_reach_the_config(tmp_path):

@@ -136,10 +136,13 @@ def select_clips(cfg: TeacherRunConfig) -> list[HoiClip]:
 
 
 def make_env(cfg: TeacherRunConfig, *, num_envs: int | None = None, init: ReferenceInitConfig | None = None,
-             terminations: TerminationConfig | None = None, clips: list[HoiClip] | None = None) -> HoiEnv:
+             terminations: TerminationConfig | None = None, clips: list[HoiClip] | None = None,
+             graph_step: bool = False) -> HoiEnv:
     clips = select_clips(cfg) if clips is None else clips
-    return HoiEnv(cfg.env_config(num_envs=num_envs, init=init, terminations=terminations), clips, assets_dir=cfg.assets,
-                  robot=run_robot(cfg))
+    env_cfg = cfg.env_config(num_envs=num_envs, init=init, terminations=terminations)
+    if graph_step:
+        env_cfg = dataclasses.replace(env_cfg, graph_step=True)
+    return HoiEnv(env_cfg, clips, assets_dir=cfg.assets, robot=run_robot(cfg))
 
 
 def run_robot(cfg: Any) -> RobotSpec:
@@ -219,7 +222,7 @@ def resume_config(out: str | Path, given: dict[str, Any], *, cls: type = Teacher
 
 
 def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = False, overwrite: bool = False,
-                  init_from: str | Path | None = None) -> OnPolicyRunner:
+                  init_from: str | Path | None = None, graph_step: bool = False) -> OnPolicyRunner:
     """Train (or continue) a teacher in ``out``; returns the runner (its ``history`` holds the stats, its
     ``interrupted`` the signal that stopped it, if one did).
 
@@ -228,7 +231,9 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
     is moved aside, with a warning) with the saved settings: ``cfg`` must agree with them except in the
     :data:`RESUMABLE` fields, which it sets (:class:`ResumeConflictError` otherwise). ``init_from`` (a continuation
     export, :mod:`~dreamwarp.learn.runners.teacher_init`) starts a new run from its weights and iteration; ``cfg`` is then
-    :func:`~dreamwarp.learn.runners.teacher_init.init_config` of it."""
+    :func:`~dreamwarp.learn.runners.teacher_init.init_config` of it. ``graph_step``: the env's whole control step in
+    one CUDA graph (:mod:`dreamwarp.env.graph_step`; the same numbers as without, so it is no setting of the run and
+    not saved: give it again on a resume)."""
     out = Path(out)
     ctx = setup(cfg.device)  # torchrun: one simulator per rank on cuda:LOCAL_RANK, gradients averaged
     if not resume:  # (a resume keeps the saved run's sizes)
@@ -247,7 +252,7 @@ def train_teacher(cfg: TeacherRunConfig, out: str | Path, *, resume: bool = Fals
     seed_everything(run_cfg.seed)  # identical initial weights on every rank (then broadcast to be sure)
     policy = make_policy(cfg)
     broadcast_module(policy)
-    env = make_env(cfg)
+    env = make_env(cfg, graph_step=graph_step)
     alg = PPO(policy, dataclasses.replace(cfg.ppo, actor_group="teacher"), env.num_envs, env.device)
     runner = OnPolicyRunner(env, alg, runner_config(cfg, main=ctx.is_main), log_dir=out if ctx.is_main else None,
                             run_config=run_cfg)

@@ -6,8 +6,8 @@ once per session and also the teacher tests/learn/test_student_learning.py disti
 Not in the default run (marker ``learning``): ``python -m pytest -m learning``.
 
 Measured (deterministic rollouts of 90 steps x 16 envs from the same start states; reward per step / mean episode
-length / mean episode return), trained vs zero actions vs untrained network, the 2-core VM shared with other jobs
-(load 7-12; 25 s per iteration, 20 s on a quieter machine):
+length / mean episode return), trained vs zero actions vs untrained network, on the 2-core VM shared with other
+jobs (the same numbers on every run; the training took 25 s per iteration under a load of 7-12, 8-11 s under ~3):
 
 * seed 0, 10 iterations: 0.111 / 30.0 / 3.32 vs 0.076 / 30.0 / 2.29 vs 0.076 / 30.0 / 2.28 (1.45x)
 * the same run after 8 and 12 iterations: 1.31x and 1.58x; with 8 mini-epochs instead of 4, 10 iterations: 1.47x
@@ -16,7 +16,12 @@ length / mean episode return), trained vs zero actions vs untrained network, the
 Every zero-action episode ends by the key-body termination (the reference walks more than 0.5 m away from the
 standing humanoid) after 30 steps. The test asserts the reward per step and the episode return above
 ``GAIN`` = 1.25x both baselines (measured 1.45x-1.47x) and episodes at least half as long. A learner that does not
-learn (learning rate 0: the untrained network, which scores 1.00x zero actions) fails it.
+learn fails it: the untrained network scores 1.00x zero actions (a learning rate of 0 leaves the weights there).
+
+Time (2-core VM, load ~3-5): alone (``-n 0``) 120 s (80 s training the teacher, 37 s of rollouts); the whole
+learning tier with ``-n auto`` 3 min 24 s (the student test trains the teacher on one worker while the Dreamer test
+runs on the other, then this test's rollouts and the student's training run side by side), with ``-n 0`` 7 min 6 s
+under a load of ~7.
 """
 
 from __future__ import annotations

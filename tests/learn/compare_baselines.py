@@ -7,7 +7,8 @@ Each method is ``features:signal`` (``wm:dagger+rl`` = DreamMimic, ``resnet18:da
 trained with the settings of tests/learn/test_student_learning.py (``student_config``: the ``tiny`` preset's
 sizes with 16 mini-epochs, 4 envs x 16 steps x 16 iterations = 1,024 env-steps each: the same budget for every
 method) on the embedded clips, then scored as that test scores the student: the held-out action-matching error
-(another env seed, the teacher driving 4 envs for 48 steps) and the deterministic episode return / length (``policy_returns``, 4 envs x 48 steps, the same starts for every policy).
+(another env seed, the teacher driving 4 envs for 48 steps) and the deterministic episode return / length
+(``policy_returns``, 4 envs x 48 steps, the same starts for every policy).
 One JSON line per (method, seed) is appended to OUT/results.jsonl; the summary (mean and spread) is printed.
 """
 

@@ -51,7 +51,7 @@ GAIN = 1.25  # measured 1.45x (seed 0; 1.47x with 8 mini-epochs): see the module
 def test_tiny_teacher_beats_untrained_and_zero_actions(learned_teacher_run):
     ckpt = latest_checkpoint(learned_teacher_run)
     trained, cfg = load_teacher(ckpt)
-    assert ckpt.name == f"model_{ITERATIONS:06d}.pt" and cfg == learned_teacher_config()  # the run the docstring measured
+    assert ckpt.name == f"model_{ITERATIONS:06d}.pt" and cfg == learned_teacher_config()  # the measured run
     env = make_env(dataclasses.replace(cfg, num_envs=16))
     after = rollout_returns(env, trained, 90)
     zero = rollout_returns(env, None, 90)

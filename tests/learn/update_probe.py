@@ -48,7 +48,8 @@ class UpdateProbe:
         return {k: v.reshape((total,) + v.shape[2:]).clone() for k, v in st.data.items()}
 
     def _loss(self, batch: dict[str, torch.Tensor], parts: list[dict[str, float]]) -> float:
-        buffers = [(b, b.clone()) for b in self.alg.policy.buffers()]  # batch norms' running statistics stay as they were
+        # batch norms' running statistics stay as they were
+        buffers = [(b, b.clone()) for b in self.alg.policy.buffers()]
         with torch.random.fork_rng(), torch.no_grad():  # the training's random streams stay untouched
             torch.manual_seed(0)  # the same dropout masks before and after
             loss, stats = self.alg.minibatch_loss(batch)

@@ -191,6 +191,27 @@ def saved_config(out: str | Path, cls: type = TeacherRunConfig) -> Any:
     return _config_from(found[1]["config"], found[0], cls)
 
 
+def config_conflicts(saved: Any, given: dict[str, Any], free: tuple[str, ...] | set[str],
+                     path_fields: tuple[str, ...] = PATH_FIELDS) -> list[tuple[str, Any, Any]]:
+    """(dotted field, saved value, given value) of every explicit setting in ``given`` that is not in ``free`` and
+    differs from the config ``saved``; a relative saved path compares as the absolute path it names from here. A
+    given key that is no field of ``saved`` is a KeyError."""
+    flat = _flatten(json.loads(json.dumps(config_to_dict(saved))))  # every saved field, dotted
+    for k in path_fields:
+        if flat.get(k) is not None:
+            flat[k] = str(Path(flat[k]).expanduser().absolute())
+    conflicts = []
+    for k, v in given.items():
+        if v is None or k in free:
+            continue
+        if k not in flat:
+            raise KeyError(f"{k!r} is not a {type(saved).__name__} field")
+        mine = json.loads(json.dumps(config_to_dict(v)))
+        if mine != flat[k]:
+            conflicts.append((k, flat[k], mine))
+    return conflicts
+
+
 def resume_config(out: str | Path, given: dict[str, Any], *, cls: type = TeacherRunConfig,
                   resumable: tuple[str, ...] = RESUMABLE, flags: dict[str, str] | None = None,
                   path_fields: tuple[str, ...] = PATH_FIELDS) -> Any:
@@ -200,19 +221,7 @@ def resume_config(out: str | Path, given: dict[str, Any], *, cls: type = Teacher
     pass their config class, resumable fields, flag names and path fields (the student run does)."""
     prepare_run_folder(out, resume=True, write=False)  # NoCheckpointError naming the folder first
     saved = saved_config(out, cls)
-    flat = _flatten(json.loads(json.dumps(config_to_dict(saved))))  # every saved field, dotted
-    for k in path_fields:  # a relative path of an older run compares as the absolute path it names from here
-        if flat.get(k) is not None:
-            flat[k] = str(Path(flat[k]).expanduser().absolute())
-    conflicts = []
-    for k, v in given.items():
-        if v is None or k in resumable:
-            continue
-        if k not in flat:
-            raise KeyError(f"resume_config: {k!r} is not a {cls.__name__} field")
-        mine = json.loads(json.dumps(config_to_dict(v)))
-        if mine != flat[k]:
-            conflicts.append((k, flat[k], mine))
+    conflicts = config_conflicts(saved, given, resumable, path_fields)
     if conflicts:
         shown = "; ".join(f"{_flag(k, flags)} {new!r} (the run has {old!r})" for k, old, new in conflicts)
         raise ResumeConflictError(f"--resume continues {out} with its own settings and cannot change {shown}: drop "

@@ -21,16 +21,17 @@ run's config and its PPO iteration (and, with ``--with-optimizer``, Adam's state
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from dreamwarp.config_io import ConfigError, config_to_dict
+from dreamwarp.config_io import ConfigError
 from dreamwarp.errors import UserError
 from dreamwarp.learn.runners.checkpoint import CheckpointError
-from dreamwarp.learn.runners.run_settings import PATH_FIELDS, RESUMABLE, ResumeConflictError
+from dreamwarp.learn.runners.run_settings import (
+    PATH_FIELDS,
+    RESUMABLE,
+    ResumeConflictError,
+)
 from dreamwarp.learn.runners.teacher_export import read_exported_teacher
 
 # fields an --init-from run may set besides RESUMABLE ones: the data and assets live elsewhere on another machine
@@ -41,26 +42,19 @@ def init_config(path: str | Path, given: dict[str, Any], *, flags: dict[str, str
     """The TeacherRunConfig a run started from the continuation export ``path`` trains with: the export's config with
     the caller's explicit settings ``given`` (dotted field -> value) where they are :data:`RESUMABLE` or
     :data:`MOVABLE`; any other given setting that differs from the export's is a :class:`ResumeConflictError`."""
-    from dreamwarp.learn.runners.teacher import TeacherRunConfig, _flag, _flatten
+    from dreamwarp.learn.runners.teacher import (
+        TeacherRunConfig,
+        _flag,
+        config_conflicts,
+    )
 
     state = _read(path)
     try:
         cfg = TeacherRunConfig.from_dict(state["config"], where=Path(path))
     except ConfigError as e:
         raise CheckpointError(f"{path}: its config does not read ({e})") from e
-    flat = _flatten(json.loads(json.dumps(config_to_dict(cfg))))
     free = set(RESUMABLE) | set(MOVABLE)
-    conflicts = []
-    for k, v in given.items():
-        if v is None or k in free:
-            continue
-        if k not in flat:
-            raise KeyError(f"init_config: {k!r} is not a TeacherRunConfig field")
-        mine = json.loads(json.dumps(config_to_dict(v)))
-        if k in PATH_FIELDS and flat[k] is not None:
-            flat[k] = str(Path(flat[k]).expanduser().absolute())
-        if mine != flat[k]:
-            conflicts.append((k, flat[k], mine))
+    conflicts = config_conflicts(cfg, given, free, PATH_FIELDS)
     if conflicts:
         shown = "; ".join(f"{_flag(k, flags)} {new!r} (the export has {old!r})" for k, old, new in conflicts)
         raise ResumeConflictError(f"--init-from {path} continues that run with its own settings and cannot change {shown}: "

@@ -5,12 +5,18 @@ terminations over steps with resets, keeps its state and outputs at fixed addres
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.terminations import TerminationConfig
+
+sys.path.insert(0, str(Path(__file__).parent))
+from host_sync_steps import steps_without_host_sync
 
 N = 4
 
@@ -117,16 +123,8 @@ def test_static_step_follows_set_clips_and_load_state_dict():
 
 
 def test_static_step_with_resets_makes_no_host_sync(no_host_sync):
-    env = _env(True, camera=True)
-    env.reset()
-    g = torch.Generator().manual_seed(0)
-    env.step(0.3 * torch.randn(N, 153, generator=g))  # binds the static buffers
-    dones = torch.zeros(())
-    with no_host_sync():
-        for _ in range(4):
-            obs, _, term, trunc, info = env.step(0.3 * torch.randn(N, 153, generator=g))
-            dones += (term | trunc).sum()
-    assert int(dones) > 0
+    obs, _, dones = steps_without_host_sync(_env(True, camera=True), no_host_sync)  # its first step binds the buffers
+    assert dones > 0
     assert set(obs) == {"teacher", "proprio", "goal", "privileged", "image"}
 
 

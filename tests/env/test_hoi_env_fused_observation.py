@@ -5,12 +5,18 @@ step (each group built before and after the auto-reset), on a real env whose env
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pytest
 import torch
 
 from dreamwarp.data.dataset import load_clips
 from dreamwarp.env.hoi_env import HoiEnv, HoiEnvConfig
 from dreamwarp.tasks.terminations import TerminationConfig
+
+sys.path.insert(0, str(Path(__file__).parent))
+from host_sync_steps import steps_without_host_sync
 
 N = 4
 
@@ -56,13 +62,6 @@ def test_fused_step_with_resets_makes_no_host_sync(no_host_sync):
     """The CPU twin of tests/env/test_hoi_env_cuda.py on the fused path (all groups, camera on)."""
     env = _env(True, camera=True)
     assert env.fuse_observation
-    env.reset()
-    g = torch.Generator().manual_seed(0)
-    env.step(0.3 * torch.randn(N, 153, generator=g))
-    dones = torch.zeros(())
-    with no_host_sync():
-        for _ in range(4):
-            obs, _, term, trunc, info = env.step(0.3 * torch.randn(N, 153, generator=g))
-            dones += (term | trunc).sum()
-    assert int(dones) > 0
+    obs, info, dones = steps_without_host_sync(env, no_host_sync)
+    assert dones > 0
     assert set(obs) == set(info["final_obs"]) == {"teacher", "proprio", "goal", "privileged", "image"}

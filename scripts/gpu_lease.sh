@@ -7,7 +7,7 @@
 # `start` runs the lease's work detached (setsid: it outlives the device call that started it, so later calls on
 # the same warm machine can collect it) and returns at once. In order:
 #   1. env.json: GPU, driver, torch / warp / newton versions;
-#   2. the Warp kernel cache carried from an earlier lease (CARRY/warp_cache.tgz.*), if any, restored;
+#   2. the kernel caches carried from an earlier lease (CARRY/caches.tgz.*: Warp's and torch inductor's), restored;
 #   3. the CUDA tests (every test collected with -k "cuda or gpu"; cuda_tests.xml, cuda_tests.log);
 #   4. bench sim at 1024 and 4096 worlds (bench_sim.json), bench train (bench_train.json, rollout + update split);
 #   5. the teacher run: continued from CARRY/teacher_init.pt (`train-teacher --init-from`, an export of an earlier
@@ -20,18 +20,31 @@
 #
 # `collect` waits (at most S seconds) for the work to finish, then packs into $OUT what a lease may bring back
 # (8 files of at most 16 MiB): results.tgz (JSON figures, logs, metrics.jsonl, config.json, eval summary),
-# teacher_init.pt (split in 15 MiB parts when larger) and warp_cache.tgz (split likewise). With the work still
+# teacher_init.pt.N (15 MB parts; about 60 MiB for the default networks) and caches.tgz.N (the Warp kernel cache and
+# torch's inductor cache, likewise). The next lease copies those parts into its CARRY folder (the teacher's parts in
+# calls of their own beside the wheels: one call carries at most 64 MiB) and `start --carry CARRY` picks them up. With the work still
 # running, it packs what is there and says so; call it again in the next device call.
 #
-# Environment: LEASE_DIR (default /tmp/lease) holds the work; WARP_CACHE_PATH defaults to LEASE_DIR/warp_cache.
+# Options of `start`: --minutes M (the work's budget, default 25), --data/--assets/--object (the teacher's clips),
+# --carry DIR (what an earlier lease brought back: teacher_init.pt.* and caches.tgz.*), --skip LIST, --device D
+# (default cuda:0), --preset P (default gpu-1k), --compile (torch.compile the teacher's task terms; its cache travels
+# with the Warp kernels), --graph-step (the teacher's whole env step in one CUDA graph), --num-envs N and --iterations N (the
+# teacher's; default the preset's).
+# The teacher stage's time to its first logged iteration (start-up: imports, kernel builds, compile) is the
+# "teacher_first_iteration" line of timings.jsonl.
+#
+# Environment: LEASE_DIR (default /tmp/lease) holds the work; WARP_CACHE_PATH defaults to LEASE_DIR/warp_cache and
+# TORCHINDUCTOR_CACHE_DIR to LEASE_DIR/inductor_cache (both packed into caches.tgz by collect).
 set -uo pipefail
 
 cmd=${1:-}; shift || true
 LEASE_DIR=${LEASE_DIR:-/tmp/lease}
 export WARP_CACHE_PATH=${WARP_CACHE_PATH:-$LEASE_DIR/warp_cache}
+export TORCHINDUCTOR_CACHE_DIR=${TORCHINDUCTOR_CACHE_DIR:-$LEASE_DIR/inductor_cache}
 export PYTHONUNBUFFERED=1
 
-minutes=25; data=""; assets=""; object="largebox"; carry=""; skip=""; wait_s=540
+minutes=25; data=""; assets=""; object=""; carry=""; skip=""; wait_s=540; device="cuda:0"; preset="gpu-1k"
+compile="--no-compile"; graph=""; num_envs=""; iterations=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --minutes) minutes=$2; shift 2;;
@@ -41,6 +54,13 @@ while [ $# -gt 0 ]; do
     --carry) carry=$2; shift 2;;
     --skip) skip=$2; shift 2;;
     --wait) wait_s=$2; shift 2;;
+    --device) device=$2; shift 2;;
+    --preset) preset=$2; shift 2;;
+    --compile) compile="--compile"; shift;;
+    --no-compile) compile="--no-compile"; shift;;
+    --graph-step) graph="--graph-step"; shift;;
+    --num-envs) num_envs=$2; shift 2;;
+    --iterations) iterations=$2; shift 2;;
     *) echo "gpu_lease.sh: unknown argument $1" >&2; exit 2;;
   esac
 done
@@ -69,12 +89,12 @@ left() { echo $(( deadline - $(now) )); }
 work() {
   local t_start; t_start=$(now)
   deadline=$(( t_start + minutes * 60 ))
-  mkdir -p "$LEASE_DIR/out" "$WARP_CACHE_PATH"
+  mkdir -p "$LEASE_DIR/out" "$WARP_CACHE_PATH" "$TORCHINDUCTOR_CACHE_DIR"
   : > "$LEASE_DIR/out/timings.jsonl"
   local data_args=() teacher_args=()
   [ -n "$data" ] && data_args+=(--data "$data")
   [ -n "$assets" ] && data_args+=(--assets "$assets")
-  [ -n "$data" ] && data_args+=(--object "$object")
+  [ -n "$object" ] && data_args+=(--object "$object")
 
   python3 - > "$LEASE_DIR/out/env.json" 2>&1 <<'PY'
 import json, subprocess
@@ -93,8 +113,11 @@ for mod in ("torch", "warp", "newton", "mujoco_warp", "dreamwarp"):
 print(json.dumps(doc, indent=2))
 PY
 
-  if [ -n "$carry" ] && ls "$carry"/warp_cache.tgz* > /dev/null 2>&1; then
-    cat "$carry"/warp_cache.tgz* | tar -xzf - -C "$WARP_CACHE_PATH" && echo "warp cache restored from $carry" >> "$LEASE_DIR/out/lease.log"
+  if [ -n "$carry" ] && ls "$carry"/caches.tgz.* > /dev/null 2>&1; then
+    mkdir -p "$LEASE_DIR/caches_in" && cat "$carry"/caches.tgz.* | tar -xzf - -C "$LEASE_DIR/caches_in" \
+      && cp -r "$LEASE_DIR/caches_in/warp_cache/." "$WARP_CACHE_PATH/" 2>/dev/null; \
+      cp -r "$LEASE_DIR/caches_in/inductor_cache/." "$TORCHINDUCTOR_CACHE_DIR/" 2>/dev/null; \
+      echo "kernel caches restored from $carry" >> "$LEASE_DIR/out/lease.log"
   fi
 
   if ! skipped tests; then
@@ -103,26 +126,34 @@ PY
       tests/learn/test_run_settings.py tests/commands/test_cli_errors.py
   fi
   if ! skipped sim; then
-    stage bench_sim 300 bash -c "dreamwarp bench sim --device cuda:0 --worlds 1024 4096 --json > '$LEASE_DIR/out/bench_sim.json'"
+    stage bench_sim 300 bash -c "dreamwarp bench sim --device $device --worlds 1024 4096 --json > '$LEASE_DIR/out/bench_sim.json'"
   fi
   if ! skipped train; then
-    stage bench_train 420 bash -c "dreamwarp bench train --device cuda:0 --no-compile --profile --graph-step --json ${data_args[*]} > '$LEASE_DIR/out/bench_train.json'"
+    stage bench_train 420 bash -c "dreamwarp bench train --device $device --no-compile --profile --graph-step --json ${data_args[*]} > '$LEASE_DIR/out/bench_train.json'"
   fi
   if ! skipped teacher; then
     local run="$LEASE_DIR/teacher"
-    if [ -n "$carry" ] && ls "$carry"/teacher_init.pt* > /dev/null 2>&1; then
-      cat "$carry"/teacher_init.pt* > "$LEASE_DIR/teacher_init.pt"
+    if [ -n "$carry" ] && ls "$carry"/teacher_init.pt.* > /dev/null 2>&1; then
+      cat "$carry"/teacher_init.pt.* > "$LEASE_DIR/teacher_init.pt"
       teacher_args+=(--init-from "$LEASE_DIR/teacher_init.pt")
     fi
+    [ -n "$graph" ] && teacher_args+=("$graph")
+    [ -n "$num_envs" ] && teacher_args+=(--num-envs "$num_envs")
+    [ -n "$iterations" ] && teacher_args+=(--iterations "$iterations")
     # keep 150 s for the export, the eval and the packing
     local budget=$(( $(left) - 150 ))
-    if [ "$budget" -gt 60 ]; then
-      stage teacher $(( budget + 120 )) dreamwarp train-teacher --preset gpu-1k --device cuda:0 --no-compile \
+    if [ "$budget" -ge 20 ]; then
+      # the time to the first logged iteration, watched beside the run
+      ( t0=$(now); while [ ! -s "$run/metrics.jsonl" ] && [ $(( $(now) - t0 )) -lt $(( budget + 120 )) ]; do sleep 1; done
+        [ -s "$run/metrics.jsonl" ] && timing teacher_first_iteration $(( $(now) - t0 )) seen ) &
+      local watcher=$!
+      stage teacher $(( budget + 120 )) dreamwarp train-teacher --preset "$preset" --device "$device" $compile \
         --out "$run" --time-limit "$budget" --save-every 120 "${data_args[@]}" "${teacher_args[@]}"
+      kill "$watcher" 2>/dev/null; wait "$watcher" 2>/dev/null
       cp "$run/metrics.jsonl" "$run/config.json" "$LEASE_DIR/out/" 2>/dev/null
       stage export 120 dreamwarp export "$run" --out "$LEASE_DIR/out/teacher_init.pt" --with-optimizer --dtype float16 \
         --overwrite --json
-      stage eval 120 dreamwarp eval "$run" --device cuda:0 --out "$LEASE_DIR/out/eval" --json "${data_args[@]}"
+      stage eval 120 dreamwarp eval "$run" --device "$device" --out "$LEASE_DIR/out/eval" --json "${data_args[@]}"
     else
       echo "no time left for the teacher ($budget s)" >> "$LEASE_DIR/out/lease.log"
     fi
@@ -140,8 +171,10 @@ collect() {
   if [ -f "$LEASE_DIR/out/teacher_init.pt" ]; then
     split -b 15000000 -d -a 1 "$LEASE_DIR/out/teacher_init.pt" "$out/teacher_init.pt."
   fi
-  tar -czf "$LEASE_DIR/warp_cache.tgz" -C "$WARP_CACHE_PATH" . 2>/dev/null \
-    && split -b 15000000 -d -a 1 "$LEASE_DIR/warp_cache.tgz" "$out/warp_cache.tgz."
+  mkdir -p "$LEASE_DIR/caches" && rm -f "$LEASE_DIR/caches/warp_cache" "$LEASE_DIR/caches/inductor_cache" \
+    && ln -s "$WARP_CACHE_PATH" "$LEASE_DIR/caches/warp_cache" && ln -s "$TORCHINDUCTOR_CACHE_DIR" "$LEASE_DIR/caches/inductor_cache" \
+    && tar -czhf "$LEASE_DIR/caches.tgz" -C "$LEASE_DIR/caches" warp_cache inductor_cache 2>/dev/null \
+    && split -b 15000000 -d -a 1 "$LEASE_DIR/caches.tgz" "$out/caches.tgz."
   ls -la "$out"
   tail -n 30 "$LEASE_DIR/out/lease.log"
 }
@@ -150,7 +183,9 @@ case "$cmd" in
   start)
     mkdir -p "$LEASE_DIR/out"
     setsid nohup bash "$0" _work --minutes "$minutes" --data "$data" --assets "$assets" --object "$object" \
-      --carry "$carry" --skip "$skip" > "$LEASE_DIR/work.log" 2>&1 < /dev/null &
+      --carry "$carry" --skip "$skip" --device "$device" --preset "$preset" $compile $graph ${num_envs:+--num-envs $num_envs} \
+      ${iterations:+--iterations $iterations} \
+      > "$LEASE_DIR/work.log" 2>&1 < /dev/null &
     echo "lease work started (pid $!), log in $LEASE_DIR/out/lease.log";;
   _work) work;;
   collect) collect;;

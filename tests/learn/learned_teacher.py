@@ -25,7 +25,8 @@ from dreamwarp.learn.runners.teacher import TeacherRunConfig, train_teacher
 from dreamwarp.models.actor_critic import ActorCriticConfig
 from dreamwarp.tasks.reference_init import ReferenceInitConfig
 
-ITERATIONS = 10  # 10,240 env-steps (test_teacher_learning.py's docstring: the gains measured after it)
+ITERATIONS = 20  # 20,480 env-steps (test_teacher_learning.py's docstring: the gains measured after it; after
+# 10 the teacher's held-out return was 0.89x its constant mean action's, after 20 1.91x: test_student_learning.py)
 SEED = 0
 
 

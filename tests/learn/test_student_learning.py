@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: MIT
 """The student learns on the CPU through the real HoiEnv (tiny sizes, embedded box clips) from a teacher that moves:
-the learning tier's trained teacher (tests/learn/learned_teacher.py, 10 PPO iterations, shared with
-test_teacher_learning.py; its actions are far from zero: sum_A mu_T^2 = 0.72 on the held-out states, against
+the learning tier's trained teacher (tests/learn/learned_teacher.py, 20 PPO iterations, shared with
+test_teacher_learning.py; its actions are far from zero: sum_A mu_T^2 = 3.04 on the held-out states, against
 ~0.002 for the one-iteration tiny teacher that the other tests use).
 
 After :func:`student_config`'s run (4 envs x 16 steps x 16 iterations = 1,024 env-steps: imitation throughout, two
@@ -13,25 +13,26 @@ constant [153], the best constant action in squared error):
   over the states (the constants' errors are computed from the recorded mu_T);
 * deterministic mean episode return (``policy_returns``: 4 envs x 48 steps, the same starts for every policy).
 
-Measured for seeds 0, 1, 2 (``DREAMWARP_STUDENT_SEED``; the teacher of seed 0; the 2-core VM under load 7-12, one
-torch thread, 127-141 s each: ~100 s of training, ~40 s of evaluation):
+Measured for seeds 0, 1, 2 (``DREAMWARP_STUDENT_SEED``; the teacher of seed 0; the 2-core VM under load ~3, one
+torch thread, 44-45 s each):
 
 ======  ==========================================  =============================  ===================
 seed    action error trained / zero / mean action   episode return trained / zero   / mean action
 ======  ==========================================  =============================  ===================
-0       0.119 / 0.724 / 0.566 (0.21x mean)           1.21 / 0.99 (1.22x)             1.33 (0.91x)
-1       0.104 / 0.724 / 0.566 (0.18x)                1.54 / 0.99 (1.55x)             1.33 (1.16x)
-2       0.178 / 0.724 / 0.566 (0.31x)                1.80 / 0.99 (1.81x)             1.33 (1.35x)
+0       0.490 / 3.039 / 1.646 (0.30x mean)           1.88 / 0.99 (1.89x)             0.74 (2.52x)
+1       0.722 / 3.039 / 1.646 (0.44x)                1.29 / 0.99 (1.30x)             0.74 (1.74x)
+2       0.309 / 3.039 / 1.646 (0.19x)                1.40 / 0.99 (1.41x)             0.74 (1.88x)
 ======  ==========================================  =============================  ===================
 
-(Reward per step, seeds 1 and 2: 0.105 and 0.122 against 0.083 for zero actions and 0.104 for the mean action; the
-teacher itself scores 0.118 there and an episode return of 1.19, below the mean action's, whose episodes are longer.)
-With the tiny preset's 4 mini-epochs instead of 16 (seed 0) the error was 0.548 (0.97x the mean action's) and the
-return 0.88, below zero actions': the check that failed it. The test asserts the error below ``ERR_FRACTION`` = 0.5x
-both constants' (measured <= 0.31x), the return above ``RET_OVER_ZERO`` = 1.1x zero actions' (measured >= 1.22x) and
-at least ``RET_OF_MEAN`` = 0.8x the mean action's (measured >= 0.91x): at this budget the student does not beat the
-constant mean action's return on every seed (nor does its teacher), so that one is a floor, not a margin. A learner
-that does not learn (learning rate 0) fails it.
+(Reward per step: 0.137 / 0.121 / 0.124 against 0.083 for zero actions and 0.054 for the mean action; the teacher
+itself scores 0.118 per step there and an episode return of 1.42: 1.43x zero actions', 1.91x the mean action's.)
+With the 10-iteration teacher this test used before, the teacher's return was 0.89x its mean action's (1.13x per
+step) and the students' 0.91x-1.35x over these seeds: no margin to assert, hence the 20 iterations. With the tiny
+preset's 4 mini-epochs instead of 16 (seed 0, that teacher) the error was 0.97x the mean action's and the return
+below zero actions': the check that failed it. The test asserts the error below ``ERR_FRACTION`` = 0.6x both
+constants' (measured <= 0.44x), the return above ``RET_OVER_ZERO`` = 1.1x zero actions' (measured >= 1.30x) and
+above ``RET_OVER_MEAN`` = 1.3x the mean action's (measured >= 1.74x). A learner that does not learn (learning rate
+0, seed 0) fails it: error 10.9, return 0.17.
 """
 
 from __future__ import annotations
@@ -70,10 +71,10 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")  # as measured (and tin
 
 HELD_OUT_SEED = 1000  # env seed of the held-out states (training uses seed 0)
 STEPS = 48
-TEACHER_MOVES = 0.3  # sum_A mu_T^2 on the held-out states above this (measured 0.72; the one-iteration teacher ~0.002)
-ERR_FRACTION = 0.5  # the student's action error below this x zero actions' and the mean action's (measured <= 0.31x)
-RET_OVER_ZERO = 1.1  # the student's episode return above this x zero actions' (measured >= 1.22x)
-RET_OF_MEAN = 0.8  # ... and at least this x the constant mean action's (measured 0.91x-1.35x: a floor, not a margin)
+TEACHER_MOVES = 1.0  # sum_A mu_T^2 on the held-out states above this (measured 3.04; the one-iteration teacher ~0.002)
+ERR_FRACTION = 0.6  # the student's action error below this x zero actions' and the mean action's (measured <= 0.44x)
+RET_OVER_ZERO = 1.1  # the student's episode return above this x zero actions' (measured 1.30x-1.89x)
+RET_OVER_MEAN = 1.3  # ... and above this x the constant mean action's (measured 1.74x-2.52x)
 
 
 def student_config(teacher: str, seed: int = 0) -> StudentRunConfig:
@@ -82,7 +83,8 @@ def student_config(teacher: str, seed: int = 0) -> StudentRunConfig:
     up to iteration 8 then a 3-iteration ramp to 0.1, world-model updates (2 per iteration) after 128 env-steps,
     PCG rho 0.8 in [0.3, 0.8], hybrid reference init with probability 0.1, PSI of 3 slots updated by student-driven
     envs only; 16 mini-epochs instead of the preset's 4 (the simulation is the cost, gradient steps are cheap: with 4
-    the student's held-out action error was 0.97x the constant mean action's, with 16 0.21x; module docstring)."""
+    the student's held-out action error was 0.97x the constant mean action's, with 16 0.21x, both from the earlier
+    10-iteration teacher; module docstring)."""
     return StudentRunConfig(
         preset="tiny", teachers=[teacher], seed=seed, num_envs=4, iterations=16, save_interval=16, episode_length=100,
         wm_preset="tiny", wm_mode="online", features="wm",
@@ -195,4 +197,4 @@ def test_tiny_student_beats_zero_and_mean_actions_of_a_moving_teacher(learned_te
     for base in ("zero", "mean"):
         assert r["err_trained"] < ERR_FRACTION * r[f"err_{base}"], (base, r)
     assert r["ret_trained"] > RET_OVER_ZERO * r["ret_zero"], r
-    assert r["ret_trained"] >= RET_OF_MEAN * r["ret_mean"], r
+    assert r["ret_trained"] > RET_OVER_MEAN * r["ret_mean"], r

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: MIT
 """PPO on HoiEnv learns on the CPU: the learning tier's shared teacher (tests/learn/learned_teacher.py: tiny sizes,
-embedded box clips, 32 envs x 32 steps x 10 iterations = 10,240 env-steps, every setting written out there), trained
+embedded box clips, 32 envs x 32 steps x 20 iterations = 20,480 env-steps, every setting written out there), trained
 once per session and also the teacher tests/learn/test_student_learning.py distils from.
 
 Not in the default run (marker ``learning``): ``python -m pytest -m learning``.
@@ -9,19 +9,22 @@ Measured (deterministic rollouts of 90 steps x 16 envs from the same start state
 length / mean episode return), trained vs zero actions vs untrained network, on the 2-core VM shared with other
 jobs (the same numbers on every run; the training took 25 s per iteration under a load of 7-12, 8-11 s under ~3):
 
-* seed 0, 10 iterations: 0.111 / 30.0 / 3.32 vs 0.076 / 30.0 / 2.29 vs 0.076 / 30.0 / 2.28 (1.45x)
-* the same run after 8 and 12 iterations: 1.31x and 1.58x; with 8 mini-epochs instead of 4, 10 iterations: 1.47x
-* before (20 iterations, 20,480 env-steps, 2x this test's time): 2.2x-3.1x over seeds 0 and 1 and two machines
+* seed 0, 20 iterations: 0.163 / 24.0 / 3.92 vs 0.076 / 30.0 / 2.29 vs 0.076 / 30.0 / 2.28 (2.14x per step, 1.71x
+  on return)
+* the same run after 8, 10 and 12 iterations: 1.31x, 1.45x and 1.58x per step; with 8 mini-epochs, 10 iterations:
+  1.47x. 20, not 10, because after 10 the teacher's held-out return was below its constant mean action's, so the
+  student test could not ask its student to beat that (test_student_learning.py)
+* earlier measurements of 20 iterations: 2.2x-3.1x over seeds 0 and 1 and two machines
 
 Every zero-action episode ends by the key-body termination (the reference walks more than 0.5 m away from the
 standing humanoid) after 30 steps. The test asserts the reward per step and the episode return above
-``GAIN`` = 1.25x both baselines (measured 1.45x-1.47x) and episodes at least half as long. A learner that does not
+``GAIN`` = 1.25x both baselines (measured >= 1.71x) and episodes at least half as long. A learner that does not
 learn fails it: the untrained network scores 1.00x zero actions (a learning rate of 0 leaves the weights there).
 
-Time (2-core VM, load ~3-5): alone (``-n 0``) 120 s (80 s training the teacher, 37 s of rollouts); the whole
-learning tier with ``-n auto`` 3 min 24 s (the student test trains the teacher on one worker while the Dreamer test
-runs on the other, then this test's rollouts and the student's training run side by side), with ``-n 0`` 7 min 6 s
-under a load of ~7.
+Time (2-core VM): training the teacher 156 s (20 iterations, ~7.5 s each under a load of ~3; 10 iterations took
+80 s, and 25 s per iteration under a load of 7-12), then ~37 s of rollouts; the whole learning tier with ``-n auto``
+4 min 3 s under a load of ~2-3 (the student test trains the teacher on one worker while the Dreamer test runs on the
+other, then this test's rollouts and the student's training run side by side; 3 min 24 s with 10 iterations).
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from learned_teacher import ITERATIONS, learned_teacher_config, learned_teacher_
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")  # as measured
 
-GAIN = 1.25  # measured 1.45x (seed 0; 1.47x with 8 mini-epochs): see the module docstring
+GAIN = 1.25  # measured 2.14x per step, 1.71x on return (seed 0, 20 iterations): see the module docstring
 
 
 @pytest.mark.slow

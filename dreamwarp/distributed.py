@@ -114,7 +114,11 @@ def all_reduce_moments(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, tor
 
 
 def cleanup() -> None:
+    """End the process group: every rank waits for the others first (a rank tearing down its group while another
+    still uses it can abort in C++: "terminate called without an active exception")."""
     if dist.is_available() and dist.is_initialized():
+        if dist.get_world_size() > 1:
+            dist.barrier()
         dist.destroy_process_group()
 
 
@@ -207,3 +211,6 @@ def stop_together(poll_s: float = POLL_S) -> Iterator[None]:
         raise (OtherRankInputError if code == "2" else OtherRankError)(first) from e
     finally:
         done.set()
+        # the watcher may be inside a store call: let it leave before the process group (and its store) is torn
+        # down, else the exit can abort in C++ ("terminate called without an active exception")
+        watcher.join(timeout=poll_s + 10.0)

@@ -16,7 +16,7 @@ VERBS = {  # verb -> its sub-verbs
     "train-teacher": set(), "train-generalist": set(), "eval": set(), "retarget": set(), "view": set(), "record-rollouts": set(),
     "train-wm": set(), "train-student": set(), "train-dreamer": set(), "eval-wm": set(), "export": set(), "presets": set(), "table": set(),
     "pipeline": set(), "demo": set(),
-    "bench": {"sim", "pd-replay", "env", "render", "wm", "train", "student"},
+    "bench": {"sim", "pd-replay", "env", "render", "wm", "train", "student", "onnx"},
 }
 
 

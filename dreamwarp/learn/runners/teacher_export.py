@@ -38,7 +38,7 @@ from typing import Any
 import torch
 
 from dreamwarp.config_io import ConfigError, config_to_dict
-from dreamwarp.learn.runners.checkpoint import CheckpointError, _atomic_write
+from dreamwarp.learn.runners.checkpoint import CheckpointError, _atomic_write, load_checkpoint
 
 EXPORT_FORMAT = "dreamwarp-teacher/1"
 MAX_EXPORT_BYTES = 16 * 2**20  # docs/training.md#runner: an exported teacher is at most 16 MiB
@@ -124,7 +124,7 @@ def export_teacher(checkpoint: str | Path, out: str | Path, *, weights_dtype: st
     policy, cfg = load_teacher(checkpoint, "cpu")
     extra: dict[str, Any] = {}
     if with_critic:
-        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        state = load_checkpoint(checkpoint, map_location="cpu")  # the checks load_teacher made, one clear error
         full = state["algorithm"]["policy"]
         extra = {"critic": _critic_entries(full), "iteration": int(state["iteration"])}
         if with_optimizer:
